@@ -1,0 +1,45 @@
+//! The error type of `ssd-env`.
+
+use thiserror::Error;
+
+/// Everything that can go wrong in an environment.
+#[derive(Debug, Error)]
+pub enum EnvError {
+    /// An environment name that is not one of ours.
+    #[error("unknown environment {name:?}; known environments: {known}")]
+    UnknownEnv {
+        /// The name asked for.
+        name: String,
+        /// The names we know, comma separated.
+        known: String,
+    },
+    /// A maze layout string that cannot be parsed.
+    #[error("bad maze layout: {0}")]
+    BadLayout(String),
+    /// MuJoCo refused the model we built.
+    #[error("MuJoCo could not load the {env} model: {message}")]
+    Model {
+        /// Which environment.
+        env: String,
+        /// MuJoCo's message.
+        message: String,
+    },
+    /// An input slice of the wrong length.
+    #[error("{what} has length {found}, expected {expected}")]
+    Shape {
+        /// What the slice is (e.g. "action").
+        what: &'static str,
+        /// The expected length.
+        expected: usize,
+        /// The length given.
+        found: usize,
+    },
+    /// A NaN or infinite value where a finite one is needed.
+    #[error("{what} contains a non-finite value: {values:?}")]
+    NonFinite {
+        /// What the values are (e.g. "action").
+        what: &'static str,
+        /// The offending values.
+        values: Vec<f64>,
+    },
+}
