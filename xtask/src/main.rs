@@ -1,1 +1,205 @@
-fn main() {}
+//! `cargo xtask`: the project's command line.
+//!
+//! Thin by design: it installs the native tools the build needs (`setup`), runs the checks
+//! (`test`), and hands every other command to our own release binary `ssd`, which does the work.
+//! One file per job: `setup.rs` (downloads, checksums, unpacking), `main.rs` (flags, dispatch,
+//! cargo invocations).
+
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode};
+
+use anyhow::{Context, bail};
+use clap::{Parser, Subcommand};
+
+mod setup;
+
+/// Task runner of the SSD workspace. Every command first runs `setup` (idempotent: it only
+/// downloads what is missing), so on a fresh machine any command works straight away.
+///
+/// Commands other than setup, test and bench are run by the project's release binary `ssd`;
+/// `cargo xtask <command> --help` shows their flags.
+#[derive(Debug, Parser)]
+#[command(name = "cargo xtask", version, about, long_about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Task,
+}
+
+#[derive(Debug, Subcommand)]
+enum Task {
+    /// Install MuJoCo 3.17.0 and CMake into .tools/ (from PyPI wheels, sha256-checked).
+    Setup,
+    /// The whole test suite: formatting, clippy -D warnings, and `cargo test --release` for the
+    /// workspace (the command CI runs).
+    Test {
+        /// Extra arguments for `cargo test` (e.g. a test name filter).
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+    /// Benchmarks, written to results/bench/ (JSON and Markdown). Extra flags go to `ssd bench`.
+    Bench {
+        /// Flags for `ssd bench` (see `cargo xtask bench -- --help`).
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+    /// Train an experiment, e.g. `cargo xtask train maze2d-umaze` (fetches MuJoCo and generates
+    /// the dataset when absent).
+    #[command(disable_help_flag = true)]
+    Train {
+        /// Arguments for `ssd train`.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+    /// Generate a dataset by the D4RL procedure, e.g. `cargo xtask gen-data maze2d-large`.
+    #[command(disable_help_flag = true)]
+    GenData {
+        /// Arguments for `ssd gen-data`.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+    /// Inspect or verify a dataset: `cargo xtask data inspect FILE`, `cargo xtask data verify FILE`.
+    #[command(disable_help_flag = true)]
+    Data {
+        /// Arguments for `ssd data`.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+    /// Run the `ssd` binary with any arguments.
+    #[command(disable_help_flag = true)]
+    Ssd {
+        /// Arguments for `ssd`.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli.command) {
+        Ok(code) => code,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(task: Task) -> anyhow::Result<ExitCode> {
+    let root = project_root();
+    let tools = setup::setup(&root)?;
+    match task {
+        Task::Setup => {
+            eprintln!("set-up complete: {}", tools.summary());
+            Ok(ExitCode::SUCCESS)
+        }
+        Task::Test { args } => test(&root, &tools, &args),
+        Task::Bench { args } => ssd(&root, &tools, "bench", &args),
+        Task::Train { args } => ssd(&root, &tools, "train", &args),
+        Task::GenData { args } => ssd(&root, &tools, "gen-data", &args),
+        Task::Data { args } => ssd(&root, &tools, "data", &args),
+        Task::Ssd { args } => match args.split_first() {
+            Some((cmd, rest)) => ssd(&root, &tools, cmd, rest),
+            None => ssd(&root, &tools, "--help", &[]),
+        },
+    }
+}
+
+/// The workspace root (the parent of this crate's folder).
+fn project_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("xtask lives in the workspace")
+        .to_path_buf()
+}
+
+/// `cargo` with the environment our build needs.
+fn cargo(root: &Path, tools: &setup::Tools) -> Command {
+    let mut cmd =
+        Command::new(std::env::var_os("CARGO").unwrap_or_else(|| OsString::from("cargo")));
+    cmd.current_dir(root);
+    tools.apply_env(&mut cmd);
+    cmd
+}
+
+fn status(cmd: &mut Command, what: &str) -> anyhow::Result<bool> {
+    let st = cmd
+        .status()
+        .with_context(|| format!("could not start {what}"))?;
+    Ok(st.success())
+}
+
+fn test(root: &Path, tools: &setup::Tools, extra: &[String]) -> anyhow::Result<ExitCode> {
+    let python_path = setup::setup_test_python(root)?;
+    let steps: [(&str, Vec<&str>); 3] = [
+        ("cargo fmt --check", vec!["fmt", "--all", "--", "--check"]),
+        (
+            "cargo clippy",
+            vec![
+                "clippy",
+                "--workspace",
+                "--all-targets",
+                "--release",
+                "--locked",
+                "--",
+                "-D",
+                "warnings",
+            ],
+        ),
+        (
+            "cargo test",
+            vec!["test", "--workspace", "--release", "--locked"],
+        ),
+    ];
+    for (what, args) in steps {
+        eprintln!("==> {what}");
+        let mut cmd = cargo(root, tools);
+        cmd.args(&args);
+        if what == "cargo test" {
+            cmd.args(extra);
+            cmd.env("SSD_TEST_PYTHONPATH", &python_path);
+        }
+        if !status(&mut cmd, what)? {
+            bail!("{what} failed");
+        }
+    }
+    eprintln!("all checks passed");
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Builds the release `ssd` binary and runs `ssd <command> <args>` in the project folder.
+fn ssd(
+    root: &Path,
+    tools: &setup::Tools,
+    command: &str,
+    args: &[String],
+) -> anyhow::Result<ExitCode> {
+    let mut build = cargo(root, tools);
+    build.args([
+        "build",
+        "--release",
+        "--locked",
+        "--quiet",
+        "-p",
+        "ssd-train",
+        "--bin",
+        "ssd",
+    ]);
+    if !status(&mut build, "cargo build")? {
+        bail!("building the ssd binary failed");
+    }
+    let target =
+        std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root.join("target"), PathBuf::from);
+    let exe = target.join("release").join("ssd");
+    let mut cmd = Command::new(&exe);
+    cmd.current_dir(root).arg(command).args(args);
+    tools.apply_env(&mut cmd);
+    let st = cmd
+        .status()
+        .with_context(|| format!("could not start {}", exe.display()))?;
+    Ok(match st.code() {
+        Some(0) => ExitCode::SUCCESS,
+        Some(c) => ExitCode::from(c.clamp(1, 255) as u8),
+        None => ExitCode::FAILURE,
+    })
+}

@@ -1,1 +1,32 @@
-//! placeholder
+//! SSD's composition crate: it joins `ssd-env` (physics), `ssd-data` (storage) and, as they
+//! land, `ssd-model` and `ssd-critic` into the trainer, planner and evaluation, and it ships the
+//! `ssd` command-line program that `cargo xtask` builds and calls.
+//!
+//! Today it holds the dataset side of the pipeline:
+//!
+//! - [`config::ExperimentConfig`], the TOML experiment configs of `configs/`;
+//! - [`datasets::maze2d_dataset`], from a collected stream to D4RL's arrays, and
+//!   [`datasets::maze2d_attributes`], the provenance written beside them;
+//! - [`datasets::replay_maze2d`], the replay check of `ssd data verify`.
+//!
+//! # Example
+//!
+//! Generate a small U-maze dataset and replay it through the simulator:
+//!
+//! ```
+//! use ssd_env::{Maze2dCollectConfig, MazeLayout, collect_maze2d};
+//! use ssd_train::datasets::{maze2d_dataset, replay_maze2d};
+//!
+//! let config = Maze2dCollectConfig { n_samples: 2_000, ..Maze2dCollectConfig::d4rl(MazeLayout::Umaze) };
+//! let data = maze2d_dataset(collect_maze2d(&config, 1_000, |_| {})?);
+//! let report = replay_maze2d(&data, MazeLayout::Umaze, "memory".as_ref(), 1)?;
+//! assert!(report.max_deviation() < 1e-5);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+#![deny(missing_docs)]
+
+pub mod config;
+pub mod datasets;
+mod error;
+
+pub use error::TrainError;

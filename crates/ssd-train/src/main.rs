@@ -1,1 +1,75 @@
-fn main() {}
+//! `ssd`: the command-line program of the SSD workspace. `cargo xtask` builds it in release mode
+//! and calls it; it can also be run directly as `target/release/ssd`.
+//!
+//! `main` only parses flags, sets up logging and maps errors to exit codes; each subcommand lives
+//! in its own file under `commands/`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod commands;
+
+/// SSD (Sub-trajectory Stitching with Diffusion) in Rust: datasets, training and evaluation.
+#[derive(Debug, Parser)]
+#[command(name = "ssd", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Prepare everything for an experiment and train SSD on it (training lands with the
+    /// trainer; today this prepares and checks the dataset).
+    Train(commands::train::Args),
+    /// Generate a dataset by the D4RL procedure: `data/<env>.hdf5` in D4RL's layout.
+    GenData(commands::gen_data::Args),
+    /// Inspect or verify dataset files.
+    #[command(subcommand)]
+    Data(DataCommand),
+    /// Measure throughput (env steps, dataset generation) next to the raw MuJoCo bound.
+    Bench(commands::bench::Args),
+}
+
+#[derive(Debug, Subcommand)]
+enum DataCommand {
+    /// Print keys, shapes, dtypes, attributes, segment counts and statistics of a file.
+    Inspect(commands::data::InspectArgs),
+    /// Replay a Maze2D file's recorded actions from its recorded states through our simulator
+    /// and report the largest state deviation per segment.
+    Verify(commands::data::VerifyArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .init();
+    let result = match cli.command {
+        Command::Train(args) => commands::train::run(args),
+        Command::GenData(args) => commands::gen_data::run(args),
+        Command::Data(DataCommand::Inspect(args)) => commands::data::inspect(args),
+        Command::Data(DataCommand::Verify(args)) => commands::data::verify(args),
+        Command::Bench(args) => commands::bench::run(args),
+    };
+    match result {
+        Ok(code) => code,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// The default dataset path of an environment: `data/<env>.hdf5`.
+fn default_dataset_path(env: &str) -> PathBuf {
+    PathBuf::from("data").join(format!("{env}.hdf5"))
+}

@@ -157,6 +157,12 @@ impl Maze2dEnv {
         self.reward()
     }
 
+    /// One bare MuJoCo step with the current controls: no clipping, no reward. The physics bound
+    /// that benchmarks compare [`Maze2dEnv::step_xy`] and the collectors with.
+    pub fn physics_step(&mut self) {
+        self.data.step();
+    }
+
     /// The sparse reward of the current state: 1 within [`GOAL_RADIUS`] of the target, else 0.
     pub fn reward(&self) -> f64 {
         if within_goal(self.xy(), self.target) {

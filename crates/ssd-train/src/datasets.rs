@@ -1,0 +1,222 @@
+//! Datasets for training: generating them with `ssd-env`'s collectors, storing them with
+//! `ssd-data`, and checking recorded data against our simulator by replay.
+
+use std::path::Path;
+
+use ndarray::{Array1, Array2};
+use ssd_data::{Attributes, D4rlDataset, DataError};
+use ssd_env::maze2d::GENERATOR_VERSION;
+use ssd_env::{GoalEnv, Maze2dCollectConfig, Maze2dEnv, Maze2dStream, MazeLayout, MazeTask};
+
+use crate::error::TrainError;
+
+/// The MuJoCo version our simulator runs (fixed by `mujoco-rs` 7.0.0).
+pub const MUJOCO_VERSION: &str = "3.17.0";
+
+/// Turns a collected stream into D4RL's arrays (no copies: the columns move into the arrays).
+pub fn maze2d_dataset(stream: Maze2dStream) -> D4rlDataset {
+    let n = stream.len();
+    let two = |v: Vec<f32>| Array2::from_shape_vec((n, 2), v).expect("collector writes [N, 2]");
+    D4rlDataset {
+        observations: Array2::from_shape_vec((n, 4), stream.observations)
+            .expect("collector writes [N, 4]"),
+        actions: two(stream.actions),
+        rewards: Array1::from(stream.rewards),
+        terminals: Array1::from(vec![false; n]),
+        timeouts: Array1::from(stream.timeouts),
+        infos: [
+            ("goal".to_string(), two(stream.goals)),
+            ("qpos".to_string(), two(stream.qpos)),
+            ("qvel".to_string(), two(stream.qvel)),
+        ]
+        .into(),
+    }
+}
+
+/// The provenance attributes recorded in a generated Maze2D file.
+pub fn maze2d_attributes(config: &Maze2dCollectConfig) -> Attributes {
+    let c = &config.controller;
+    [
+        ("generator", GENERATOR_VERSION.to_string()),
+        (
+            "generator_crate",
+            format!("ssd-train {}", env!("CARGO_PKG_VERSION")),
+        ),
+        ("mujoco_version", MUJOCO_VERSION.to_string()),
+        ("env", config.layout.name().to_string()),
+        ("procedure", "D4RL generate_maze2d_datasets.py".to_string()),
+        ("seed", config.seed.to_string()),
+        ("samples", config.n_samples.to_string()),
+        ("action_noise", config.action_noise.to_string()),
+        ("max_episode_steps", config.max_episode_steps.to_string()),
+        (
+            "controller",
+            format!(
+                "p_gain={} d_gain={} solve_thresh={} vel_thresh={} q_iterations={} discount={} \
+             max_route={} waypoint_jitter={}",
+                c.p_gain,
+                c.d_gain,
+                c.solve_thresh,
+                c.vel_thresh,
+                c.q_iterations,
+                c.discount,
+                c.max_route,
+                c.waypoint_jitter
+            ),
+        ),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect()
+}
+
+/// Largest deviation between replayed and recorded states over one segment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SegmentDeviation {
+    /// First row of the segment.
+    pub start: usize,
+    /// Number of rows.
+    pub len: usize,
+    /// Largest |replayed - recorded| over the segment's qpos entries.
+    pub qpos: f64,
+    /// Largest |replayed - recorded| over the segment's qvel entries.
+    pub qvel: f64,
+}
+
+impl SegmentDeviation {
+    /// The larger of the two.
+    pub fn max(&self) -> f64 {
+        self.qpos.max(self.qvel)
+    }
+}
+
+/// Result of replaying a Maze2D file through our simulator.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReplayReport {
+    /// One entry per timeout segment, in order.
+    pub segments: Vec<SegmentDeviation>,
+    /// Rows whose observation differs from `qpos ++ qvel` (D4RL's stale rows after a timeout).
+    pub obs_state_mismatches: usize,
+    /// Of those, rows right after a timeout (the documented quirk).
+    pub stale_after_timeout: usize,
+}
+
+impl ReplayReport {
+    /// The largest deviation over all segments.
+    pub fn max_deviation(&self) -> f64 {
+        self.segments
+            .iter()
+            .map(SegmentDeviation::max)
+            .fold(0.0, f64::max)
+    }
+}
+
+/// Replays a Maze2D dataset: for each timeout segment, set the simulator to the recorded
+/// `infos/qpos`, `infos/qvel` of its first row, apply the recorded actions one by one, and
+/// compare each resulting state with the recorded state of the next row (the stream is
+/// continuous across timeouts, so the last step of a segment is compared with the first row of
+/// the next). Segments are split over `threads` workers.
+pub fn replay_maze2d(
+    data: &D4rlDataset,
+    layout: MazeLayout,
+    path: &Path,
+    threads: usize,
+) -> Result<ReplayReport, TrainError> {
+    let qpos = data.info("qpos", path)?;
+    let qvel = data.info("qvel", path)?;
+    for (key, arr) in [
+        ("infos/qpos", qpos),
+        ("infos/qvel", qvel),
+        ("actions", &data.actions),
+    ] {
+        if arr.ncols() != 2 {
+            return Err(DataError::Shape {
+                path: path.into(),
+                key: key.into(),
+                expected: "[N, 2] for Maze2D".into(),
+                found: arr.shape().to_vec(),
+            }
+            .into());
+        }
+    }
+    let segments = data.timeout_segments();
+    let n = data.len();
+    let threads = threads.clamp(1, segments.len().max(1));
+    let per = segments.len().div_ceil(threads);
+    let results: Vec<Result<Vec<SegmentDeviation>, TrainError>> = std::thread::scope(|s| {
+        let handles: Vec<_> = segments
+            .chunks(per.max(1))
+            .map(|chunk| {
+                s.spawn(move || {
+                    let mut env = Maze2dEnv::new(layout, MazeTask::SingleGoal)?;
+                    let mut out = Vec::with_capacity(chunk.len());
+                    for seg in chunk {
+                        let row = |a: &Array2<f32>, t: usize| [a[[t, 0]] as f64, a[[t, 1]] as f64];
+                        env.set_state(&row(qpos, seg.start), &row(qvel, seg.start))?;
+                        let mut dev = SegmentDeviation {
+                            start: seg.start,
+                            len: seg.len(),
+                            qpos: 0.0,
+                            qvel: 0.0,
+                        };
+                        for t in seg.clone() {
+                            env.step_xy(row(&data.actions, t));
+                            if t + 1 < n {
+                                let (q, v) = (env.xy(), env.velocity());
+                                let (rq, rv) = (row(qpos, t + 1), row(qvel, t + 1));
+                                for k in 0..2 {
+                                    dev.qpos = dev.qpos.max((q[k] - rq[k]).abs());
+                                    dev.qvel = dev.qvel.max((v[k] - rv[k]).abs());
+                                }
+                            }
+                        }
+                        out.push(dev);
+                    }
+                    Ok(out)
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("replay worker panicked"))
+            .collect()
+    });
+    let mut all = Vec::with_capacity(segments.len());
+    for r in results {
+        all.extend(r?);
+    }
+
+    let (mut mismatches, mut stale) = (0, 0);
+    if data.observations.ncols() == 4 {
+        for t in 0..n {
+            let o = data.observations.row(t);
+            let same = o[0] == qpos[[t, 0]]
+                && o[1] == qpos[[t, 1]]
+                && o[2] == qvel[[t, 0]]
+                && o[3] == qvel[[t, 1]];
+            if !same {
+                mismatches += 1;
+                if t > 0 && data.timeouts[t - 1] {
+                    stale += 1;
+                }
+            }
+        }
+    }
+    Ok(ReplayReport {
+        segments: all,
+        obs_state_mismatches: mismatches,
+        stale_after_timeout: stale,
+    })
+}
+
+/// Guesses the Maze2D layout of a file: from its `env` attribute when we wrote it, else from the
+/// file name (`maze2d-umaze-v1.hdf5` and the like).
+pub fn guess_layout(path: &Path, attributes: &Attributes) -> Option<MazeLayout> {
+    if let Some(layout) = attributes.get("env").and_then(|e| e.parse().ok()) {
+        return Some(layout);
+    }
+    let name = path.file_stem()?.to_string_lossy().to_lowercase();
+    MazeLayout::ALL
+        .into_iter()
+        .find(|l| name.contains(&l.name()["maze2d-".len()..]))
+}

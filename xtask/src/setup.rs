@@ -1,0 +1,282 @@
+//! `cargo xtask setup`: the native tools our build needs, installed into `.tools/` of the
+//! project folder, without root.
+//!
+//! - MuJoCo 3.17.0 (the version `mujoco-rs` 7.0.0 binds): the shared library shipped in PyPI's
+//!   `mujoco==3.17.0` wheel, which needs only libc/libm. Installed as
+//!   `.tools/mujoco-3.17.0/lib/libmujoco.so.3.17.0` plus the unversioned `libmujoco.so` link that
+//!   `mujoco-rs` looks for.
+//! - CMake 3.31.6 from PyPI's `cmake` wheel, for building the bundled HDF5 (hdf5-metno-src needs
+//!   CMake >= 3.26; Debian 12 ships 3.25).
+//!
+//! Wheels are fetched with `pip download` (so any machine with Python 3 and pip works, behind
+//! the same proxies as pip), checked against the sha256 below, and unpacked with Python's
+//! `zipfile`. A `.complete` file holding the checksum marks a finished install, so re-running is
+//! free and an interrupted install is redone.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{Context, bail};
+use sha2::{Digest, Sha256};
+
+/// A pinned wheel from PyPI.
+struct Wheel {
+    name: &'static str,
+    version: &'static str,
+    /// `pip download --platform`.
+    platform: &'static str,
+    file: &'static str,
+    sha256: &'static str,
+    /// Approximate download size, for the message.
+    mb: u32,
+}
+
+const MUJOCO: Wheel = Wheel {
+    name: "mujoco",
+    version: "3.17.0",
+    platform: "manylinux_2_28_x86_64",
+    file: "mujoco-3.17.0-cp311-cp311-manylinux_2_27_x86_64.manylinux_2_28_x86_64.whl",
+    sha256: "d66928d86a2d1b601bbaa4dc11db50214d17d5301bb8afd84721313b67ff0874",
+    mb: 26,
+};
+
+const CMAKE: Wheel = Wheel {
+    name: "cmake",
+    version: "3.31.6",
+    platform: "manylinux_2_17_x86_64",
+    file: "cmake-3.31.6-py3-none-manylinux_2_17_x86_64.manylinux2014_x86_64.whl",
+    sha256: "1c8b05df0602365da91ee6a3336fe57525b137706c4ab5675498f662ae1dbcec",
+    mb: 28,
+};
+
+/// Python packages for the tests that check our files with h5py (installed with
+/// `pip install --target`, only by `cargo xtask test`).
+const TEST_PYTHON_PACKAGES: [&str; 2] = ["h5py==3.13.0", "numpy==2.2.6"];
+
+/// Where the tools are, and how to point cargo and our binaries at them.
+pub struct Tools {
+    /// Folder with `libmujoco.so` (for `MUJOCO_DYNAMIC_LINK_DIR` and the loader path).
+    pub mujoco_lib: PathBuf,
+    /// The `cmake` executable (for the `CMAKE` variable that the `cmake` crate reads).
+    pub cmake: PathBuf,
+}
+
+impl Tools {
+    /// Sets the variables on `cmd`.
+    pub fn apply_env(&self, cmd: &mut Command) {
+        cmd.env("MUJOCO_DYNAMIC_LINK_DIR", &self.mujoco_lib);
+        cmd.env("CMAKE", &self.cmake);
+        let mut paths = vec![self.mujoco_lib.clone()];
+        if let Some(old) = std::env::var_os("LD_LIBRARY_PATH") {
+            paths.extend(std::env::split_paths(&old));
+        }
+        cmd.env(
+            "LD_LIBRARY_PATH",
+            std::env::join_paths(paths).expect("paths without ':'"),
+        );
+    }
+
+    /// One line for the user.
+    pub fn summary(&self) -> String {
+        format!(
+            "MuJoCo 3.17.0 in {}, CMake 3.31.6 at {}",
+            self.mujoco_lib.display(),
+            self.cmake.display()
+        )
+    }
+}
+
+/// Installs what is missing and returns where everything is.
+pub fn setup(root: &Path) -> anyhow::Result<Tools> {
+    if !(cfg!(target_os = "linux") && cfg!(target_arch = "x86_64")) {
+        bail!(
+            "cargo xtask setup supports x86_64 Linux only for now (the pinned MuJoCo and CMake wheels \
+             are for that platform); on other platforms install MuJoCo 3.17.0 and CMake >= 3.26 \
+             yourself and set MUJOCO_DYNAMIC_LINK_DIR and CMAKE"
+        );
+    }
+    let tools = root.join(".tools");
+    let mujoco_dir = tools.join(format!("mujoco-{}", MUJOCO.version));
+    let cmake_dir = tools.join(format!("cmake-{}", CMAKE.version));
+
+    if !is_complete(&mujoco_dir, MUJOCO.sha256) {
+        let staging = unpack(&tools, &MUJOCO)?;
+        let lib = mujoco_dir.join("lib");
+        recreate_dir(&mujoco_dir)?;
+        std::fs::create_dir_all(&lib)?;
+        let so = format!("libmujoco.so.{}", MUJOCO.version);
+        std::fs::copy(staging.join("mujoco").join(&so), lib.join(&so))
+            .with_context(|| format!("the wheel {} has no mujoco/{so}", MUJOCO.file))?;
+        std::os::unix::fs::symlink(&so, lib.join("libmujoco.so"))?;
+        std::fs::remove_dir_all(&staging).ok();
+        mark_complete(&mujoco_dir, MUJOCO.sha256)?;
+    }
+    if !is_complete(&cmake_dir, CMAKE.sha256) {
+        let staging = unpack(&tools, &CMAKE)?;
+        recreate_dir(&cmake_dir)?;
+        std::fs::rename(staging.join("cmake"), cmake_dir.join("cmake"))
+            .with_context(|| format!("the wheel {} has no cmake/ folder", CMAKE.file))?;
+        // zipfile does not keep permissions.
+        for entry in std::fs::read_dir(cmake_dir.join("cmake/data/bin"))? {
+            let path = entry?.path();
+            use std::os::unix::fs::PermissionsExt;
+            std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o755))?;
+        }
+        std::fs::remove_dir_all(&staging).ok();
+        mark_complete(&cmake_dir, CMAKE.sha256)?;
+    }
+    Ok(Tools {
+        mujoco_lib: mujoco_dir.join("lib"),
+        cmake: cmake_dir.join("cmake/data/bin/cmake"),
+    })
+}
+
+/// Installs the test-only Python packages into `.tools/py-test` and returns that folder (for
+/// `PYTHONPATH`).
+pub fn setup_test_python(root: &Path) -> anyhow::Result<PathBuf> {
+    let dir = root.join(".tools").join("py-test");
+    let wanted = TEST_PYTHON_PACKAGES.join(" ");
+    if is_complete(&dir, &wanted) {
+        return Ok(dir);
+    }
+    let python = python()?;
+    eprintln!(
+        "setup: installing {wanted} for the h5py interoperability tests into {}",
+        dir.display()
+    );
+    recreate_dir(&dir)?;
+    let st = Command::new(&python)
+        .args([
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--disable-pip-version-check",
+            "--no-deps",
+        ])
+        .args(["--only-binary=:all:", "--target"])
+        .arg(&dir)
+        .args(TEST_PYTHON_PACKAGES)
+        .status()
+        .with_context(|| format!("could not run {python}"))?;
+    if !st.success() {
+        bail!("pip could not install {wanted}; check that pypi.org is reachable");
+    }
+    mark_complete(&dir, &wanted)?;
+    Ok(dir)
+}
+
+fn is_complete(dir: &Path, token: &str) -> bool {
+    std::fs::read_to_string(dir.join(".complete")).is_ok_and(|s| s.trim() == token)
+}
+
+fn mark_complete(dir: &Path, token: &str) -> anyhow::Result<()> {
+    std::fs::write(dir.join(".complete"), token)
+        .with_context(|| format!("writing {}", dir.display()))
+}
+
+fn recreate_dir(dir: &Path) -> anyhow::Result<()> {
+    if dir.exists() {
+        std::fs::remove_dir_all(dir).with_context(|| format!("removing {}", dir.display()))?;
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))
+}
+
+/// Downloads (if needed) and checks `wheel`, unpacks it into a fresh staging folder, returns it.
+fn unpack(tools: &Path, wheel: &Wheel) -> anyhow::Result<PathBuf> {
+    let downloads = tools.join("downloads");
+    std::fs::create_dir_all(&downloads)?;
+    let file = downloads.join(wheel.file);
+    if !file.exists() || sha256(&file)? != wheel.sha256 {
+        download(&downloads, wheel)?;
+    }
+    let digest = sha256(&file)?;
+    if digest != wheel.sha256 {
+        std::fs::remove_file(&file).ok();
+        bail!(
+            "{} has sha256 {digest}, expected {}; the download was removed, run the command again",
+            file.display(),
+            wheel.sha256
+        );
+    }
+    let staging = tools.join(format!(".staging-{}", wheel.name));
+    recreate_dir(&staging)?;
+    let python = python()?;
+    let st = Command::new(&python)
+        .args(["-m", "zipfile", "-e"])
+        .arg(&file)
+        .arg(&staging)
+        .status()
+        .with_context(|| format!("could not run {python}"))?;
+    if !st.success() {
+        bail!("could not unpack {}", file.display());
+    }
+    Ok(staging)
+}
+
+fn download(downloads: &Path, wheel: &Wheel) -> anyhow::Result<()> {
+    let python = python()?;
+    eprintln!(
+        "setup: downloading {}=={} from PyPI (~{} MB) into {}",
+        wheel.name,
+        wheel.version,
+        wheel.mb,
+        downloads.display()
+    );
+    let st = Command::new(&python)
+        .args([
+            "-m",
+            "pip",
+            "download",
+            "--quiet",
+            "--disable-pip-version-check",
+            "--no-deps",
+        ])
+        .args([
+            "--only-binary=:all:",
+            "--implementation",
+            "cp",
+            "--python-version",
+            "3.11",
+        ])
+        .args(["--platform", wheel.platform, "--dest"])
+        .arg(downloads)
+        .arg(format!("{}=={}", wheel.name, wheel.version))
+        .status()
+        .with_context(|| format!("could not run {python}"))?;
+    if !st.success() {
+        bail!(
+            "pip could not download {}=={}; check that pypi.org is reachable (pip honours \
+             PIP_INDEX_URL and proxy settings)",
+            wheel.name,
+            wheel.version
+        );
+    }
+    Ok(())
+}
+
+/// The Python to use: `$PYTHON`, else `python3`; it must have pip.
+fn python() -> anyhow::Result<String> {
+    let python = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
+    let ok = Command::new(&python)
+        .args(["-m", "pip", "--version"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        bail!(
+            "set-up needs Python 3 with pip to fetch MuJoCo 3.17.0 and CMake from PyPI, and \
+             `{python} -m pip --version` failed. Install them (Debian/Ubuntu: \
+             `sudo apt-get install python3 python3-pip`; without root: https://pip.pypa.io/en/stable/installation/) \
+             or point the PYTHON variable at a Python that has pip"
+        );
+    }
+    Ok(python)
+}
+
+fn sha256(path: &Path) -> anyhow::Result<String> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(Sha256::digest(&bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect())
+}
