@@ -3,9 +3,6 @@
 fn main() {
     println!("cargo::rerun-if-env-changed=MUJOCO_DYNAMIC_LINK_DIR");
     if let Some(dir) = std::env::var_os("MUJOCO_DYNAMIC_LINK_DIR") {
-        println!(
-            "cargo::rustc-link-arg-bins=-Wl,-rpath,{}",
-            dir.to_string_lossy()
-        );
+        println!("cargo::rustc-link-arg-bins=-Wl,-rpath,{}", dir.to_string_lossy());
     }
 }

@@ -15,14 +15,9 @@ pub fn write_maze_dataset(
     n: usize,
     seed: u64,
 ) -> (PathBuf, Maze2dCollectConfig) {
-    let config = Maze2dCollectConfig {
-        n_samples: n,
-        seed,
-        ..Maze2dCollectConfig::d4rl(layout)
-    };
+    let config = Maze2dCollectConfig { n_samples: n, seed, ..Maze2dCollectConfig::d4rl(layout) };
     let data = maze2d_dataset(collect_maze2d(&config, usize::MAX, |_| {}).expect("collect"));
     let path = dir.join(name);
-    data.write(&path, &maze2d_attributes(&config))
-        .expect("write");
+    data.write(&path, &maze2d_attributes(&config)).expect("write");
     (path, config)
 }

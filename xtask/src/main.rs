@@ -123,9 +123,7 @@ fn cargo(root: &Path, tools: &setup::Tools) -> Command {
 }
 
 fn status(cmd: &mut Command, what: &str) -> anyhow::Result<bool> {
-    let st = cmd
-        .status()
-        .with_context(|| format!("could not start {what}"))?;
+    let st = cmd.status().with_context(|| format!("could not start {what}"))?;
     Ok(st.success())
 }
 
@@ -146,10 +144,7 @@ fn test(root: &Path, tools: &setup::Tools, extra: &[String]) -> anyhow::Result<E
                 "warnings",
             ],
         ),
-        (
-            "cargo test",
-            vec!["test", "--workspace", "--release", "--locked"],
-        ),
+        ("cargo test", vec!["test", "--workspace", "--release", "--locked"]),
     ];
     for (what, args) in steps {
         eprintln!("==> {what}");
@@ -175,16 +170,7 @@ fn ssd(
     args: &[String],
 ) -> anyhow::Result<ExitCode> {
     let mut build = cargo(root, tools);
-    build.args([
-        "build",
-        "--release",
-        "--locked",
-        "--quiet",
-        "-p",
-        "ssd-train",
-        "--bin",
-        "ssd",
-    ]);
+    build.args(["build", "--release", "--locked", "--quiet", "-p", "ssd-train", "--bin", "ssd"]);
     if !status(&mut build, "cargo build")? {
         bail!("building the ssd binary failed");
     }
@@ -194,9 +180,7 @@ fn ssd(
     let mut cmd = Command::new(&exe);
     cmd.current_dir(root).arg(command).args(args);
     tools.apply_env(&mut cmd);
-    let st = cmd
-        .status()
-        .with_context(|| format!("could not start {}", exe.display()))?;
+    let st = cmd.status().with_context(|| format!("could not start {}", exe.display()))?;
     Ok(match st.code() {
         Some(0) => ExitCode::SUCCESS,
         Some(c) => ExitCode::from(c.clamp(1, 255) as u8),

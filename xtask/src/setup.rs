@@ -70,10 +70,7 @@ impl Tools {
         if let Some(old) = std::env::var_os("LD_LIBRARY_PATH") {
             paths.extend(std::env::split_paths(&old));
         }
-        cmd.env(
-            "LD_LIBRARY_PATH",
-            std::env::join_paths(paths).expect("paths without ':'"),
-        );
+        cmd.env("LD_LIBRARY_PATH", std::env::join_paths(paths).expect("paths without ':'"));
     }
 
     /// One line for the user.
@@ -95,6 +92,7 @@ pub fn setup(root: &Path) -> anyhow::Result<Tools> {
              yourself and set MUJOCO_DYNAMIC_LINK_DIR and CMAKE"
         );
     }
+    check_build_tools()?;
     let tools = root.join(".tools");
     let mujoco_dir = tools.join(format!("mujoco-{}", MUJOCO.version));
     let cmake_dir = tools.join(format!("cmake-{}", CMAKE.version));
@@ -125,10 +123,7 @@ pub fn setup(root: &Path) -> anyhow::Result<Tools> {
         std::fs::remove_dir_all(&staging).ok();
         mark_complete(&cmake_dir, CMAKE.sha256)?;
     }
-    Ok(Tools {
-        mujoco_lib: mujoco_dir.join("lib"),
-        cmake: cmake_dir.join("cmake/data/bin/cmake"),
-    })
+    Ok(Tools { mujoco_lib: mujoco_dir.join("lib"), cmake: cmake_dir.join("cmake/data/bin/cmake") })
 }
 
 /// Installs the test-only Python packages into `.tools/py-test` and returns that folder (for
@@ -146,14 +141,7 @@ pub fn setup_test_python(root: &Path) -> anyhow::Result<PathBuf> {
     );
     recreate_dir(&dir)?;
     let st = Command::new(&python)
-        .args([
-            "-m",
-            "pip",
-            "install",
-            "--quiet",
-            "--disable-pip-version-check",
-            "--no-deps",
-        ])
+        .args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check", "--no-deps"])
         .args(["--only-binary=:all:", "--target"])
         .arg(&dir)
         .args(TEST_PYTHON_PACKAGES)
@@ -164,6 +152,29 @@ pub fn setup_test_python(root: &Path) -> anyhow::Result<PathBuf> {
     }
     mark_complete(&dir, &wanted)?;
     Ok(dir)
+}
+
+/// The bundled HDF5 is built from C sources with CMake's Makefile generator: it needs a C
+/// compiler and make on the PATH.
+fn check_build_tools() -> anyhow::Result<()> {
+    let runs =
+        |prog: &str| Command::new(prog).arg("--version").output().is_ok_and(|o| o.status.success());
+    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
+    let mut missing = Vec::new();
+    if !runs(&cc) && !runs("gcc") {
+        missing.push("a C compiler (`cc` or `gcc`)");
+    }
+    if !runs("make") {
+        missing.push("`make`");
+    }
+    if !missing.is_empty() {
+        bail!(
+            "building the bundled HDF5 needs {}; install them (Debian/Ubuntu: \
+             `sudo apt-get install build-essential`)",
+            missing.join(" and ")
+        );
+    }
+    Ok(())
 }
 
 fn is_complete(dir: &Path, token: &str) -> bool {
@@ -224,21 +235,8 @@ fn download(downloads: &Path, wheel: &Wheel) -> anyhow::Result<()> {
         downloads.display()
     );
     let st = Command::new(&python)
-        .args([
-            "-m",
-            "pip",
-            "download",
-            "--quiet",
-            "--disable-pip-version-check",
-            "--no-deps",
-        ])
-        .args([
-            "--only-binary=:all:",
-            "--implementation",
-            "cp",
-            "--python-version",
-            "3.11",
-        ])
+        .args(["-m", "pip", "download", "--quiet", "--disable-pip-version-check", "--no-deps"])
+        .args(["--only-binary=:all:", "--implementation", "cp", "--python-version", "3.11"])
         .args(["--platform", wheel.platform, "--dest"])
         .arg(downloads)
         .arg(format!("{}=={}", wheel.name, wheel.version))
@@ -275,8 +273,5 @@ fn python() -> anyhow::Result<String> {
 
 fn sha256(path: &Path) -> anyhow::Result<String> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    Ok(Sha256::digest(&bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect())
+    Ok(Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect())
 }

@@ -86,9 +86,7 @@ impl D4rlDataset {
     pub fn validate(&self, path: &Path) -> Result<()> {
         let n = self.len();
         if n == 0 {
-            return Err(DataError::Empty {
-                path: path.to_path_buf(),
-            });
+            return Err(DataError::Empty { path: path.to_path_buf() });
         }
         let rows = |key: &str, found: Vec<usize>, rows: usize| -> Result<()> {
             if rows != n {
@@ -101,21 +99,9 @@ impl D4rlDataset {
             }
             Ok(())
         };
-        rows(
-            "observations",
-            self.observations.shape().to_vec(),
-            self.observations.nrows(),
-        )?;
-        rows(
-            "actions",
-            self.actions.shape().to_vec(),
-            self.actions.nrows(),
-        )?;
-        rows(
-            "terminals",
-            vec![self.terminals.len()],
-            self.terminals.len(),
-        )?;
+        rows("observations", self.observations.shape().to_vec(), self.observations.nrows())?;
+        rows("actions", self.actions.shape().to_vec(), self.actions.nrows())?;
+        rows("terminals", vec![self.terminals.len()], self.terminals.len())?;
         rows("timeouts", vec![self.timeouts.len()], self.timeouts.len())?;
         check_finite(path, "observations", self.observations.view())?;
         check_finite(path, "actions", self.actions.view())?;
@@ -156,14 +142,7 @@ impl D4rlDataset {
                 }
             }
         }
-        let dataset = D4rlDataset {
-            observations,
-            actions,
-            rewards,
-            terminals,
-            timeouts,
-            infos,
-        };
+        let dataset = D4rlDataset { observations, actions, rewards, terminals, timeouts, infos };
         dataset.validate(path)?;
         Ok(dataset)
     }
@@ -182,10 +161,7 @@ impl D4rlDataset {
             let _ = std::fs::remove_file(&tmp);
             return Err(e);
         }
-        std::fs::rename(&tmp, path).map_err(|source| DataError::Io {
-            path: path.into(),
-            source,
-        })
+        std::fs::rename(&tmp, path).map_err(|source| DataError::Io { path: path.into(), source })
     }
 
     fn write_to(&self, path: &Path, attributes: &Attributes) -> Result<()> {
@@ -229,9 +205,7 @@ pub fn read_attributes(path: impl AsRef<Path>) -> Result<Attributes> {
     let file = open(path)?;
     let mut out = Attributes::new();
     for name in file.attr_names().map_err(|e| hdf5_err(path, "/", e))? {
-        let attr = file
-            .attr(&name)
-            .map_err(|e| hdf5_err(path, &format!("@{name}"), e))?;
+        let attr = file.attr(&name).map_err(|e| hdf5_err(path, &format!("@{name}"), e))?;
         let value = match attr.as_reader().read_scalar::<VarLenUnicode>() {
             Ok(s) => s.to_string(),
             Err(_) => match attr.dtype().and_then(|d| d.to_descriptor()) {
@@ -268,15 +242,9 @@ pub fn list_entries(path: impl AsRef<Path>) -> Result<Vec<EntrySummary>> {
 
 fn walk(path: &Path, group: &hdf5::Group, prefix: &str, out: &mut Vec<EntrySummary>) -> Result<()> {
     let key_of = |name: &str| {
-        if prefix.is_empty() {
-            name.to_string()
-        } else {
-            format!("{prefix}/{name}")
-        }
+        if prefix.is_empty() { name.to_string() } else { format!("{prefix}/{name}") }
     };
-    let mut names = group
-        .member_names()
-        .map_err(|e| hdf5_err(path, prefix, e))?;
+    let mut names = group.member_names().map_err(|e| hdf5_err(path, prefix, e))?;
     names.sort();
     for name in names {
         let key = key_of(&name);
@@ -287,12 +255,7 @@ fn walk(path: &Path, group: &hdf5::Group, prefix: &str, out: &mut Vec<EntrySumma
                 .map(|d| d.to_string())
                 .unwrap_or_else(|_| "unknown".into());
             let filters = ds.filters().iter().map(|f| format!("{f:?}")).collect();
-            out.push(EntrySummary {
-                key,
-                shape: ds.shape(),
-                dtype,
-                filters,
-            });
+            out.push(EntrySummary { key, shape: ds.shape(), dtype, filters });
         } else if let Ok(sub) = group.group(&name) {
             walk(path, &sub, &key, out)?;
         }
@@ -328,12 +291,7 @@ pub fn column_stats(array: ArrayView2<'_, f32>) -> Vec<ColumnStats> {
                 sq += v * v;
             }
             let mean = sum / n;
-            ColumnStats {
-                min,
-                max,
-                mean,
-                std: (sq / n - mean * mean).max(0.0).sqrt(),
-            }
+            ColumnStats { min, max, mean, std: (sq / n - mean * mean).max(0.0).sqrt() }
         })
         .collect()
 }
@@ -345,10 +303,7 @@ fn open(path: &Path) -> Result<hdf5::File> {
             return Err(DataError::NotFound { path: path.into() });
         }
         Err(source) => {
-            return Err(DataError::Io {
-                path: path.into(),
-                source,
-            });
+            return Err(DataError::Io { path: path.into(), source });
         }
         Ok(mut f) => {
             // A file shorter than the signature cannot be HDF5 either.
@@ -357,32 +312,20 @@ fn open(path: &Path) -> Result<hdf5::File> {
             }
         }
     }
-    hdf5::File::open(path).map_err(|e| DataError::Corrupt {
-        path: path.into(),
-        message: e.to_string(),
-    })
+    hdf5::File::open(path)
+        .map_err(|e| DataError::Corrupt { path: path.into(), message: e.to_string() })
 }
 
 fn hdf5_err(path: &Path, key: &str, e: hdf5::Error) -> DataError {
-    DataError::Hdf5 {
-        path: path.into(),
-        key: key.to_string(),
-        message: e.to_string(),
-    }
+    DataError::Hdf5 { path: path.into(), key: key.to_string(), message: e.to_string() }
 }
 
 fn dataset(file: &hdf5::File, path: &Path, key: &str) -> Result<(hdf5::Dataset, TypeDescriptor)> {
     if !link_exists(file, key) {
-        return Err(DataError::MissingKey {
-            path: path.into(),
-            key: key.into(),
-        });
+        return Err(DataError::MissingKey { path: path.into(), key: key.into() });
     }
     let ds = file.dataset(key).map_err(|e| hdf5_err(path, key, e))?;
-    let dtype = ds
-        .dtype()
-        .and_then(|d| d.to_descriptor())
-        .map_err(|e| hdf5_err(path, key, e))?;
+    let dtype = ds.dtype().and_then(|d| d.to_descriptor()).map_err(|e| hdf5_err(path, key, e))?;
     Ok((ds, dtype))
 }
 
@@ -418,9 +361,9 @@ fn read_f32_2d(file: &hdf5::File, path: &Path, key: &str) -> Result<Array2<f32>>
     };
     let flat: Vec<f32> = match dtype {
         TypeDescriptor::Float(hdf5::types::FloatSize::U4) => ds.read_raw::<f32>(),
-        TypeDescriptor::Float(_) => ds
-            .read_raw::<f64>()
-            .map(|v| v.into_iter().map(|x| x as f32).collect()),
+        TypeDescriptor::Float(_) => {
+            ds.read_raw::<f64>().map(|v| v.into_iter().map(|x| x as f32).collect())
+        }
         other => {
             return Err(DataError::Dtype {
                 path: path.into(),
@@ -461,12 +404,12 @@ fn read_bool_1d(file: &hdf5::File, path: &Path, key: &str) -> Result<Array1<bool
     let values: Vec<bool> = match dtype {
         TypeDescriptor::Boolean => ds.read_raw::<bool>(),
         // Some converters write flags as 0/1 integers or floats.
-        TypeDescriptor::Unsigned(_) | TypeDescriptor::Integer(_) => ds
-            .read_raw::<i64>()
-            .map(|v| v.into_iter().map(|x| x != 0).collect()),
-        TypeDescriptor::Float(_) => ds
-            .read_raw::<f64>()
-            .map(|v| v.into_iter().map(|x| x != 0.0).collect()),
+        TypeDescriptor::Unsigned(_) | TypeDescriptor::Integer(_) => {
+            ds.read_raw::<i64>().map(|v| v.into_iter().map(|x| x != 0).collect())
+        }
+        TypeDescriptor::Float(_) => {
+            ds.read_raw::<f64>().map(|v| v.into_iter().map(|x| x != 0.0).collect())
+        }
         other => {
             return Err(DataError::Dtype {
                 path: path.into(),
@@ -508,24 +451,13 @@ fn write_1d<T: hdf5::H5Type>(
 }
 
 fn check_finite(path: &Path, key: &str, arr: ArrayView2<'_, f32>) -> Result<()> {
-    match arr
-        .rows()
-        .into_iter()
-        .position(|row| row.iter().any(|v| !v.is_finite()))
-    {
-        Some(row) => Err(DataError::NonFinite {
-            path: path.into(),
-            key: key.into(),
-            row,
-        }),
+    match arr.rows().into_iter().position(|row| row.iter().any(|v| !v.is_finite())) {
+        Some(row) => Err(DataError::NonFinite { path: path.into(), key: key.into(), row }),
         None => Ok(()),
     }
 }
 
 fn temp_path(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     path.with_file_name(format!(".{name}.partial-{}", std::process::id()))
 }

@@ -23,9 +23,7 @@ fn sample(n: usize) -> D4rlDataset {
 
 fn write_sample(dir: &Path, name: &str, n: usize) -> PathBuf {
     let path = dir.join(name);
-    sample(n)
-        .write(&path, &Attributes::from([("seed".into(), "3".into())]))
-        .unwrap();
+    sample(n).write(&path, &Attributes::from([("seed".into(), "3".into())])).unwrap();
     path
 }
 
@@ -34,25 +32,16 @@ fn write_raw(path: &Path, floats: &[(&str, usize, usize)], bools: &[(&str, usize
     let file = hdf5::File::create(path).unwrap();
     for &(key, rows, cols) in floats {
         let arr = Array2::<f32>::zeros((rows, cols));
-        file.new_dataset_builder()
-            .with_data(&arr)
-            .create(key)
-            .unwrap();
+        file.new_dataset_builder().with_data(&arr).create(key).unwrap();
     }
     for &(key, rows) in bools {
         let arr = Array1::from(vec![false; rows]);
-        file.new_dataset_builder()
-            .with_data(&arr)
-            .create(key)
-            .unwrap();
+        file.new_dataset_builder().with_data(&arr).create(key).unwrap();
     }
 }
 
-const GOOD_FLOATS: [(&str, usize, usize); 3] = [
-    ("observations", 10, 4),
-    ("actions", 10, 2),
-    ("rewards", 10, 1),
-];
+const GOOD_FLOATS: [(&str, usize, usize); 3] =
+    [("observations", 10, 4), ("actions", 10, 2), ("rewards", 10, 1)];
 
 #[test]
 fn round_trip_keeps_every_array_and_attribute() {
@@ -71,29 +60,12 @@ fn files_use_d4rl_keys_dtypes_and_gzip() {
     let keys: Vec<&str> = entries.iter().map(|e| e.key.as_str()).collect();
     assert_eq!(
         keys,
-        [
-            "actions",
-            "infos/goal",
-            "infos/qpos",
-            "observations",
-            "rewards",
-            "terminals",
-            "timeouts"
-        ]
+        ["actions", "infos/goal", "infos/qpos", "observations", "rewards", "terminals", "timeouts"]
     );
     for e in &entries {
-        let expected = if e.key == "terminals" || e.key == "timeouts" {
-            "bool"
-        } else {
-            "float32"
-        };
+        let expected = if e.key == "terminals" || e.key == "timeouts" { "bool" } else { "float32" };
         assert_eq!(e.dtype, expected, "{}", e.key);
-        assert!(
-            e.filters.iter().any(|f| f.contains("Deflate")),
-            "{}: {:?}",
-            e.key,
-            e.filters
-        );
+        assert!(e.filters.iter().any(|f| f.contains("Deflate")), "{}: {:?}", e.key, e.filters);
     }
     let obs = entries.iter().find(|e| e.key == "observations").unwrap();
     assert_eq!(obs.shape, vec![100, 4]);
@@ -164,11 +136,7 @@ fn wrong_row_count_is_named() {
     let path = dir.path().join("rows.hdf5");
     write_raw(
         &path,
-        &[
-            ("observations", 10, 4),
-            ("actions", 9, 2),
-            ("rewards", 10, 1),
-        ],
+        &[("observations", 10, 4), ("actions", 9, 2), ("rewards", 10, 1)],
         &[("terminals", 10), ("timeouts", 10)],
     );
     let err = D4rlDataset::read(&path).unwrap_err();
@@ -189,33 +157,20 @@ fn wrong_rank_is_named() {
     let file = hdf5::File::open_rw(&path).unwrap();
     file.unlink("observations").unwrap();
     let cube = ndarray::Array3::<f32>::zeros((10, 2, 2));
-    file.new_dataset_builder()
-        .with_data(&cube)
-        .create("observations")
-        .unwrap();
+    file.new_dataset_builder().with_data(&cube).create("observations").unwrap();
     drop(file);
     let err = D4rlDataset::read(&path).unwrap_err();
-    assert!(
-        matches!(&err, DataError::Shape { key, .. } if key == "observations"),
-        "{err}"
-    );
+    assert!(matches!(&err, DataError::Shape { key, .. } if key == "observations"), "{err}");
 }
 
 #[test]
 fn wrong_dtype_is_named() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("dtype.hdf5");
-    write_raw(
-        &path,
-        &GOOD_FLOATS[1..],
-        &[("terminals", 10), ("timeouts", 10)],
-    );
+    write_raw(&path, &GOOD_FLOATS[1..], &[("terminals", 10), ("timeouts", 10)]);
     let file = hdf5::File::open_rw(&path).unwrap();
     let ints = Array2::<i32>::zeros((10, 4));
-    file.new_dataset_builder()
-        .with_data(&ints)
-        .create("observations")
-        .unwrap();
+    file.new_dataset_builder().with_data(&ints).create("observations").unwrap();
     drop(file);
     let err = D4rlDataset::read(&path).unwrap_err();
     match &err {
@@ -234,10 +189,7 @@ fn nan_is_named_with_its_row() {
     let mut data = sample(20);
     data.actions[[13, 1]] = f32::NAN;
     let err = data.write(&path, &Attributes::new()).unwrap_err();
-    assert!(
-        matches!(&err, DataError::NonFinite { key, row: 13, .. } if key == "actions"),
-        "{err}"
-    );
+    assert!(matches!(&err, DataError::NonFinite { key, row: 13, .. } if key == "actions"), "{err}");
     assert!(!path.exists(), "a rejected write must not leave a file");
 
     // The same check on read, for files made elsewhere.
@@ -246,16 +198,10 @@ fn nan_is_named_with_its_row() {
     file.unlink("rewards").unwrap();
     let mut rewards = Array1::<f32>::zeros(10);
     rewards[4] = f32::INFINITY;
-    file.new_dataset_builder()
-        .with_data(&rewards)
-        .create("rewards")
-        .unwrap();
+    file.new_dataset_builder().with_data(&rewards).create("rewards").unwrap();
     drop(file);
     let err = D4rlDataset::read(&path).unwrap_err();
-    assert!(
-        matches!(&err, DataError::NonFinite { key, row: 4, .. } if key == "rewards"),
-        "{err}"
-    );
+    assert!(matches!(&err, DataError::NonFinite { key, row: 4, .. } if key == "rewards"), "{err}");
 }
 
 #[test]
@@ -265,10 +211,7 @@ fn integer_flags_are_accepted() {
     write_raw(&path, &GOOD_FLOATS, &[("terminals", 10)]);
     let file = hdf5::File::open_rw(&path).unwrap();
     let flags = Array1::from_shape_fn(10, |i| (i == 4) as u8);
-    file.new_dataset_builder()
-        .with_data(&flags)
-        .create("timeouts")
-        .unwrap();
+    file.new_dataset_builder().with_data(&flags).create("timeouts").unwrap();
     drop(file);
     let data = D4rlDataset::read(&path).unwrap();
     assert_eq!(data.timeout_segments(), vec![0..5, 5..10]);

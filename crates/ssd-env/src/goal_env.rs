@@ -79,17 +79,10 @@ pub(crate) fn check_input(
     expected: usize,
 ) -> Result<(), EnvError> {
     if values.len() != expected {
-        return Err(EnvError::Shape {
-            what,
-            expected,
-            found: values.len(),
-        });
+        return Err(EnvError::Shape { what, expected, found: values.len() });
     }
     if values.iter().any(|v| !v.is_finite()) {
-        return Err(EnvError::NonFinite {
-            what,
-            values: values.to_vec(),
-        });
+        return Err(EnvError::NonFinite { what, values: values.to_vec() });
     }
     Ok(())
 }

@@ -42,16 +42,8 @@ fn pushing_into_every_wall_never_crosses_it() {
         let walls = layout.grid().wall_cells();
         let mut deepest: f64 = 0.0;
         for (i, j) in free_cells_i64(&layout.grid()) {
-            for dir in [
-                [1.0, 0.0],
-                [-1.0, 0.0],
-                [0.0, 1.0],
-                [0.0, -1.0],
-                [1.0, 1.0],
-                [-1.0, 0.7],
-            ] {
-                env.set_state(&[i as f64 - 0.2, j as f64 - 0.2], &[0.0, 0.0])
-                    .unwrap();
+            for dir in [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0], [1.0, 1.0], [-1.0, 0.7]] {
+                env.set_state(&[i as f64 - 0.2, j as f64 - 0.2], &[0.0, 0.0]).unwrap();
                 for _ in 0..200 {
                     env.step(&dir).unwrap();
                     let context = format!("from cell ({i}, {j}) pushing {dir:?}");
@@ -77,11 +69,7 @@ fn random_driving_stays_in_free_space() {
                 action = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
             }
             env.step(&action).unwrap();
-            deepest = deepest.max(assert_outside_walls(
-                &env,
-                &walls,
-                &format!("random step {t}"),
-            ));
+            deepest = deepest.max(assert_outside_walls(&env, &walls, &format!("random step {t}")));
             let p = env.xy();
             let cell = ssd_env::maze2d::gridify([p[0] + 0.2, p[1] + 0.2]);
             assert!(
@@ -105,15 +93,13 @@ fn controller_reaches_every_target_from_every_free_cell() {
             for &target in &cells {
                 let mut controller =
                     WaypointController::new(grid.clone(), ControllerConfig::default());
-                env.set_state(&[start.0 as f64, start.1 as f64], &[0.0, 0.0])
-                    .unwrap();
+                env.set_state(&[start.0 as f64, start.1 as f64], &[0.0, 0.0]).unwrap();
                 // A jittered target, as set_target() draws them.
                 let jitter = [
                     rng.random_range(-CELL_JITTER..CELL_JITTER),
                     rng.random_range(-CELL_JITTER..CELL_JITTER),
                 ];
-                env.set_goal(&[target.0 as f64 + jitter[0], target.1 as f64 + jitter[1]])
-                    .unwrap();
+                env.set_goal(&[target.0 as f64 + jitter[0], target.1 as f64 + jitter[1]]).unwrap();
                 let limit = layout.max_episode_steps();
                 let mut steps = 0;
                 loop {

@@ -47,10 +47,8 @@ impl ExperimentConfig {
 
     /// Parses config text; `path` is only used in errors.
     pub fn parse(text: &str, path: &Path) -> Result<Self, TrainError> {
-        let config: ExperimentConfig = toml::from_str(text).map_err(|e| TrainError::Config {
-            path: path.into(),
-            message: e.to_string(),
-        })?;
+        let config: ExperimentConfig = toml::from_str(text)
+            .map_err(|e| TrainError::Config { path: path.into(), message: e.to_string() })?;
         config.layout(path)?;
         if !(config.dataset.action_noise >= 0.0 && config.dataset.action_noise.is_finite()) {
             return Err(TrainError::Config {
@@ -72,12 +70,10 @@ impl ExperimentConfig {
 
     /// The Maze2D layout named by `env`.
     pub fn layout(&self, path: &Path) -> Result<MazeLayout, TrainError> {
-        self.env
-            .parse()
-            .map_err(|e: ssd_env::EnvError| TrainError::Config {
-                path: path.into(),
-                message: format!("env: {e}"),
-            })
+        self.env.parse().map_err(|e: ssd_env::EnvError| TrainError::Config {
+            path: path.into(),
+            message: format!("env: {e}"),
+        })
     }
 
     /// The generator settings for the dataset.
@@ -114,9 +110,8 @@ action_noise = 0.5
     #[test]
     fn unknown_key_names_key_and_line() {
         let bad = GOOD.replace("seed = 0", "sead = 0");
-        let err = ExperimentConfig::parse(&bad, Path::new("configs/x.toml"))
-            .unwrap_err()
-            .to_string();
+        let err =
+            ExperimentConfig::parse(&bad, Path::new("configs/x.toml")).unwrap_err().to_string();
         assert!(err.contains("configs/x.toml"), "{err}");
         assert!(err.contains("sead"), "{err}");
         assert!(err.contains("line 6"), "{err}");
@@ -125,13 +120,8 @@ action_noise = 0.5
     #[test]
     fn unknown_env_lists_known_ones() {
         let bad = GOOD.replace("maze2d-umaze\"", "maze2d-tiny\"");
-        let err = ExperimentConfig::parse(&bad, Path::new("x.toml"))
-            .unwrap_err()
-            .to_string();
-        assert!(
-            err.contains("maze2d-tiny") && err.contains("maze2d-large"),
-            "{err}"
-        );
+        let err = ExperimentConfig::parse(&bad, Path::new("x.toml")).unwrap_err().to_string();
+        assert!(err.contains("maze2d-tiny") && err.contains("maze2d-large"), "{err}");
     }
 
     #[test]

@@ -38,10 +38,7 @@ pub fn maze2d_attributes(config: &Maze2dCollectConfig) -> Attributes {
     let c = &config.controller;
     [
         ("generator", GENERATOR_VERSION.to_string()),
-        (
-            "generator_crate",
-            format!("ssd-train {}", env!("CARGO_PKG_VERSION")),
-        ),
+        ("generator_crate", format!("ssd-train {}", env!("CARGO_PKG_VERSION"))),
         ("mujoco_version", MUJOCO_VERSION.to_string()),
         ("env", config.layout.name().to_string()),
         ("procedure", "D4RL generate_maze2d_datasets.py".to_string()),
@@ -70,24 +67,43 @@ pub fn maze2d_attributes(config: &Maze2dCollectConfig) -> Attributes {
     .collect()
 }
 
-/// Largest deviation between replayed and recorded states over one segment.
+/// Largest |replayed - recorded| over some steps, for positions and velocities.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StateDeviation {
+    /// Over qpos entries.
+    pub qpos: f64,
+    /// Over qvel entries.
+    pub qvel: f64,
+}
+
+impl StateDeviation {
+    /// The larger of the two.
+    pub fn max(&self) -> f64 {
+        self.qpos.max(self.qvel)
+    }
+
+    fn update(&mut self, q: [f64; 2], v: [f64; 2], rq: [f64; 2], rv: [f64; 2]) {
+        for k in 0..2 {
+            self.qpos = self.qpos.max((q[k] - rq[k]).abs());
+            self.qvel = self.qvel.max((v[k] - rv[k]).abs());
+        }
+    }
+}
+
+/// How well one segment replays.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SegmentDeviation {
     /// First row of the segment.
     pub start: usize,
     /// Number of rows.
     pub len: usize,
-    /// Largest |replayed - recorded| over the segment's qpos entries.
-    pub qpos: f64,
-    /// Largest |replayed - recorded| over the segment's qvel entries.
-    pub qvel: f64,
-}
-
-impl SegmentDeviation {
-    /// The larger of the two.
-    pub fn max(&self) -> f64 {
-        self.qpos.max(self.qvel)
-    }
+    /// One-step replay: the simulator set to the recorded state of each row, stepped with its
+    /// action, compared with the next row. This measures the dynamics alone.
+    pub one_step: StateDeviation,
+    /// Open-loop replay: the simulator set once to the segment's first recorded state, then
+    /// driven by the recorded actions. Includes the growth of f32 rounding of the stored states
+    /// along the segment (amplified by wall contacts).
+    pub open_loop: StateDeviation,
 }
 
 /// Result of replaying a Maze2D file through our simulator.
@@ -102,20 +118,21 @@ pub struct ReplayReport {
 }
 
 impl ReplayReport {
-    /// The largest deviation over all segments.
-    pub fn max_deviation(&self) -> f64 {
-        self.segments
-            .iter()
-            .map(SegmentDeviation::max)
-            .fold(0.0, f64::max)
+    /// The largest one-step deviation over all segments.
+    pub fn max_one_step(&self) -> f64 {
+        self.segments.iter().map(|s| s.one_step.max()).fold(0.0, f64::max)
+    }
+
+    /// The largest open-loop deviation over all segments.
+    pub fn max_open_loop(&self) -> f64 {
+        self.segments.iter().map(|s| s.open_loop.max()).fold(0.0, f64::max)
     }
 }
 
-/// Replays a Maze2D dataset: for each timeout segment, set the simulator to the recorded
-/// `infos/qpos`, `infos/qvel` of its first row, apply the recorded actions one by one, and
-/// compare each resulting state with the recorded state of the next row (the stream is
-/// continuous across timeouts, so the last step of a segment is compared with the first row of
-/// the next). Segments are split over `threads` workers.
+/// Replays a Maze2D dataset segment by segment (split at timeouts), both one step at a time
+/// and open loop (see [`SegmentDeviation`]). Recorded states are `infos/qpos`, `infos/qvel`. The
+/// stream is continuous across timeouts, so the last step of a segment is compared with the first
+/// row of the next. Segments are split over `threads` workers.
 pub fn replay_maze2d(
     data: &D4rlDataset,
     layout: MazeLayout,
@@ -124,11 +141,7 @@ pub fn replay_maze2d(
 ) -> Result<ReplayReport, TrainError> {
     let qpos = data.info("qpos", path)?;
     let qvel = data.info("qvel", path)?;
-    for (key, arr) in [
-        ("infos/qpos", qpos),
-        ("infos/qvel", qvel),
-        ("actions", &data.actions),
-    ] {
+    for (key, arr) in [("infos/qpos", qpos), ("infos/qvel", qvel), ("actions", &data.actions)] {
         if arr.ncols() != 2 {
             return Err(DataError::Shape {
                 path: path.into(),
@@ -141,45 +154,36 @@ pub fn replay_maze2d(
     }
     let segments = data.timeout_segments();
     let n = data.len();
-    let threads = threads.clamp(1, segments.len().max(1));
-    let per = segments.len().div_ceil(threads);
+    let row = |a: &Array2<f32>, t: usize| [a[[t, 0]] as f64, a[[t, 1]] as f64];
+    let replay = |segs: &[std::ops::Range<usize>]| -> Result<Vec<SegmentDeviation>, TrainError> {
+        let mut open_loop = Maze2dEnv::new(layout, MazeTask::SingleGoal)?;
+        let mut one_step = Maze2dEnv::new(layout, MazeTask::SingleGoal)?;
+        let mut out = Vec::with_capacity(segs.len());
+        for seg in segs {
+            open_loop.set_state(&row(qpos, seg.start), &row(qvel, seg.start))?;
+            let mut dev = SegmentDeviation {
+                start: seg.start,
+                len: seg.len(),
+                one_step: StateDeviation::default(),
+                open_loop: StateDeviation::default(),
+            };
+            for t in seg.clone().filter(|&t| t + 1 < n) {
+                let (rq, rv) = (row(qpos, t + 1), row(qvel, t + 1));
+                let action = row(&data.actions, t);
+                open_loop.step_xy(action);
+                dev.open_loop.update(open_loop.xy(), open_loop.velocity(), rq, rv);
+                one_step.set_state(&row(qpos, t), &row(qvel, t))?;
+                one_step.step_xy(action);
+                dev.one_step.update(one_step.xy(), one_step.velocity(), rq, rv);
+            }
+            out.push(dev);
+        }
+        Ok(out)
+    };
+    let per = segments.len().div_ceil(threads.max(1)).max(1);
     let results: Vec<Result<Vec<SegmentDeviation>, TrainError>> = std::thread::scope(|s| {
-        let handles: Vec<_> = segments
-            .chunks(per.max(1))
-            .map(|chunk| {
-                s.spawn(move || {
-                    let mut env = Maze2dEnv::new(layout, MazeTask::SingleGoal)?;
-                    let mut out = Vec::with_capacity(chunk.len());
-                    for seg in chunk {
-                        let row = |a: &Array2<f32>, t: usize| [a[[t, 0]] as f64, a[[t, 1]] as f64];
-                        env.set_state(&row(qpos, seg.start), &row(qvel, seg.start))?;
-                        let mut dev = SegmentDeviation {
-                            start: seg.start,
-                            len: seg.len(),
-                            qpos: 0.0,
-                            qvel: 0.0,
-                        };
-                        for t in seg.clone() {
-                            env.step_xy(row(&data.actions, t));
-                            if t + 1 < n {
-                                let (q, v) = (env.xy(), env.velocity());
-                                let (rq, rv) = (row(qpos, t + 1), row(qvel, t + 1));
-                                for k in 0..2 {
-                                    dev.qpos = dev.qpos.max((q[k] - rq[k]).abs());
-                                    dev.qvel = dev.qvel.max((v[k] - rv[k]).abs());
-                                }
-                            }
-                        }
-                        out.push(dev);
-                    }
-                    Ok(out)
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().expect("replay worker panicked"))
-            .collect()
+        let handles: Vec<_> = segments.chunks(per).map(|chunk| s.spawn(|| replay(chunk))).collect();
+        handles.into_iter().map(|h| h.join().expect("replay worker panicked")).collect()
     });
     let mut all = Vec::with_capacity(segments.len());
     for r in results {
@@ -190,11 +194,8 @@ pub fn replay_maze2d(
     if data.observations.ncols() == 4 {
         for t in 0..n {
             let o = data.observations.row(t);
-            let same = o[0] == qpos[[t, 0]]
-                && o[1] == qpos[[t, 1]]
-                && o[2] == qvel[[t, 0]]
-                && o[3] == qvel[[t, 1]];
-            if !same {
+            let state = [qpos[[t, 0]], qpos[[t, 1]], qvel[[t, 0]], qvel[[t, 1]]];
+            if o.iter().zip(state).any(|(&a, b)| a != b) {
                 mismatches += 1;
                 if t > 0 && data.timeouts[t - 1] {
                     stale += 1;
@@ -202,11 +203,7 @@ pub fn replay_maze2d(
             }
         }
     }
-    Ok(ReplayReport {
-        segments: all,
-        obs_state_mismatches: mismatches,
-        stale_after_timeout: stale,
-    })
+    Ok(ReplayReport { segments: all, obs_state_mismatches: mismatches, stale_after_timeout: stale })
 }
 
 /// Guesses the Maze2D layout of a file: from its `env` attribute when we wrote it, else from the
@@ -216,7 +213,5 @@ pub fn guess_layout(path: &Path, attributes: &Attributes) -> Option<MazeLayout> 
         return Some(layout);
     }
     let name = path.file_stem()?.to_string_lossy().to_lowercase();
-    MazeLayout::ALL
-        .into_iter()
-        .find(|l| name.contains(&l.name()["maze2d-".len()..]))
+    MazeLayout::ALL.into_iter().find(|l| name.contains(&l.name()["maze2d-".len()..]))
 }

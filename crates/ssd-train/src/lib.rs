@@ -20,7 +20,7 @@
 //! let config = Maze2dCollectConfig { n_samples: 2_000, ..Maze2dCollectConfig::d4rl(MazeLayout::Umaze) };
 //! let data = maze2d_dataset(collect_maze2d(&config, 1_000, |_| {})?);
 //! let report = replay_maze2d(&data, MazeLayout::Umaze, "memory".as_ref(), 1)?;
-//! assert!(report.max_deviation() < 1e-5);
+//! assert!(report.max_one_step() < 1e-5);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 #![deny(missing_docs)]

@@ -14,45 +14,25 @@ fn ssd(dir: &Path, args: &[&str]) -> Output {
 }
 
 fn text(out: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    )
+    format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr))
 }
 
 #[test]
 fn gen_data_inspect_and_verify() {
     let dir = tempfile::tempdir().unwrap();
-    let out = ssd(
-        dir.path(),
-        &[
-            "gen-data",
-            "maze2d-umaze",
-            "--samples",
-            "5000",
-            "--seed",
-            "3",
-        ],
-    );
+    let out = ssd(dir.path(), &["gen-data", "maze2d-umaze", "--samples", "5000", "--seed", "3"]);
     assert!(out.status.success(), "{}", text(&out));
     let file = dir.path().join("data/maze2d-umaze.hdf5");
     assert!(file.exists());
 
-    let again = ssd(
-        dir.path(),
-        &["gen-data", "maze2d-umaze", "--samples", "5000"],
-    );
+    let again = ssd(dir.path(), &["gen-data", "maze2d-umaze", "--samples", "5000"]);
     assert!(!again.status.success());
     assert!(text(&again).contains("--force"), "{}", text(&again));
 
     let inspect = ssd(dir.path(), &["data", "inspect", "data/maze2d-umaze.hdf5"]);
     let t = text(&inspect);
     assert!(inspect.status.success(), "{t}");
-    assert!(
-        t.contains("[5000, 4]") && t.contains("infos/qvel") && t.contains("seed = 3"),
-        "{t}"
-    );
+    assert!(t.contains("[5000, 4]") && t.contains("infos/qvel") && t.contains("seed = 3"), "{t}");
 
     let verify = ssd(dir.path(), &["data", "verify", "data/maze2d-umaze.hdf5"]);
     let t = text(&verify);
@@ -60,16 +40,8 @@ fn gen_data_inspect_and_verify() {
     assert!(t.contains("PASS") && t.contains("maze2d-umaze"), "{t}");
 
     // The same file checked against the wrong maze fails, with status 1.
-    let wrong = ssd(
-        dir.path(),
-        &[
-            "data",
-            "verify",
-            "data/maze2d-umaze.hdf5",
-            "--env",
-            "maze2d-large",
-        ],
-    );
+    let wrong =
+        ssd(dir.path(), &["data", "verify", "data/maze2d-umaze.hdf5", "--env", "maze2d-large"]);
     assert_eq!(wrong.status.code(), Some(1), "{}", text(&wrong));
     assert!(text(&wrong).contains("FAIL"));
 }
@@ -80,35 +52,21 @@ fn unknown_env_is_a_clear_error() {
     let out = ssd(dir.path(), &["gen-data", "maze2d-huge"]);
     assert!(!out.status.success());
     let t = text(&out);
-    assert!(
-        t.contains("maze2d-huge") && t.contains("maze2d-medium"),
-        "{t}"
-    );
+    assert!(t.contains("maze2d-huge") && t.contains("maze2d-medium"), "{t}");
     assert!(!t.contains("panicked"), "{t}");
 }
 
 #[test]
 fn bad_files_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
-    let missing = ssd(
-        dir.path(),
-        &["data", "verify", "nope.hdf5", "--env", "maze2d-umaze"],
-    );
+    let missing = ssd(dir.path(), &["data", "verify", "nope.hdf5", "--env", "maze2d-umaze"]);
     assert!(!missing.status.success());
-    assert!(
-        text(&missing).contains("nope.hdf5: no such file"),
-        "{}",
-        text(&missing)
-    );
+    assert!(text(&missing).contains("nope.hdf5: no such file"), "{}", text(&missing));
 
     std::fs::write(dir.path().join("notes.hdf5"), "not hdf5").unwrap();
     let not_hdf5 = ssd(dir.path(), &["data", "inspect", "notes.hdf5"]);
     assert!(!not_hdf5.status.success());
-    assert!(
-        text(&not_hdf5).contains("not an HDF5 file"),
-        "{}",
-        text(&not_hdf5)
-    );
+    assert!(text(&not_hdf5).contains("not an HDF5 file"), "{}", text(&not_hdf5));
     assert!(!text(&not_hdf5).contains("panicked"));
 }
 
@@ -125,28 +83,16 @@ action_noise = 0.5
 fn train_prepares_the_dataset_once() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();
-    let first = ssd(
-        dir.path(),
-        &["train", "maze2d-umaze", "--config", "tiny.toml"],
-    );
+    let first = ssd(dir.path(), &["train", "maze2d-umaze", "--config", "tiny.toml"]);
     let t = text(&first);
     assert!(first.status.success(), "{t}");
-    assert!(
-        t.contains("generating") && t.contains("not available yet"),
-        "{t}"
-    );
+    assert!(t.contains("generating") && t.contains("not available yet"), "{t}");
     let bytes = std::fs::read(dir.path().join("data/tiny.hdf5")).unwrap();
 
-    let second = ssd(
-        dir.path(),
-        &["train", "maze2d-umaze", "--config", "tiny.toml"],
-    );
+    let second = ssd(dir.path(), &["train", "maze2d-umaze", "--config", "tiny.toml"]);
     assert!(second.status.success(), "{}", text(&second));
     assert!(text(&second).contains("is present"), "{}", text(&second));
-    assert_eq!(
-        std::fs::read(dir.path().join("data/tiny.hdf5")).unwrap(),
-        bytes
-    );
+    assert_eq!(std::fs::read(dir.path().join("data/tiny.hdf5")).unwrap(), bytes);
 }
 
 #[test]
@@ -155,46 +101,23 @@ fn train_keeps_a_corrupt_dataset_and_says_so() {
     std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();
     std::fs::create_dir(dir.path().join("data")).unwrap();
     std::fs::write(dir.path().join("data/tiny.hdf5"), "garbage").unwrap();
-    let out = ssd(
-        dir.path(),
-        &["train", "maze2d-umaze", "--config", "tiny.toml"],
-    );
+    let out = ssd(dir.path(), &["train", "maze2d-umaze", "--config", "tiny.toml"]);
     assert!(!out.status.success());
     let t = text(&out);
-    assert!(
-        t.contains("data/tiny.hdf5") && t.contains("not an HDF5 file"),
-        "{t}"
-    );
-    assert_eq!(
-        std::fs::read_to_string(dir.path().join("data/tiny.hdf5")).unwrap(),
-        "garbage"
-    );
+    assert!(t.contains("data/tiny.hdf5") && t.contains("not an HDF5 file"), "{t}");
+    assert_eq!(std::fs::read_to_string(dir.path().join("data/tiny.hdf5")).unwrap(), "garbage");
 }
 
 #[test]
 fn config_errors_name_file_key_and_line() {
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(
-        dir.path().join("bad.toml"),
-        CONFIG.replace("seed = 1", "seeds = 1"),
-    )
-    .unwrap();
-    let out = ssd(
-        dir.path(),
-        &["train", "maze2d-umaze", "--config", "bad.toml"],
-    );
+    std::fs::write(dir.path().join("bad.toml"), CONFIG.replace("seed = 1", "seeds = 1")).unwrap();
+    let out = ssd(dir.path(), &["train", "maze2d-umaze", "--config", "bad.toml"]);
     assert!(!out.status.success());
     let t = text(&out);
-    assert!(
-        t.contains("bad.toml") && t.contains("seeds") && t.contains("line 6"),
-        "{t}"
-    );
+    assert!(t.contains("bad.toml") && t.contains("seeds") && t.contains("line 6"), "{t}");
 
     let missing = ssd(dir.path(), &["train", "maze2d-nothing"]);
     assert!(!missing.status.success());
-    assert!(
-        text(&missing).contains("configs/maze2d-nothing.toml"),
-        "{}",
-        text(&missing)
-    );
+    assert!(text(&missing).contains("configs/maze2d-nothing.toml"), "{}", text(&missing));
 }

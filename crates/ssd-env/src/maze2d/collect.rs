@@ -124,12 +124,8 @@ pub fn collect_maze2d(
     let mut steps_since_goal = 0usize;
     for t in 0..config.n_samples {
         let target = env.target();
-        let (mut action, mut done) = controller.action(
-            [obs[0], obs[1]],
-            [obs[2], obs[3]],
-            target,
-            &mut controller_rng,
-        );
+        let (mut action, mut done) =
+            controller.action([obs[0], obs[1]], [obs[2], obs[3]], target, &mut controller_rng);
         if let Some(noise) = &noise {
             for a in &mut action {
                 *a += noise.sample(&mut noise_rng);
@@ -195,25 +191,14 @@ mod tests {
         let n_timeouts = s.timeouts.iter().filter(|&&d| d).count();
         assert!(n_timeouts >= 5, "only {n_timeouts} goals in 3000 steps");
         for t in 0..s.len() - 1 {
-            let (row, next) = (
-                &s.observations[4 * t..4 * t + 4],
-                &s.observations[4 * t + 4..4 * t + 8],
-            );
-            let state_next = [
-                s.qpos[2 * t + 2],
-                s.qpos[2 * t + 3],
-                s.qvel[2 * t + 2],
-                s.qvel[2 * t + 3],
-            ];
+            let (row, next) =
+                (&s.observations[4 * t..4 * t + 4], &s.observations[4 * t + 4..4 * t + 8]);
+            let state_next =
+                [s.qpos[2 * t + 2], s.qpos[2 * t + 3], s.qvel[2 * t + 2], s.qvel[2 * t + 3]];
             if s.timeouts[t] {
                 assert_eq!(row, next, "row {} should repeat row {t}", t + 1);
             } else {
-                assert_eq!(
-                    next,
-                    &state_next[..],
-                    "row {} should be the true state",
-                    t + 1
-                );
+                assert_eq!(next, &state_next[..], "row {} should be the true state", t + 1);
             }
         }
     }
@@ -227,11 +212,7 @@ mod tests {
 
     #[test]
     fn without_noise_goals_are_reached_before_the_time_limit() {
-        let cfg = Maze2dCollectConfig {
-            action_noise: 0.0,
-            n_samples: 20_000,
-            ..small(5)
-        };
+        let cfg = Maze2dCollectConfig { action_noise: 0.0, n_samples: 20_000, ..small(5) };
         let s = collect_maze2d(&cfg, 10_000, |_| {}).unwrap();
         let mut since = 0;
         let mut longest = 0;
@@ -242,9 +223,6 @@ mod tests {
                 since = 0;
             }
         }
-        assert!(
-            longest < cfg.max_episode_steps,
-            "a goal took {longest} steps"
-        );
+        assert!(longest < cfg.max_episode_steps, "a goal took {longest} steps");
     }
 }

@@ -60,11 +60,7 @@ pub struct GridPlanner {
 impl GridPlanner {
     /// A planner for `grid` with `iterations` sweeps at `discount`.
     pub fn new(grid: MazeGrid, iterations: usize, discount: f64) -> Self {
-        GridPlanner {
-            grid,
-            discount,
-            iterations,
-        }
+        GridPlanner { grid, discount, iterations }
     }
 
     fn index(&self, cell: (i64, i64)) -> usize {
@@ -75,26 +71,19 @@ impl GridPlanner {
     pub fn next_cell(&self, cell: (i64, i64), a: usize) -> (i64, i64) {
         let (di, dj) = GRID_ACTIONS[a];
         let next = (cell.0 + di, cell.1 + dj);
-        if self.grid.is_free(next.0, next.1) {
-            next
-        } else {
-            cell
-        }
+        if self.grid.is_free(next.0, next.1) { next } else { cell }
     }
 
     /// Q-values `[state][action]` for reaching `target`, states indexed row-major.
     pub fn q_values(&self, target: (i64, i64)) -> Vec<[f64; 5]> {
         let (rows, cols) = (self.grid.rows() as i64, self.grid.cols() as i64);
         let n = (rows * cols) as usize;
-        let cells: Vec<(i64, i64)> = (0..rows)
-            .flat_map(|i| (0..cols).map(move |j| (i, j)))
-            .collect();
+        let cells: Vec<(i64, i64)> =
+            (0..rows).flat_map(|i| (0..cols).map(move |j| (i, j))).collect();
         let mut q = vec![[0.0; 5]; n];
         for _ in 0..self.iterations {
-            let v: Vec<f64> = q
-                .iter()
-                .map(|qs| qs.iter().copied().fold(f64::NEG_INFINITY, f64::max))
-                .collect();
+            let v: Vec<f64> =
+                q.iter().map(|qs| qs.iter().copied().fold(f64::NEG_INFINITY, f64::max)).collect();
             for (s, &cell) in cells.iter().enumerate() {
                 for (a, qa) in q[s].iter_mut().enumerate() {
                     let next = self.next_cell(cell, a);
@@ -128,10 +117,7 @@ impl GridPlanner {
 
 /// D4RL's `gridify_state`: round half to even (numpy), as integer cell coordinates.
 pub fn gridify(xy: [f64; 2]) -> (i64, i64) {
-    (
-        xy[0].round_ties_even() as i64,
-        xy[1].round_ties_even() as i64,
-    )
+    (xy[0].round_ties_even() as i64, xy[1].round_ties_even() as i64)
 }
 
 /// D4RL's `WaypointController`: replans when the (gridified) target changes, follows jittered
@@ -183,11 +169,7 @@ impl WaypointController {
         let dist = norm([pos[0] - t[0], pos[1] - t[1]]);
         let moved = norm([self.prev_loc[0] - pos[0], self.prev_loc[1] - pos[1]]);
         let solved = dist < self.config.solve_thresh && moved < self.config.vel_thresh;
-        let next = if solved {
-            t
-        } else {
-            self.waypoints[self.waypoint_idx]
-        };
+        let next = if solved { t } else { self.waypoints[self.waypoint_idx] };
         let mut action = [0.0; 2];
         for k in 0..2 {
             action[k] = self.config.p_gain * (next[k] - pos[k]) + self.config.d_gain * vel[k];
@@ -200,10 +182,7 @@ impl WaypointController {
             self.waypoint_idx += 1;
         }
         self.prev_loc = pos;
-        (
-            [action[0].clamp(-1.0, 1.0), action[1].clamp(-1.0, 1.0)],
-            solved,
-        )
+        ([action[0].clamp(-1.0, 1.0), action[1].clamp(-1.0, 1.0)], solved)
     }
 
     fn new_target(&mut self, pos: [f64; 2], target: (i64, i64), rng: &mut EnvRng) {
@@ -217,10 +196,7 @@ impl WaypointController {
                     c
                 } else {
                     let (u, v): (f64, f64) = (rng.random(), rng.random());
-                    [
-                        c[0] - u * self.config.waypoint_jitter,
-                        c[1] - v * self.config.waypoint_jitter,
-                    ]
+                    [c[0] - u * self.config.waypoint_jitter, c[1] - v * self.config.waypoint_jitter]
                 }
             })
             .collect();
@@ -240,10 +216,7 @@ fn norm(v: [f64; 2]) -> f64 {
 
 /// The free cells of `grid` as signed coordinates, for tests and tools.
 pub fn free_cells_i64(grid: &MazeGrid) -> Vec<(i64, i64)> {
-    grid.free_cells()
-        .into_iter()
-        .map(|(i, j): CellIdx| (i as i64, j as i64))
-        .collect()
+    grid.free_cells().into_iter().map(|(i, j): CellIdx| (i as i64, j as i64)).collect()
 }
 
 #[cfg(test)]

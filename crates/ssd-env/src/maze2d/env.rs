@@ -165,11 +165,7 @@ impl Maze2dEnv {
 
     /// The sparse reward of the current state: 1 within [`GOAL_RADIUS`] of the target, else 0.
     pub fn reward(&self) -> f64 {
-        if within_goal(self.xy(), self.target) {
-            1.0
-        } else {
-            0.0
-        }
+        if within_goal(self.xy(), self.target) { 1.0 } else { 0.0 }
     }
 
     fn random_cell_point(&mut self) -> [f64; 2] {
@@ -206,10 +202,7 @@ impl GoalEnv for Maze2dEnv {
         self.set_state_xy(qpos, qvel);
         match self.task {
             MazeTask::SingleGoal => {
-                let (i, j) = self
-                    .grid
-                    .goal_cell()
-                    .expect("built-in layouts have a goal cell");
+                let (i, j) = self.grid.goal_cell().expect("built-in layouts have a goal cell");
                 self.target = [i as f64, j as f64];
             }
             MazeTask::MultiGoal => {
@@ -222,11 +215,7 @@ impl GoalEnv for Maze2dEnv {
     fn step(&mut self, action: &[f64]) -> Result<Transition, EnvError> {
         check_input("action", action, 2)?;
         let reward = self.step_xy([action[0], action[1]]);
-        Ok(Transition {
-            observation: self.observation(),
-            reward,
-            success: reward > 0.0,
-        })
+        Ok(Transition { observation: self.observation(), reward, success: reward > 0.0 })
     }
 
     fn observation(&self) -> Vec<f64> {
@@ -324,9 +313,6 @@ mod tests {
         let mut env = Maze2dEnv::new(MazeLayout::Umaze, MazeTask::SingleGoal).unwrap();
         env.reset(0);
         assert!(matches!(env.step(&[0.0]), Err(EnvError::Shape { .. })));
-        assert!(matches!(
-            env.step(&[f64::NAN, 0.0]),
-            Err(EnvError::NonFinite { .. })
-        ));
+        assert!(matches!(env.step(&[f64::NAN, 0.0]), Err(EnvError::NonFinite { .. })));
     }
 }

@@ -120,11 +120,7 @@ impl FromStr for MazeLayout {
             "large" => Ok(MazeLayout::Large),
             _ => Err(EnvError::UnknownEnv {
                 name: s.to_string(),
-                known: MazeLayout::ALL
-                    .iter()
-                    .map(|l| l.name())
-                    .collect::<Vec<_>>()
-                    .join(", "),
+                known: MazeLayout::ALL.iter().map(|l| l.name()).collect::<Vec<_>>().join(", "),
             }),
         }
     }
@@ -177,11 +173,7 @@ impl MazeGrid {
                 });
             }
         }
-        Ok(MazeGrid {
-            rows: lines.len(),
-            cols,
-            cells,
-        })
+        Ok(MazeGrid { rows: lines.len(), cols, cells })
     }
 
     /// Number of rows (extent in x).
@@ -228,9 +220,7 @@ impl MazeGrid {
 
     /// The goal cell (`G`).
     pub fn goal_cell(&self) -> Option<CellIdx> {
-        self.free_cells()
-            .into_iter()
-            .find(|&(i, j)| self.cells[i * self.cols + j] == Cell::Goal)
+        self.free_cells().into_iter().find(|&(i, j)| self.cells[i * self.cols + j] == Cell::Goal)
     }
 
     /// The MJCF model of D4RL's `point_maze()` for this grid.
@@ -293,10 +283,8 @@ mod tests {
     #[test]
     fn free_cell_counts_match_d4rl() {
         // Reference: 7 / 26 / 46 free cells including the goal.
-        let counts: Vec<usize> = MazeLayout::ALL
-            .iter()
-            .map(|l| l.grid().free_cells().len())
-            .collect();
+        let counts: Vec<usize> =
+            MazeLayout::ALL.iter().map(|l| l.grid().free_cells().len()).collect();
         assert_eq!(counts, vec![7, 26, 46]);
     }
 
@@ -319,28 +307,16 @@ mod tests {
         // Cell (1, 1): the wall box would span [1.5, 2.5] in world x; minus the particle
         // offset 1.2 -> [0.3, 1.3] = [i - 0.7, i + 0.3].
         let (x, y) = free_square((1, 1));
-        assert!(
-            (x[0] - 0.3).abs() < 1e-12 && (x[1] - 1.3).abs() < 1e-12,
-            "{x:?}"
-        );
+        assert!((x[0] - 0.3).abs() < 1e-12 && (x[1] - 1.3).abs() < 1e-12, "{x:?}");
         assert_eq!(x, y);
     }
 
     #[test]
     fn names_parse_with_and_without_version() {
-        assert_eq!(
-            "maze2d-umaze".parse::<MazeLayout>().unwrap(),
-            MazeLayout::Umaze
-        );
-        assert_eq!(
-            "maze2d-large-v1".parse::<MazeLayout>().unwrap(),
-            MazeLayout::Large
-        );
+        assert_eq!("maze2d-umaze".parse::<MazeLayout>().unwrap(), MazeLayout::Umaze);
+        assert_eq!("maze2d-large-v1".parse::<MazeLayout>().unwrap(), MazeLayout::Large);
         let err = "maze2d-huge".parse::<MazeLayout>().unwrap_err().to_string();
-        assert!(
-            err.contains("maze2d-huge") && err.contains("maze2d-medium"),
-            "{err}"
-        );
+        assert!(err.contains("maze2d-huge") && err.contains("maze2d-medium"), "{err}");
     }
 
     #[test]

@@ -19,6 +19,9 @@ pub struct Args {
     /// Repetitions of each measurement (the median is reported).
     #[arg(long, default_value_t = 3)]
     pub repeats: usize,
+    /// Train steps per repetition of the burn backend measurement.
+    #[arg(long, default_value_t = 20)]
+    pub train_steps: usize,
     /// Folder for the JSON and Markdown results.
     #[arg(long, default_value = "results/bench")]
     pub out: PathBuf,
@@ -44,6 +47,20 @@ struct Report {
     samples: usize,
     repeats: usize,
     measurements: Vec<Measurement>,
+    burn_cpu_backends: Vec<BackendMeasurement>,
+    /// Train steps/s of flex divided by those of ndarray, same run.
+    flex_over_ndarray: f64,
+}
+
+#[derive(Debug, Serialize)]
+struct BackendMeasurement {
+    backend: &'static str,
+    what: &'static str,
+    unit: &'static str,
+    median: f64,
+    min: f64,
+    max: f64,
+    ms_per_step: f64,
 }
 
 /// Runs `f` `repeats` times; each run returns (items, seconds); gives sorted rates.
@@ -64,16 +81,24 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let steps = args.samples;
     let mut rows: Vec<(String, Vec<f64>)> = Vec::new();
 
-    // The bound: bare mj_step on the U-maze model, constant controls.
-    let raw = rates(args.repeats, || {
+    // The bound: bare mj_step on the U-maze model under the same bang-bang controls as the env
+    // measurement below (set through `step_xy` every 50th step, bare `mj_step` otherwise). The
+    // first repetition is discarded as warm-up.
+    let raw_run = || -> anyhow::Result<(usize, f64)> {
         let mut env = Maze2dEnv::new(MazeLayout::Umaze, MazeTask::SingleGoal)?;
         env.reset(0);
         let t = Instant::now();
-        for _ in 0..steps {
-            env.physics_step();
+        for k in 0..steps {
+            if k.is_multiple_of(50) {
+                env.step_xy(bang_bang(k));
+            } else {
+                env.physics_step();
+            }
         }
         Ok((steps, t.elapsed().as_secs_f64()))
-    })?;
+    };
+    raw_run()?;
+    let raw = rates(args.repeats, raw_run)?;
     rows.push(("raw mj_step (umaze model)".into(), raw.clone()));
 
     for layout in MazeLayout::ALL {
@@ -82,13 +107,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             env.reset(0);
             let t = Instant::now();
             for k in 0..steps {
-                // A bang-bang pattern that keeps the particle moving and hitting walls.
-                let a = if (k / 50) % 2 == 0 {
-                    [1.0, 0.3]
-                } else {
-                    [-0.4, -1.0]
-                };
-                env.step(&a)?;
+                env.step(&bang_bang(k))?;
             }
             Ok((steps, t.elapsed().as_secs_f64()))
         })?;
@@ -97,10 +116,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
     let dir = tempfile_dir(&args.out)?;
     for layout in MazeLayout::ALL {
-        let config = Maze2dCollectConfig {
-            n_samples: steps,
-            ..Maze2dCollectConfig::d4rl(layout)
-        };
+        let config = Maze2dCollectConfig { n_samples: steps, ..Maze2dCollectConfig::d4rl(layout) };
         let collect = rates(args.repeats, || {
             let t = Instant::now();
             let s = collect_maze2d(&config, usize::MAX, |_| {})?;
@@ -125,6 +141,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     std::fs::remove_dir(&dir).ok();
 
+    let backends = backend_rows(&args)?;
+
     let raw_median = raw[raw.len() / 2];
     let measurements: Vec<Measurement> = rows
         .into_iter()
@@ -140,6 +158,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             }
         })
         .collect();
+    let flex_over_ndarray = backends[0].median / backends[1].median;
     let report = Report {
         what: "Maze2D environment and dataset-generation throughput",
         command: format!(
@@ -150,6 +169,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         samples: args.samples,
         repeats: args.repeats,
         measurements,
+        burn_cpu_backends: backends,
+        flex_over_ndarray,
     };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
@@ -165,10 +186,99 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             m.name, m.median, m.min, m.max, m.ratio_to_raw_mj_step
         ));
     }
+    md.push_str(&format!(
+        "\n| burn backend: {} | train steps/s | min | max | ms/step |\n|---|---:|---:|---:|---:|\n",
+        report.burn_cpu_backends[0].what
+    ));
+    for b in &report.burn_cpu_backends {
+        md.push_str(&format!(
+            "| {} | {:.1} | {:.1} | {:.1} | {:.1} |\n",
+            b.backend, b.median, b.min, b.max, b.ms_per_step
+        ));
+    }
+    md.push_str(&format!("\nflex / ndarray: {:.2}x\n", report.flex_over_ndarray));
     std::fs::write(args.out.join("maze2d-env.md"), &md)?;
     print!("{md}");
     tracing::info!("wrote {} and maze2d-env.md", json.display());
     Ok(ExitCode::SUCCESS)
+}
+
+/// A bang-bang action pattern that keeps the particle moving and hitting walls.
+fn bang_bang(k: usize) -> [f64; 2] {
+    if (k / 50).is_multiple_of(2) { [1.0, 0.3] } else { [-0.4, -1.0] }
+}
+
+/// A critic-sized MLP (the paper's Q head: 3 x 256, Mish) for timing burn's CPU backends.
+#[derive(burn::module::Module, Debug)]
+struct BenchMlp {
+    layers: Vec<burn::nn::Linear>,
+}
+
+impl BenchMlp {
+    fn new(sizes: &[usize], device: &burn::tensor::Device) -> Self {
+        let layers = sizes
+            .windows(2)
+            .map(|w| burn::nn::LinearConfig::new(w[0], w[1]).init(device))
+            .collect();
+        BenchMlp { layers }
+    }
+
+    fn forward(&self, mut x: burn::tensor::Tensor<2>) -> burn::tensor::Tensor<2> {
+        let last = self.layers.len() - 1;
+        for (i, layer) in self.layers.iter().enumerate() {
+            x = layer.forward(x); // [batch, width]
+            if i < last {
+                x = burn::tensor::activation::mish(x);
+            }
+        }
+        x
+    }
+}
+
+/// Adam train steps/s of [`BenchMlp`] (input 8 = maze obs 4 + action 2 + goal 2, batch 256) on
+/// flex and ndarray, in that order.
+fn backend_rows(args: &Args) -> anyhow::Result<Vec<BackendMeasurement>> {
+    use burn::optim::{AdamConfig, GradientsParams};
+    use burn::tensor::{Distribution, Tensor};
+    const WHAT: &str = "MLP 8-256-256-256-1 (Mish), batch 256, MSE + Adam step";
+    let mut out = Vec::new();
+    for backend in [ssd_model::BackendKind::Flex, ssd_model::BackendKind::Ndarray] {
+        let device = backend.device()?.autodiff();
+        let mut model = BenchMlp::new(&[8, 256, 256, 256, 1], &device);
+        let mut optim = AdamConfig::new().init();
+        let x = Tensor::<2>::random([256, 8], Distribution::Default, &device);
+        let y = Tensor::<2>::random([256, 1], Distribution::Default, &device);
+        let mut step = |model: BenchMlp| {
+            let loss = (model.forward(x.clone()) - y.clone()).powi_scalar(2).mean();
+            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            optim.step(2e-4, model, grads)
+        };
+        for _ in 0..3 {
+            model = step(model); // warm-up
+        }
+        let mut r = Vec::new();
+        for _ in 0..args.repeats.max(1) {
+            let t = Instant::now();
+            for _ in 0..args.train_steps {
+                model = step(model);
+            }
+            // Wait for the last update before stopping the clock.
+            let _ = model.layers[0].weight.val().sum().into_scalar::<f32>();
+            r.push(args.train_steps as f64 / t.elapsed().as_secs_f64());
+        }
+        r.sort_by(f64::total_cmp);
+        let median = r[r.len() / 2];
+        out.push(BackendMeasurement {
+            backend: backend.name(),
+            what: WHAT,
+            unit: "train steps/s",
+            median,
+            min: r[0],
+            max: r[r.len() - 1],
+            ms_per_step: 1000.0 / median,
+        });
+    }
+    Ok(out)
 }
 
 fn tempfile_dir(base: &std::path::Path) -> anyhow::Result<PathBuf> {

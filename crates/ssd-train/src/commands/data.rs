@@ -7,7 +7,7 @@ use std::time::Instant;
 use anyhow::Context;
 use ssd_data::{D4rlDataset, column_stats, list_entries, read_attributes};
 use ssd_env::MazeLayout;
-use ssd_train::datasets::{guess_layout, replay_maze2d};
+use ssd_train::datasets::{SegmentDeviation, guess_layout, replay_maze2d};
 
 /// Flags of `ssd data inspect`.
 #[derive(Debug, clap::Args)]
@@ -24,7 +24,12 @@ pub struct VerifyArgs {
     /// The maze [default: from the file's `env` attribute or its name].
     #[arg(long)]
     pub env: Option<String>,
-    /// Largest acceptable deviation; the exit status is 1 if any segment exceeds it.
+    /// Largest acceptable one-step deviation (simulator set to each recorded state, stepped with
+    /// its action, compared with the next recorded state); the exit status is 1 if any step
+    /// exceeds it. Open-loop drift is reported but not judged. The default allows for the f32
+    /// rounding of stored states: positions then replay to < 1e-6, and velocities to < 1e-6 except
+    /// at the rare steps where the rounding moves a wall contact across its activation margin
+    /// (up to ~5e-5 in our own files).
     #[arg(long, default_value_t = 1e-4)]
     pub tolerance: f64,
     /// Worker threads [default: all cores].
@@ -61,10 +66,7 @@ pub fn inspect(args: InspectArgs) -> anyhow::Result<ExitCode> {
     let data = D4rlDataset::read(path).context("reading it as a D4RL dataset")?;
     let segments = data.timeout_segments();
     let lens: Vec<usize> = segments.iter().map(|s| s.len()).collect();
-    let (min, max) = (
-        lens.iter().min().unwrap_or(&0),
-        lens.iter().max().unwrap_or(&0),
-    );
+    let (min, max) = (lens.iter().min().unwrap_or(&0), lens.iter().max().unwrap_or(&0));
     println!("rows: {}", data.len());
     println!(
         "segments (split at timeouts/terminals): {} (length min {min}, mean {:.1}, max {max}); terminals: {}",
@@ -78,18 +80,12 @@ pub fn inspect(args: InspectArgs) -> anyhow::Result<ExitCode> {
         reward_sum / data.len() as f64,
         100.0 * data.rewards.iter().filter(|&&r| r != 0.0).count() as f64 / data.len() as f64
     );
-    let mut tables = vec![
-        ("observations", &data.observations),
-        ("actions", &data.actions),
-    ];
+    let mut tables = vec![("observations", &data.observations), ("actions", &data.actions)];
     tables.extend(data.infos.iter().map(|(k, v)| (k.as_str(), v)));
     for (name, arr) in tables {
         println!("{name} per column: min / max / mean / std");
         for (j, s) in column_stats(arr.view()).iter().enumerate() {
-            println!(
-                "  [{j}] {:>9.4} {:>9.4} {:>9.4} {:>9.4}",
-                s.min, s.max, s.mean, s.std
-            );
+            println!("  [{j}] {:>9.4} {:>9.4} {:>9.4} {:>9.4}", s.min, s.max, s.mean, s.std);
         }
     }
     Ok(ExitCode::SUCCESS)
@@ -108,44 +104,63 @@ pub fn verify(args: VerifyArgs) -> anyhow::Result<ExitCode> {
         })?,
     };
     let data = D4rlDataset::read(path)?;
-    let threads = args
-        .threads
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let threads =
+        args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let start = Instant::now();
     let report = replay_maze2d(&data, layout, path, threads)?;
     let secs = start.elapsed().as_secs_f64();
 
     let mut worst = report.segments.clone();
-    worst.sort_by(|a, b| b.max().total_cmp(&a.max()));
-    let over = worst.iter().filter(|s| s.max() > args.tolerance).count();
+    worst.sort_by(|a, b| b.one_step.max().total_cmp(&a.one_step.max()));
+    let over = worst.iter().filter(|s| s.one_step.max() > args.tolerance).count();
+    let sorted = |f: fn(&SegmentDeviation) -> f64| {
+        let mut v: Vec<f64> = report.segments.iter().map(f).collect();
+        v.sort_by(f64::total_cmp);
+        v
+    };
+    let pct = |v: &[f64], p: f64| {
+        v.get(((v.len() as f64 - 1.0) * p).round() as usize).copied().unwrap_or(0.0)
+    };
+    let step = sorted(|s| s.one_step.max());
+    let drift = sorted(|s| s.open_loop.max());
     println!(
         "file: {} ({layout}, {} rows, {} segments)",
         path.display(),
         data.len(),
         report.segments.len()
     );
-    println!(
-        "replayed {} steps on {threads} threads in {secs:.1} s",
-        data.len()
-    );
+    println!("replayed {} steps on {threads} threads in {secs:.1} s", data.len());
     if let Some(w) = worst.first() {
         println!(
-            "largest deviation: {:.3e} (qpos {:.3e}, qvel {:.3e}) in the segment at row {} ({} rows)",
-            w.max(),
-            w.qpos,
-            w.qvel,
+            "one-step deviation: largest {:.3e} (qpos {:.3e}, qvel {:.3e}) in the segment at row {} ({} rows)",
+            w.one_step.max(),
+            w.one_step.qpos,
+            w.one_step.qvel,
             w.start,
             w.len
         );
     }
     println!(
-        "worst segments:\n  {:>9} {:>6} {:>10} {:>10}",
-        "start", "rows", "qpos", "qvel"
+        "per segment, one-step deviation: median {:.3e}, 99% {:.3e}; open-loop drift: median {:.3e}, \
+         99% {:.3e}, largest {:.3e}",
+        pct(&step, 0.5),
+        pct(&step, 0.99),
+        pct(&drift, 0.5),
+        pct(&drift, 0.99),
+        pct(&drift, 1.0)
+    );
+    println!(
+        "worst segments (one step):\n  {:>9} {:>6} {:>10} {:>10} {:>10}",
+        "start", "rows", "step qpos", "step qvel", "open loop"
     );
     for s in worst.iter().take(args.show) {
         println!(
-            "  {:>9} {:>6} {:>10.3e} {:>10.3e}",
-            s.start, s.len, s.qpos, s.qvel
+            "  {:>9} {:>6} {:>10.3e} {:>10.3e} {:>10.3e}",
+            s.start,
+            s.len,
+            s.one_step.qpos,
+            s.one_step.qvel,
+            s.open_loop.max()
         );
     }
     println!(
@@ -154,7 +169,7 @@ pub fn verify(args: VerifyArgs) -> anyhow::Result<ExitCode> {
         report.obs_state_mismatches, report.stale_after_timeout
     );
     if over == 0 {
-        println!("PASS: every segment replays within {:e}", args.tolerance);
+        println!("PASS: every step replays within {:e}", args.tolerance);
         Ok(ExitCode::SUCCESS)
     } else {
         println!(

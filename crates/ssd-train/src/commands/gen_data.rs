@@ -47,9 +47,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if config.n_samples == 0 {
         bail!("--samples must be at least 1");
     }
-    let out = args
-        .out
-        .unwrap_or_else(|| crate::default_dataset_path(layout.name()));
+    let out = args.out.unwrap_or_else(|| crate::default_dataset_path(layout.name()));
     if out.exists() && !args.force {
         bail!("{} exists; pass --force to overwrite it", out.display());
     }
@@ -62,10 +60,7 @@ pub fn generate(config: &Maze2dCollectConfig, out: &Path) -> anyhow::Result<()> 
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let bar = progress_bar(
-        config.n_samples as u64,
-        &format!("{} samples", config.layout),
-    );
+    let bar = progress_bar(config.n_samples as u64, &format!("{} samples", config.layout));
     let start = Instant::now();
     let stream = collect_maze2d(config, 10_000, |n| bar.set_position(n as u64))?;
     bar.finish_and_clear();

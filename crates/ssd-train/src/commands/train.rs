@@ -48,10 +48,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         })?;
         tracing::info!("dataset {} is present: {} rows", path.display(), data.len());
     } else {
-        tracing::info!(
-            "dataset {} is absent: generating it by the D4RL procedure",
-            path.display()
-        );
+        tracing::info!("dataset {} is absent: generating it by the D4RL procedure", path.display());
         generate(&config.collect_config(layout), path)?;
         let data = D4rlDataset::read(path)?;
         tracing::info!("dataset {} is ready: {} rows", path.display(), data.len());
@@ -70,12 +67,7 @@ fn known_experiments() -> Vec<String> {
         .into_iter()
         .flatten()
         .flatten()
-        .filter_map(|e| {
-            e.file_name()
-                .to_str()?
-                .strip_suffix(".toml")
-                .map(str::to_string)
-        })
+        .filter_map(|e| e.file_name().to_str()?.strip_suffix(".toml").map(str::to_string))
         .collect();
     names.sort();
     names
