@@ -30,8 +30,8 @@ struct Cli {
 enum Task {
     /// Install MuJoCo 3.17.0 and CMake into .tools/ (from PyPI wheels, sha256-checked).
     Setup,
-    /// The whole test suite: formatting, clippy -D warnings, and `cargo test --release` for the
-    /// workspace (the command CI runs).
+    /// The whole test suite: formatting, clippy -D warnings, a compile check of the wgpu feature,
+    /// and `cargo test --release` for the workspace (the command CI runs).
     Test {
         /// Extra arguments for `cargo test` (e.g. a test name filter).
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
@@ -129,7 +129,7 @@ fn status(cmd: &mut Command, what: &str) -> anyhow::Result<bool> {
 
 fn test(root: &Path, tools: &setup::Tools, extra: &[String]) -> anyhow::Result<ExitCode> {
     let python_path = setup::setup_test_python(root)?;
-    let steps: [(&str, Vec<&str>); 3] = [
+    let steps: [(&str, Vec<&str>); 4] = [
         ("cargo fmt --check", vec!["fmt", "--all", "--", "--check"]),
         (
             "cargo clippy",
@@ -143,6 +143,11 @@ fn test(root: &Path, tools: &setup::Tools, extra: &[String]) -> anyhow::Result<E
                 "-D",
                 "warnings",
             ],
+        ),
+        // The GPU backend is an optional feature: check that it still compiles (no GPU needed).
+        (
+            "cargo check (wgpu feature)",
+            vec!["check", "-p", "ssd-model", "--features", "wgpu", "--release", "--locked"],
         ),
         ("cargo test", vec!["test", "--workspace", "--release", "--locked"]),
     ];

@@ -2,6 +2,10 @@
 //!
 //! burn 0.22 has no backend type parameter: a tensor lives on a [`Device`], and the device says
 //! which backend computes. This module maps our backend names to devices.
+//!
+//! We never use `Device::default()`: with wgpu compiled in it prefers wgpu, and on a machine with
+//! Mesa GL but no Vulkan driver burn-wgpu hangs instead of failing. The backend is always named
+//! explicitly (flex unless the user asks otherwise).
 
 use std::fmt;
 use std::str::FromStr;

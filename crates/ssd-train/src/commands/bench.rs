@@ -114,7 +114,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         rows.push((format!("{layout} env step (GoalEnv::step)"), env_rates));
     }
 
-    let dir = tempfile_dir(&args.out)?;
+    let dir = scratch_dir(&args.out)?;
     for layout in MazeLayout::ALL {
         let config = Maze2dCollectConfig { n_samples: steps, ..Maze2dCollectConfig::d4rl(layout) };
         let collect = rates(args.repeats, || {
@@ -281,7 +281,7 @@ fn backend_rows(args: &Args) -> anyhow::Result<Vec<BackendMeasurement>> {
     Ok(out)
 }
 
-fn tempfile_dir(base: &std::path::Path) -> anyhow::Result<PathBuf> {
+fn scratch_dir(base: &std::path::Path) -> anyhow::Result<PathBuf> {
     let dir = base.join(format!(".scratch-{}", std::process::id()));
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     Ok(dir)
