@@ -20,7 +20,7 @@ mod setup;
 /// Commands other than setup, test and bench are run by the project's release binary `ssd`;
 /// `cargo xtask <command> --help` shows their flags.
 #[derive(Debug, Parser)]
-#[command(name = "cargo xtask", version, about, long_about)]
+#[command(name = "cargo xtask", bin_name = "cargo xtask", version, about, long_about)]
 struct Cli {
     #[command(subcommand)]
     command: Task,
@@ -175,7 +175,7 @@ fn ssd(
     args: &[String],
 ) -> anyhow::Result<ExitCode> {
     let mut build = cargo(root, tools);
-    build.args(["build", "--release", "--locked", "--quiet", "-p", "ssd-train", "--bin", "ssd"]);
+    build.args(["build", "--release", "--locked", "-p", "ssd-train", "--bin", "ssd"]);
     if !status(&mut build, "cargo build")? {
         bail!("building the ssd binary failed");
     }
