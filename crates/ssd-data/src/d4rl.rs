@@ -7,23 +7,20 @@
 //! enum with members `FALSE = 0` and `TRUE = 1`.
 
 use std::collections::BTreeMap;
-use std::io::Read;
 use std::ops::Range;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use hdf5::types::{TypeDescriptor, VarLenUnicode};
+use hdf5::types::VarLenUnicode;
 use ndarray::{Array1, Array2, ArrayView2, Axis};
 
 use crate::error::{DataError, Result};
+use crate::h5::{
+    create, hdf5_err, open, read_bool_1d, read_f32_1d, read_f32_2d, write_1d, write_2d,
+    write_atomic, write_attributes,
+};
 
 /// The group holding the per-step extras.
 pub const INFOS: &str = "infos";
-/// gzip level of every dataset we write (h5py's default for `compression="gzip"`).
-pub const GZIP_LEVEL: u8 = 4;
-/// Rows per chunk of every dataset we write.
-pub const CHUNK_ROWS: usize = 65_536;
-
-const HDF5_SIGNATURE: [u8; 8] = [0x89, b'H', b'D', b'F', b'\r', b'\n', 0x1a, b'\n'];
 
 /// An offline dataset in D4RL's layout, held in memory as contiguous arrays.
 #[derive(Debug, Clone, PartialEq)]
@@ -155,20 +152,11 @@ impl D4rlDataset {
     pub fn write(&self, path: impl AsRef<Path>, attributes: &Attributes) -> Result<()> {
         let path = path.as_ref();
         self.validate(path)?;
-        let tmp = temp_path(path);
-        let result = self.write_to(&tmp, attributes);
-        if let Err(e) = result {
-            let _ = std::fs::remove_file(&tmp);
-            return Err(e);
-        }
-        std::fs::rename(&tmp, path).map_err(|source| DataError::Io { path: path.into(), source })
+        write_atomic(path, |tmp| self.write_to(tmp, attributes))
     }
 
     fn write_to(&self, path: &Path, attributes: &Attributes) -> Result<()> {
-        let file = hdf5::File::with_options()
-            .with_fcpl(|p| p.obj_track_times(false))
-            .create(path)
-            .map_err(|e| hdf5_err(path, "/", e))?;
+        let file = create(path)?;
         write_2d(&file, path, "observations", self.observations.view())?;
         write_2d(&file, path, "actions", self.actions.view())?;
         write_1d(&file, path, "rewards", &self.rewards)?;
@@ -183,18 +171,7 @@ impl D4rlDataset {
                 write_2d(&file, path, &format!("{INFOS}/{name}"), arr.view())?;
             }
         }
-        for (name, value) in attributes {
-            let value: VarLenUnicode = value.parse().map_err(|e| DataError::Hdf5 {
-                path: path.into(),
-                key: format!("@{name}"),
-                message: format!("{e}"),
-            })?;
-            file.new_attr::<VarLenUnicode>()
-                .shape(())
-                .create(name.as_str())
-                .and_then(|a| a.as_writer().write_scalar(&value))
-                .map_err(|e| hdf5_err(path, &format!("@{name}"), e))?;
-        }
+        write_attributes(&file, path, attributes)?;
         file.close().map_err(|e| hdf5_err(path, "/", e))
     }
 }
@@ -296,168 +273,9 @@ pub fn column_stats(array: ArrayView2<'_, f32>) -> Vec<ColumnStats> {
         .collect()
 }
 
-fn open(path: &Path) -> Result<hdf5::File> {
-    let mut signature = [0u8; 8];
-    match std::fs::File::open(path) {
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            return Err(DataError::NotFound { path: path.into() });
-        }
-        Err(source) => {
-            return Err(DataError::Io { path: path.into(), source });
-        }
-        Ok(mut f) => {
-            // A file shorter than the signature cannot be HDF5 either.
-            if f.read_exact(&mut signature).is_err() || signature != HDF5_SIGNATURE {
-                return Err(DataError::NotHdf5 { path: path.into() });
-            }
-        }
-    }
-    hdf5::File::open(path)
-        .map_err(|e| DataError::Corrupt { path: path.into(), message: e.to_string() })
-}
-
-fn hdf5_err(path: &Path, key: &str, e: hdf5::Error) -> DataError {
-    DataError::Hdf5 { path: path.into(), key: key.to_string(), message: e.to_string() }
-}
-
-fn dataset(file: &hdf5::File, path: &Path, key: &str) -> Result<(hdf5::Dataset, TypeDescriptor)> {
-    if !link_exists(file, key) {
-        return Err(DataError::MissingKey { path: path.into(), key: key.into() });
-    }
-    let ds = file.dataset(key).map_err(|e| hdf5_err(path, key, e))?;
-    let dtype = ds.dtype().and_then(|d| d.to_descriptor()).map_err(|e| hdf5_err(path, key, e))?;
-    Ok((ds, dtype))
-}
-
-/// `link_exists` on a nested key fails if an intermediate group is missing; check level by level.
-fn link_exists(file: &hdf5::File, key: &str) -> bool {
-    let mut prefix = String::new();
-    for part in key.split('/') {
-        if !prefix.is_empty() {
-            prefix.push('/');
-        }
-        prefix.push_str(part);
-        if !file.link_exists(&prefix) {
-            return false;
-        }
-    }
-    true
-}
-
-fn read_f32_2d(file: &hdf5::File, path: &Path, key: &str) -> Result<Array2<f32>> {
-    let (ds, dtype) = dataset(file, path, key)?;
-    let shape = ds.shape();
-    let (n, k) = match shape.as_slice() {
-        [n] => (*n, 1),
-        [n, k] => (*n, *k),
-        _ => {
-            return Err(DataError::Shape {
-                path: path.into(),
-                key: key.into(),
-                expected: "[N] or [N, k]".into(),
-                found: shape,
-            });
-        }
-    };
-    let flat: Vec<f32> = match dtype {
-        TypeDescriptor::Float(hdf5::types::FloatSize::U4) => ds.read_raw::<f32>(),
-        TypeDescriptor::Float(_) => {
-            ds.read_raw::<f64>().map(|v| v.into_iter().map(|x| x as f32).collect())
-        }
-        other => {
-            return Err(DataError::Dtype {
-                path: path.into(),
-                key: key.into(),
-                expected: "a float type",
-                found: other.to_string(),
-            });
-        }
-    }
-    .map_err(|e| hdf5_err(path, key, e))?;
-    Ok(Array2::from_shape_vec((n, k), flat).expect("HDF5 returned shape-many elements"))
-}
-
-fn read_f32_1d(file: &hdf5::File, path: &Path, key: &str) -> Result<Array1<f32>> {
-    let arr = read_f32_2d(file, path, key)?;
-    if arr.ncols() != 1 {
-        return Err(DataError::Shape {
-            path: path.into(),
-            key: key.into(),
-            expected: "[N]".into(),
-            found: arr.shape().to_vec(),
-        });
-    }
-    let n = arr.len();
-    Ok(arr.into_shape_with_order(n).expect("one column"))
-}
-
-fn read_bool_1d(file: &hdf5::File, path: &Path, key: &str) -> Result<Array1<bool>> {
-    let (ds, dtype) = dataset(file, path, key)?;
-    if ds.ndim() != 1 {
-        return Err(DataError::Shape {
-            path: path.into(),
-            key: key.into(),
-            expected: "[N]".into(),
-            found: ds.shape(),
-        });
-    }
-    let values: Vec<bool> = match dtype {
-        TypeDescriptor::Boolean => ds.read_raw::<bool>(),
-        // Some converters write flags as 0/1 integers or floats.
-        TypeDescriptor::Unsigned(_) | TypeDescriptor::Integer(_) => {
-            ds.read_raw::<i64>().map(|v| v.into_iter().map(|x| x != 0).collect())
-        }
-        TypeDescriptor::Float(_) => {
-            ds.read_raw::<f64>().map(|v| v.into_iter().map(|x| x != 0.0).collect())
-        }
-        other => {
-            return Err(DataError::Dtype {
-                path: path.into(),
-                key: key.into(),
-                expected: "bool",
-                found: other.to_string(),
-            });
-        }
-    }
-    .map_err(|e| hdf5_err(path, key, e))?;
-    Ok(Array1::from(values))
-}
-
-fn write_2d(file: &hdf5::File, path: &Path, key: &str, arr: ArrayView2<'_, f32>) -> Result<()> {
-    let rows = arr.nrows().clamp(1, CHUNK_ROWS);
-    file.new_dataset_builder()
-        .chunk((rows, arr.ncols().max(1)))
-        .deflate(GZIP_LEVEL)
-        .with_data(arr.as_standard_layout().view())
-        .create(key)
-        .map(|_| ())
-        .map_err(|e| hdf5_err(path, key, e))
-}
-
-fn write_1d<T: hdf5::H5Type>(
-    file: &hdf5::File,
-    path: &Path,
-    key: &str,
-    arr: &Array1<T>,
-) -> Result<()> {
-    let rows = arr.len().clamp(1, CHUNK_ROWS);
-    file.new_dataset_builder()
-        .chunk(rows)
-        .deflate(GZIP_LEVEL)
-        .with_data(arr.view())
-        .create(key)
-        .map(|_| ())
-        .map_err(|e| hdf5_err(path, key, e))
-}
-
 fn check_finite(path: &Path, key: &str, arr: ArrayView2<'_, f32>) -> Result<()> {
     match arr.rows().into_iter().position(|row| row.iter().any(|v| !v.is_finite())) {
         Some(row) => Err(DataError::NonFinite { path: path.into(), key: key.into(), row }),
         None => Ok(()),
     }
-}
-
-fn temp_path(path: &Path) -> PathBuf {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    path.with_file_name(format!(".{name}.partial-{}", std::process::id()))
 }

@@ -39,10 +39,22 @@
 #![deny(missing_docs)]
 
 mod d4rl;
+mod episodes;
 mod error;
+mod fetch;
+mod h5;
+mod normalizer;
+mod sampler;
+mod segment;
 
 pub use d4rl::{
-    Attributes, CHUNK_ROWS, ColumnStats, D4rlDataset, EntrySummary, GZIP_LEVEL, INFOS,
-    column_stats, list_entries, read_attributes,
+    Attributes, ColumnStats, D4rlDataset, EntrySummary, INFOS, column_stats, list_entries,
+    read_attributes,
 };
+pub use episodes::{EpisodeStore, GoalMap};
 pub use error::{DataError, Result};
+pub use fetch::{FETCH_ACTION_DIM, FETCH_GOAL_DIM, FetchDataset};
+pub use h5::{CHUNK_ROWS, GZIP_LEVEL};
+pub use normalizer::{Normalizer, NormalizerKind};
+pub use sampler::{Batch, NOT_IN_WINDOW, SamplerConfig, SamplerError, WindowMode, WindowSampler};
+pub use segment::{Segmentation, StaleObservations, fix_stale_observations};

@@ -1,0 +1,259 @@
+//! HDF5 helpers shared by the file layouts: opening with clear errors, typed reads with shape
+//! and dtype checks, compressed writes, and atomic replacement of files.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+use hdf5::types::TypeDescriptor;
+use ndarray::{Array1, Array2, ArrayView2};
+
+use crate::error::{DataError, Result};
+
+/// gzip level of every dataset we write (h5py's default for `compression="gzip"`).
+pub const GZIP_LEVEL: u8 = 4;
+/// Rows per chunk of every dataset we write.
+pub const CHUNK_ROWS: usize = 65_536;
+
+const HDF5_SIGNATURE: [u8; 8] = [0x89, b'H', b'D', b'F', b'\r', b'\n', 0x1a, b'\n'];
+
+pub(crate) fn open(path: &Path) -> Result<hdf5::File> {
+    let mut signature = [0u8; 8];
+    match std::fs::File::open(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Err(DataError::NotFound { path: path.into() });
+        }
+        Err(source) => {
+            return Err(DataError::Io { path: path.into(), source });
+        }
+        Ok(mut f) => {
+            // A file shorter than the signature cannot be HDF5 either.
+            if f.read_exact(&mut signature).is_err() || signature != HDF5_SIGNATURE {
+                return Err(DataError::NotHdf5 { path: path.into() });
+            }
+        }
+    }
+    hdf5::File::open(path)
+        .map_err(|e| DataError::Corrupt { path: path.into(), message: e.to_string() })
+}
+
+pub(crate) fn hdf5_err(path: &Path, key: &str, e: hdf5::Error) -> DataError {
+    DataError::Hdf5 { path: path.into(), key: key.to_string(), message: e.to_string() }
+}
+
+pub(crate) fn dataset(
+    file: &hdf5::File,
+    path: &Path,
+    key: &str,
+) -> Result<(hdf5::Dataset, TypeDescriptor)> {
+    if !link_exists(file, key) {
+        return Err(DataError::MissingKey { path: path.into(), key: key.into() });
+    }
+    let ds = file.dataset(key).map_err(|e| hdf5_err(path, key, e))?;
+    let dtype = ds.dtype().and_then(|d| d.to_descriptor()).map_err(|e| hdf5_err(path, key, e))?;
+    Ok((ds, dtype))
+}
+
+/// `link_exists` on a nested key fails if an intermediate group is missing; check level by level.
+pub(crate) fn link_exists(file: &hdf5::File, key: &str) -> bool {
+    let mut prefix = String::new();
+    for part in key.split('/') {
+        if !prefix.is_empty() {
+            prefix.push('/');
+        }
+        prefix.push_str(part);
+        if !file.link_exists(&prefix) {
+            return false;
+        }
+    }
+    true
+}
+
+/// Reads a float dataset of any rank as f32 (f64 is converted), with its shape.
+pub(crate) fn read_f32_any(
+    file: &hdf5::File,
+    path: &Path,
+    key: &str,
+) -> Result<(Vec<f32>, Vec<usize>)> {
+    let (ds, dtype) = dataset(file, path, key)?;
+    let flat: Vec<f32> = match dtype {
+        TypeDescriptor::Float(hdf5::types::FloatSize::U4) => ds.read_raw::<f32>(),
+        TypeDescriptor::Float(_) => {
+            ds.read_raw::<f64>().map(|v| v.into_iter().map(|x| x as f32).collect())
+        }
+        other => {
+            return Err(DataError::Dtype {
+                path: path.into(),
+                key: key.into(),
+                expected: "a float type",
+                found: other.to_string(),
+            });
+        }
+    }
+    .map_err(|e| hdf5_err(path, key, e))?;
+    Ok((flat, ds.shape()))
+}
+
+/// Reads `[N]` or `[N, k]` floats as `[N, k]` (`k = 1` for 1-D).
+pub(crate) fn read_f32_2d(file: &hdf5::File, path: &Path, key: &str) -> Result<Array2<f32>> {
+    let (flat, shape) = read_f32_any(file, path, key)?;
+    let (n, k) = match shape.as_slice() {
+        [n] => (*n, 1),
+        [n, k] => (*n, *k),
+        _ => {
+            return Err(DataError::Shape {
+                path: path.into(),
+                key: key.into(),
+                expected: "[N] or [N, k]".into(),
+                found: shape,
+            });
+        }
+    };
+    Ok(Array2::from_shape_vec((n, k), flat).expect("HDF5 returned shape-many elements"))
+}
+
+pub(crate) fn read_f32_1d(file: &hdf5::File, path: &Path, key: &str) -> Result<Array1<f32>> {
+    let arr = read_f32_2d(file, path, key)?;
+    if arr.ncols() != 1 {
+        return Err(DataError::Shape {
+            path: path.into(),
+            key: key.into(),
+            expected: "[N]".into(),
+            found: arr.shape().to_vec(),
+        });
+    }
+    let n = arr.len();
+    Ok(arr.into_shape_with_order(n).expect("one column"))
+}
+
+pub(crate) fn read_bool_1d(file: &hdf5::File, path: &Path, key: &str) -> Result<Array1<bool>> {
+    let (ds, dtype) = dataset(file, path, key)?;
+    if ds.ndim() != 1 {
+        return Err(DataError::Shape {
+            path: path.into(),
+            key: key.into(),
+            expected: "[N]".into(),
+            found: ds.shape(),
+        });
+    }
+    let values: Vec<bool> = match dtype {
+        TypeDescriptor::Boolean => ds.read_raw::<bool>(),
+        // Some converters write flags as 0/1 integers or floats.
+        TypeDescriptor::Unsigned(_) | TypeDescriptor::Integer(_) => {
+            ds.read_raw::<i64>().map(|v| v.into_iter().map(|x| x != 0).collect())
+        }
+        TypeDescriptor::Float(_) => {
+            ds.read_raw::<f64>().map(|v| v.into_iter().map(|x| x != 0.0).collect())
+        }
+        other => {
+            return Err(DataError::Dtype {
+                path: path.into(),
+                key: key.into(),
+                expected: "bool",
+                found: other.to_string(),
+            });
+        }
+    }
+    .map_err(|e| hdf5_err(path, key, e))?;
+    Ok(Array1::from(values))
+}
+
+pub(crate) fn write_2d(
+    file: &hdf5::File,
+    path: &Path,
+    key: &str,
+    arr: ArrayView2<'_, f32>,
+) -> Result<()> {
+    let rows = arr.nrows().clamp(1, CHUNK_ROWS);
+    file.new_dataset_builder()
+        .chunk((rows, arr.ncols().max(1)))
+        .deflate(GZIP_LEVEL)
+        .with_data(arr.as_standard_layout().view())
+        .create(key)
+        .map(|_| ())
+        .map_err(|e| hdf5_err(path, key, e))
+}
+
+pub(crate) fn write_1d<T: hdf5::H5Type>(
+    file: &hdf5::File,
+    path: &Path,
+    key: &str,
+    arr: &Array1<T>,
+) -> Result<()> {
+    let rows = arr.len().clamp(1, CHUNK_ROWS);
+    file.new_dataset_builder()
+        .chunk(rows)
+        .deflate(GZIP_LEVEL)
+        .with_data(arr.view())
+        .create(key)
+        .map(|_| ())
+        .map_err(|e| hdf5_err(path, key, e))
+}
+
+/// Writes a float array of any rank (row-major `data` of `shape`), chunked by rows and gzipped.
+pub(crate) fn write_f32_nd(
+    file: &hdf5::File,
+    path: &Path,
+    key: &str,
+    data: &[f32],
+    shape: &[usize],
+) -> Result<()> {
+    let view = ndarray::ArrayViewD::from_shape(shape, data).map_err(|e| DataError::Hdf5 {
+        path: path.into(),
+        key: key.into(),
+        message: e.to_string(),
+    })?;
+    let mut chunk: Vec<usize> = shape.iter().map(|&d| d.max(1)).collect();
+    chunk[0] = chunk[0].min(CHUNK_ROWS);
+    file.new_dataset_builder()
+        .chunk(chunk)
+        .deflate(GZIP_LEVEL)
+        .with_data(view)
+        .create(key)
+        .map(|_| ())
+        .map_err(|e| hdf5_err(path, key, e))
+}
+
+/// Writes a file through `write` to a temporary name in the same folder, then renames it into
+/// place: an interrupted or failed write never leaves a partial file at `path`.
+pub(crate) fn write_atomic(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    let tmp = temp_path(path);
+    if let Err(e) = write(&tmp) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e);
+    }
+    std::fs::rename(&tmp, path).map_err(|source| DataError::Io { path: path.into(), source })
+}
+
+/// Creates a file for writing without object timestamps (so equal data gives equal bytes).
+pub(crate) fn create(path: &Path) -> Result<hdf5::File> {
+    hdf5::File::with_options()
+        .with_fcpl(|p| p.obj_track_times(false))
+        .create(path)
+        .map_err(|e| hdf5_err(path, "/", e))
+}
+
+/// Writes string attributes on the root group.
+pub(crate) fn write_attributes(
+    file: &hdf5::File,
+    path: &Path,
+    attributes: &std::collections::BTreeMap<String, String>,
+) -> Result<()> {
+    for (name, value) in attributes {
+        let value: hdf5::types::VarLenUnicode = value.parse().map_err(|e| DataError::Hdf5 {
+            path: path.into(),
+            key: format!("@{name}"),
+            message: format!("{e}"),
+        })?;
+        file.new_attr::<hdf5::types::VarLenUnicode>()
+            .shape(())
+            .create(name.as_str())
+            .and_then(|a| a.as_writer().write_scalar(&value))
+            .map_err(|e| hdf5_err(path, &format!("@{name}"), e))?;
+    }
+    Ok(())
+}
+
+pub(crate) fn temp_path(path: &Path) -> PathBuf {
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    path.with_file_name(format!(".{name}.partial-{}", std::process::id()))
+}

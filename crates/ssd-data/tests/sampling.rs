@@ -1,0 +1,216 @@
+//! Properties of windows, goal relabelling and padding (Algorithm 1's data side), checked over
+//! many seeds on stores whose observations encode where they come from.
+
+use std::path::Path;
+
+use rand::{RngExt, SeedableRng};
+use ssd_data::{
+    Batch, EpisodeStore, GoalMap, NOT_IN_WINDOW, SamplerConfig, SamplerError, WindowMode,
+    WindowSampler,
+};
+
+/// Observations `[episode, step in episode, row, 0]`, actions `[row, -row]`; goal = dims 0..2,
+/// i.e. (episode, step): a goal tells which row it came from.
+fn store(lengths: &[usize]) -> EpisodeStore {
+    let (mut obs, mut act, mut episodes) = (Vec::new(), Vec::new(), Vec::new());
+    let mut row = 0;
+    for (e, &len) in lengths.iter().enumerate() {
+        episodes.push(row..row + len);
+        for s in 0..len {
+            obs.extend([e as f32, s as f32, row as f32, 0.0]);
+            act.extend([row as f32, -(row as f32)]);
+            row += 1;
+        }
+    }
+    EpisodeStore::new(4, 2, obs, act, episodes, GoalMap::maze2d(), Path::new("test")).unwrap()
+}
+
+fn random_lengths(seed: u64) -> Vec<usize> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    (0..40).map(|_| rng.random_range(1..120)).collect()
+}
+
+fn config(horizon: usize, windows: WindowMode, pad: bool, seed: u64) -> SamplerConfig {
+    SamplerConfig {
+        horizon,
+        batch_size: 128,
+        in_window_prob: 0.5,
+        pad_after_goal: pad,
+        windows,
+        seed,
+    }
+}
+
+fn step(batch: &Batch, i: usize, s: usize) -> &[f32] {
+    let start = (i * batch.steps + s) * 4;
+    &batch.observations[start..start + 4]
+}
+
+#[test]
+fn inside_windows_never_cross_episodes() {
+    for seed in 0..20 {
+        let st = store(&random_lengths(seed));
+        let sampler = WindowSampler::new(&st, config(16, WindowMode::Inside, false, seed)).unwrap();
+        for index in 0..10 {
+            let batch = sampler.sample(index);
+            for i in 0..batch.batch_size {
+                let first = step(&batch, i, 0);
+                assert_eq!(first[2] as usize, batch.start_rows[i]);
+                for s in 0..batch.steps {
+                    let o = step(&batch, i, s);
+                    assert_eq!(
+                        o[0], first[0],
+                        "seed {seed}: window {i} crosses an episode at step {s}"
+                    );
+                    assert_eq!(o[2], first[2] + s as f32, "steps are consecutive rows");
+                    let a = &batch.actions[(i * batch.steps + s) * 2..][..2];
+                    assert_eq!(a, [o[2], -o[2]], "actions belong to their observations");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn every_inside_window_start_is_reachable() {
+    // Episodes of 5 and 3 steps with h = 2: starts 0, 1, 2 and 5 (four windows).
+    let st = store(&[5, 3]);
+    let sampler = WindowSampler::new(&st, config(2, WindowMode::Inside, false, 1)).unwrap();
+    assert_eq!(sampler.n_windows(), 4);
+    let mut seen = std::collections::BTreeSet::new();
+    for index in 0..20 {
+        seen.extend(sampler.sample(index).start_rows);
+    }
+    assert_eq!(seen.into_iter().collect::<Vec<_>>(), vec![0, 1, 2, 5]);
+}
+
+#[test]
+fn in_window_fraction_converges_to_one_half_and_k_is_uniform() {
+    let st = store(&random_lengths(3));
+    let h = 16;
+    let sampler = WindowSampler::new(&st, config(h, WindowMode::Inside, true, 7)).unwrap();
+    let (mut inside, mut total) = (0usize, 0usize);
+    let mut counts = vec![0usize; h + 1];
+    for index in 0..400 {
+        for &k in &sampler.sample(index).goal_step {
+            total += 1;
+            if k != NOT_IN_WINDOW {
+                inside += 1;
+                counts[k as usize] += 1;
+            }
+        }
+    }
+    let frac = inside as f64 / total as f64;
+    // 51,200 Bernoulli(0.5) draws: standard error 0.0022.
+    assert!((frac - 0.5).abs() < 0.01, "in-window fraction {frac}");
+    assert_eq!(counts[0], 0, "k starts at 1");
+    let expected = inside as f64 / h as f64;
+    for (k, &c) in counts.iter().enumerate().skip(1) {
+        assert!((c as f64 - expected).abs() < 0.1 * expected, "k = {k}: {c} vs {expected}");
+    }
+}
+
+#[test]
+fn goals_come_from_the_right_rows() {
+    let st = store(&random_lengths(5));
+    let sampler = WindowSampler::new(&st, config(8, WindowMode::Inside, true, 2)).unwrap();
+    for index in 0..50 {
+        let batch = sampler.sample(index);
+        for i in 0..batch.batch_size {
+            let goal = &batch.goals[i * 2..i * 2 + 2];
+            let first = step(&batch, i, 0);
+            let k = batch.goal_step[i];
+            if k == NOT_IN_WINDOW {
+                // Not from this window: another episode, or a step outside t..=t+h.
+                let same_episode = goal[0] == first[0];
+                let within = goal[1] >= first[1] && goal[1] <= first[1] + 8.0;
+                assert!(!(same_episode && within), "outside goal {goal:?} lies in the window");
+            } else {
+                assert_eq!(goal, [first[0], first[1] + k as f32], "g' = psi(s_(t+k))");
+            }
+        }
+    }
+}
+
+#[test]
+fn padding_after_the_goal_is_exact() {
+    let st = store(&random_lengths(8));
+    let sampler = WindowSampler::new(&st, config(12, WindowMode::Inside, true, 4)).unwrap();
+    let mut padded = 0;
+    for index in 0..30 {
+        let batch = sampler.sample(index);
+        for i in 0..batch.batch_size {
+            let k = batch.goal_step[i];
+            let t = batch.start_rows[i] as f32;
+            for s in 0..batch.steps {
+                let row =
+                    if k != NOT_IN_WINDOW && s as i32 > k { t + k as f32 } else { t + s as f32 };
+                assert_eq!(step(&batch, i, s)[2], row, "window {i} step {s} (k = {k})");
+                assert_eq!(batch.actions[(i * batch.steps + s) * 2], row);
+                padded += (row != t + s as f32) as usize;
+            }
+        }
+    }
+    assert!(padded > 0);
+}
+
+#[test]
+fn end_padded_windows_repeat_the_last_step() {
+    let st = store(&[3, 7]);
+    let sampler = WindowSampler::new(&st, config(5, WindowMode::PadEnd, false, 9)).unwrap();
+    assert_eq!(sampler.n_windows(), 10, "one window per step");
+    let mut starts = std::collections::BTreeSet::new();
+    for index in 0..20 {
+        let batch = sampler.sample(index);
+        for i in 0..batch.batch_size {
+            let t = batch.start_rows[i];
+            starts.insert(t);
+            let end = if t < 3 { 3 } else { 10 };
+            for s in 0..batch.steps {
+                assert_eq!(step(&batch, i, s)[2] as usize, (t + s).min(end - 1));
+            }
+        }
+    }
+    assert_eq!(starts.len(), 10);
+}
+
+#[test]
+fn batches_are_deterministic_and_independent_of_threads() {
+    let st = store(&random_lengths(11));
+    let sampler = WindowSampler::new(&st, config(16, WindowMode::Inside, true, 42)).unwrap();
+    let a = sampler.sample(3);
+    assert_eq!(a, sampler.sample(3));
+    assert_ne!(a.start_rows, sampler.sample(4).start_rows);
+    for threads in [2, 3, 8] {
+        let mut b = Batch::default();
+        sampler.sample_into_threads(3, &mut b, threads);
+        assert_eq!(a, b, "{threads} threads");
+    }
+    let other_seed = WindowSampler::new(&st, config(16, WindowMode::Inside, true, 43)).unwrap();
+    assert_ne!(a.start_rows, other_seed.sample(3).start_rows);
+}
+
+#[test]
+fn too_short_episodes_are_a_clear_error() {
+    let st = store(&[3, 4]);
+    let err = WindowSampler::new(&st, config(10, WindowMode::Inside, true, 0)).unwrap_err();
+    assert_eq!(err, SamplerError::NoWindows { needed: 11, horizon: 10, longest: 4 });
+    assert!(err.to_string().contains("longest: 4"));
+    let bad = SamplerConfig { in_window_prob: 1.5, ..config(2, WindowMode::Inside, true, 0) };
+    assert!(matches!(WindowSampler::new(&st, bad), Err(SamplerError::Config(_))));
+}
+
+#[test]
+fn overlapping_episodes_are_rejected() {
+    let err = EpisodeStore::new(
+        1,
+        1,
+        vec![0.0; 10],
+        vec![0.0; 10],
+        vec![0..5, 4..10],
+        GoalMap { dims: vec![0] },
+        Path::new("x.hdf5"),
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("episodes"), "{err}");
+}
