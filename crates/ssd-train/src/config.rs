@@ -6,6 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+use ssd_data::{NormalizerKind, SamplerConfig, Segmentation, StaleObservations};
 use ssd_env::{Maze2dCollectConfig, MazeLayout};
 
 use crate::error::TrainError;
@@ -18,6 +19,8 @@ pub struct ExperimentConfig {
     pub env: String,
     /// The offline dataset.
     pub dataset: DatasetConfig,
+    /// Windows, goal relabelling and padding for Algorithm 1.
+    pub sampler: SamplerConfig,
 }
 
 /// Where the dataset lives and how to generate it when it is absent.
@@ -32,6 +35,12 @@ pub struct DatasetConfig {
     pub seed: u64,
     /// Standard deviation of the generator's action noise (D4RL `-v1`: 0.5; 0 = none).
     pub action_noise: f64,
+    /// How the stream is cut into episodes.
+    pub segmentation: Segmentation,
+    /// What to do with D4RL's stale rows after each timeout.
+    pub stale_observations: StaleObservations,
+    /// Normaliser of the diffusion model's inputs (paper: min-max to [-1, 1]).
+    pub normalizer: NormalizerKind,
 }
 
 impl ExperimentConfig {
@@ -98,6 +107,16 @@ path = "data/maze2d-umaze.hdf5"
 samples = 1000
 seed = 0
 action_noise = 0.5
+segmentation = { rule = "ssd-authors", radius = 0.5, max_len = 250 }
+stale_observations = "repair"
+normalizer = "min-max"
+[sampler]
+horizon = 64
+batch_size = 128
+in_window_prob = 0.5
+pad_after_goal = true
+windows = "inside"
+seed = 0
 "#;
 
     #[test]
@@ -105,6 +124,27 @@ action_noise = 0.5
         let c = ExperimentConfig::parse(GOOD, Path::new("x.toml")).unwrap();
         assert_eq!(c.layout(Path::new("x.toml")).unwrap(), MazeLayout::Umaze);
         assert_eq!(c.collect_config(MazeLayout::Umaze).n_samples, 1000);
+        assert_eq!(c.dataset.segmentation, Segmentation::ssd_authors_maze2d(300));
+        assert_eq!(c.sampler.horizon, 64);
+    }
+
+    #[test]
+    fn the_shipped_configs_parse() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            ExperimentConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
+            n += 1;
+        }
+        assert_eq!(n, 3);
+    }
+
+    #[test]
+    fn unknown_segmentation_rule_is_named() {
+        let bad = GOOD.replace("ssd-authors", "ssd-author");
+        let err = ExperimentConfig::parse(&bad, Path::new("x.toml")).unwrap_err().to_string();
+        assert!(err.contains("ssd-author") && err.contains("line 8"), "{err}");
     }
 
     #[test]

@@ -4,10 +4,14 @@
 use std::path::Path;
 
 use ndarray::{Array1, Array2};
-use ssd_data::{Attributes, D4rlDataset, DataError};
+use ssd_data::{
+    Attributes, D4rlDataset, DataError, EpisodeStore, Normalizer, WindowSampler,
+    fix_stale_observations,
+};
 use ssd_env::maze2d::GENERATOR_VERSION;
 use ssd_env::{GoalEnv, Maze2dCollectConfig, Maze2dEnv, Maze2dStream, MazeLayout, MazeTask};
 
+use crate::config::ExperimentConfig;
 use crate::error::TrainError;
 
 /// The MuJoCo version our simulator runs (fixed by `mujoco-rs` 7.0.0).
@@ -214,4 +218,48 @@ pub fn guess_layout(path: &Path, attributes: &Attributes) -> Option<MazeLayout> 
     }
     let name = path.file_stem()?.to_string_lossy().to_lowercase();
     MazeLayout::ALL.into_iter().find(|l| name.contains(&l.name()["maze2d-".len()..]))
+}
+
+/// The training data of an experiment: episodes, normalisers and the window count.
+#[derive(Debug)]
+pub struct PreparedData {
+    /// Episodes cut by the config's segmentation rule.
+    pub store: EpisodeStore,
+    /// Normaliser of observations, fitted on every row.
+    pub obs_normalizer: Normalizer,
+    /// Normaliser of actions, fitted on every row.
+    pub act_normalizer: Normalizer,
+    /// Stale rows rewritten from `infos/qpos ++ infos/qvel`.
+    pub repaired: usize,
+    /// Episode length `(min, mean, max)`.
+    pub lengths: (usize, f64, usize),
+    /// Distinct windows the sampler can draw.
+    pub n_windows: u64,
+}
+
+/// From a D4RL file's arrays to the training data of `config`: stale rows, segmentation,
+/// normalisers, and a check that the sampler has windows to draw.
+pub fn prepare_data(
+    config: &ExperimentConfig,
+    mut data: D4rlDataset,
+    path: &Path,
+) -> Result<PreparedData, TrainError> {
+    let repaired = fix_stale_observations(&mut data, config.dataset.stale_observations, path)?;
+    let store = EpisodeStore::from_d4rl(
+        data,
+        &config.dataset.segmentation,
+        ssd_data::StaleObservations::Keep, // already handled above
+        path,
+    )?;
+    let kind = config.dataset.normalizer;
+    let obs_normalizer = Normalizer::fit(kind, store.observations(), store.obs_dim());
+    let act_normalizer = Normalizer::fit(kind, store.actions(), store.act_dim());
+    let n_windows = WindowSampler::new(&store, config.sampler.clone())
+        .map_err(|e| TrainError::Config {
+            path: path.into(),
+            message: format!("sampler: {e} (segmentation {:?})", config.dataset.segmentation),
+        })?
+        .n_windows();
+    let lengths = store.length_stats();
+    Ok(PreparedData { store, obs_normalizer, act_normalizer, repaired, lengths, n_windows })
 }

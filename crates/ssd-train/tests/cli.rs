@@ -77,6 +77,16 @@ path = "data/tiny.hdf5"
 samples = 3000
 seed = 1
 action_noise = 0.5
+segmentation = { rule = "ssd-authors", radius = 0.5, max_len = 250 }
+stale_observations = "repair"
+normalizer = "min-max"
+[sampler]
+horizon = 16
+batch_size = 8
+in_window_prob = 0.5
+pad_after_goal = true
+windows = "inside"
+seed = 0
 "#;
 
 #[test]
@@ -87,6 +97,7 @@ fn train_prepares_the_dataset_once() {
     let t = text(&first);
     assert!(first.status.success(), "{t}");
     assert!(t.contains("generating") && t.contains("not available yet"), "{t}");
+    assert!(t.contains("episodes (SsdAuthors") && t.contains("windows of 17 steps"), "{t}");
     let bytes = std::fs::read(dir.path().join("data/tiny.hdf5")).unwrap();
 
     let second = ssd(dir.path(), &["train", "maze2d-umaze", "--config", "tiny.toml"]);

@@ -50,6 +50,17 @@ struct Report {
     burn_cpu_backends: Vec<BackendMeasurement>,
     /// Train steps/s of flex divided by those of ndarray, same run.
     flex_over_ndarray: f64,
+    sampling: Vec<SamplingMeasurement>,
+}
+
+#[derive(Debug, Serialize)]
+struct SamplingMeasurement {
+    what: String,
+    threads: usize,
+    batches_per_s: f64,
+    us_per_batch: f64,
+    /// Time of one batch as a share of the flex MLP train step of the same run.
+    share_of_mlp_step: f64,
 }
 
 #[derive(Debug, Serialize)]
@@ -142,6 +153,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     std::fs::remove_dir(&dir).ok();
 
     let backends = backend_rows(&args)?;
+    let sampling = sampling_rows(&args, backends[0].ms_per_step)?;
 
     let raw_median = raw[raw.len() / 2];
     let measurements: Vec<Measurement> = rows
@@ -171,6 +183,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         measurements,
         burn_cpu_backends: backends,
         flex_over_ndarray,
+        sampling,
     };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
@@ -197,6 +210,19 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         ));
     }
     md.push_str(&format!("\nflex / ndarray: {:.2}x\n", report.flex_over_ndarray));
+    md.push_str(
+        "\n| data sampling | threads | batches/s | µs/batch | share of the MLP step |\n|---|---:|---:|---:|---:|\n",
+    );
+    for m in &report.sampling {
+        md.push_str(&format!(
+            "| {} | {} | {:.0} | {:.0} | {:.2}% |\n",
+            m.what,
+            m.threads,
+            m.batches_per_s,
+            m.us_per_batch,
+            100.0 * m.share_of_mlp_step
+        ));
+    }
     std::fs::write(args.out.join("maze2d-env.md"), &md)?;
     print!("{md}");
     tracing::info!("wrote {} and maze2d-env.md", json.display());
@@ -276,6 +302,50 @@ fn backend_rows(args: &Args) -> anyhow::Result<Vec<BackendMeasurement>> {
             min: r[0],
             max: r[r.len() - 1],
             ms_per_step: 1000.0 / median,
+        });
+    }
+    Ok(out)
+}
+
+/// Batches/s of the window sampler (batch 256, h = 64, relabelling and padding on) over a 4M-step
+/// maze2d-large stream cut by the SSD authors' rule, on 1 and 2 threads.
+fn sampling_rows(args: &Args, mlp_ms: f64) -> anyhow::Result<Vec<SamplingMeasurement>> {
+    use ssd_data::{
+        EpisodeStore, SamplerConfig, Segmentation, StaleObservations, WindowMode, WindowSampler,
+    };
+    let layout = MazeLayout::Large;
+    let config = Maze2dCollectConfig { n_samples: 4_000_000, ..Maze2dCollectConfig::d4rl(layout) };
+    let data = maze2d_dataset(collect_maze2d(&config, usize::MAX, |_| {})?);
+    let segmentation = Segmentation::ssd_authors_maze2d(layout.max_episode_steps());
+    let store =
+        EpisodeStore::from_d4rl(data, &segmentation, StaleObservations::Repair, "memory".as_ref())?;
+    let sampler = WindowSampler::new(
+        &store,
+        SamplerConfig {
+            horizon: 64,
+            batch_size: 256,
+            in_window_prob: 0.5,
+            pad_after_goal: true,
+            windows: WindowMode::Inside,
+            seed: 0,
+        },
+    )?;
+    let mut out = Vec::new();
+    for threads in [1, 2] {
+        let mut batch = ssd_data::Batch::default();
+        sampler.sample_into_threads(0, &mut batch, threads); // warm-up, allocation
+        let n = 50 * args.repeats.max(1) as u64;
+        let t = Instant::now();
+        for i in 0..n {
+            sampler.sample_into_threads(i, &mut batch, threads);
+        }
+        let per_s = n as f64 / t.elapsed().as_secs_f64();
+        out.push(SamplingMeasurement {
+            what: "batch 256, h = 64, maze2d-large 4M steps".into(),
+            threads,
+            batches_per_s: per_s,
+            us_per_batch: 1e6 / per_s,
+            share_of_mlp_step: 1e3 / per_s / mlp_ms,
         });
     }
     Ok(out)

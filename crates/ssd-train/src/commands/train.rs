@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use ssd_data::D4rlDataset;
 use ssd_train::config::ExperimentConfig;
+use ssd_train::datasets::prepare_data;
 
 use super::gen_data::generate;
 
@@ -39,20 +40,26 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let config = ExperimentConfig::load(&config_path)?;
     let layout = config.layout(&config_path)?;
     let path = &config.dataset.path;
-    if path.exists() {
-        let data = D4rlDataset::read(path).with_context(|| {
-            format!(
-                "the dataset of {} is unusable; delete it to regenerate it",
-                config_path.display()
-            )
-        })?;
-        tracing::info!("dataset {} is present: {} rows", path.display(), data.len());
-    } else {
+    if !path.exists() {
         tracing::info!("dataset {} is absent: generating it by the D4RL procedure", path.display());
         generate(&config.collect_config(layout), path)?;
-        let data = D4rlDataset::read(path)?;
-        tracing::info!("dataset {} is ready: {} rows", path.display(), data.len());
     }
+    let data = D4rlDataset::read(path).with_context(|| {
+        format!("the dataset of {} is unusable; delete it to regenerate it", config_path.display())
+    })?;
+    tracing::info!("dataset {} is present: {} rows", path.display(), data.len());
+    let prepared = prepare_data(&config, data, path)?;
+    tracing::info!(
+        "episodes ({:?}): {} of {}..{} steps (mean {:.1}); {} windows of {} steps; {} stale rows repaired",
+        config.dataset.segmentation,
+        prepared.store.episodes().len(),
+        prepared.lengths.0,
+        prepared.lengths.2,
+        prepared.lengths.1,
+        prepared.n_windows,
+        config.sampler.horizon + 1,
+        prepared.repaired,
+    );
     println!(
         "{}: the dataset is ready at {}. Training is not available yet: the SSD trainer \
          (issue \"ssd-train: Algorithm 1 end to end\") has not landed.",
