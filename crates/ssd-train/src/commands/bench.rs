@@ -128,13 +128,17 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let dir = scratch_dir(&args.out)?;
     for layout in MazeLayout::ALL {
         let config = Maze2dCollectConfig { n_samples: steps, ..Maze2dCollectConfig::d4rl(layout) };
+        let mut stream = None;
         let collect = rates(args.repeats, || {
             let t = Instant::now();
             let s = collect_maze2d(&config, usize::MAX, |_| {})?;
-            Ok((s.len(), t.elapsed().as_secs_f64()))
+            let secs = t.elapsed().as_secs_f64();
+            let n = s.len();
+            stream = Some(s); // every repetition produces the same stream; keep the last
+            Ok((n, secs))
         })?;
         rows.push((format!("{layout} gen-data: collect"), collect));
-        let data = maze2d_dataset(collect_maze2d(&config, usize::MAX, |_| {})?);
+        let data = maze2d_dataset(stream.expect("at least one repetition"));
         let file = dir.join(format!("{layout}.hdf5"));
         let write = rates(args.repeats, || {
             let t = Instant::now();
