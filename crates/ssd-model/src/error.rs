@@ -1,8 +1,10 @@
 //! The error type of `ssd-model`.
 
+use std::path::PathBuf;
+
 use thiserror::Error;
 
-/// Everything that can go wrong building or running a model.
+/// Everything that can go wrong building, running, saving or loading a model.
 #[derive(Debug, Error)]
 pub enum ModelError {
     /// A backend name we do not know.
@@ -20,5 +22,19 @@ pub enum ModelError {
         backend: &'static str,
         /// The cargo feature that adds it.
         feature: &'static str,
+    },
+    /// Model or diffusion options that cannot work.
+    #[error("invalid model config: {0}")]
+    InvalidConfig(String),
+    /// Tensors of the wrong shape for the model.
+    #[error("shape mismatch: {0}")]
+    Shape(String),
+    /// A checkpoint that cannot be written or read, or does not fit the model.
+    #[error("checkpoint {}: {message}", path.display())]
+    Checkpoint {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
     },
 }

@@ -25,6 +25,33 @@ pub struct Args {
     /// Folder for the JSON and Markdown results.
     #[arg(long, default_value = "results/bench")]
     pub out: PathBuf,
+    /// Which measurements: `env` (MuJoCo, dataset generation, sampling, burn backends),
+    /// `model` (the diffusion model's train step and planning latency), or `all`.
+    #[arg(long, value_enum, default_value_t = Suite::All)]
+    pub suite: Suite,
+    /// Model presets for the model suite (comma-separated: tiny, small, paper).
+    #[arg(long, value_delimiter = ',', default_value = "small,paper")]
+    pub presets: Vec<String>,
+    /// Training batch size of the model suite (the authors' Maze2D batch: 128).
+    #[arg(long, default_value_t = 128)]
+    pub train_batch: usize,
+    /// Plan batch sizes of the model suite.
+    #[arg(long, value_delimiter = ',', default_value = "1,64")]
+    pub plan_batches: Vec<usize>,
+    /// Diffusion steps per plan (paper: 50).
+    #[arg(long, default_value_t = 50)]
+    pub n_timesteps: usize,
+}
+
+/// Groups of measurements.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Suite {
+    /// Environment, dataset generation, data sampling and burn backend throughput.
+    Env,
+    /// Diffusion model train step and planning latency per preset.
+    Model,
+    /// Both.
+    All,
 }
 
 #[derive(Debug, Serialize)]
@@ -89,6 +116,39 @@ fn rates(
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    if matches!(args.suite, Suite::Env | Suite::All) {
+        run_env(&args)?;
+    }
+    if matches!(args.suite, Suite::Model | Suite::All) {
+        let presets = args
+            .presets
+            .iter()
+            .map(|p| p.parse::<ssd_model::UnetPreset>())
+            .collect::<Result<Vec<_>, _>>()?;
+        let model_args = super::bench_model::ModelBenchArgs {
+            presets,
+            repeats: args.repeats,
+            train_steps: args.train_steps,
+            train_batch: args.train_batch,
+            plan_batches: args.plan_batches.clone(),
+            n_timesteps: args.n_timesteps,
+        };
+        let command = format!(
+            "cargo xtask bench -- --suite model --presets {} --repeats {} --train-steps {} --train-batch {} --plan-batches {}",
+            args.presets.join(","),
+            args.repeats,
+            args.train_steps,
+            args.train_batch,
+            args.plan_batches.iter().map(|b| b.to_string()).collect::<Vec<_>>().join(",")
+        );
+        let md = super::bench_model::run(&model_args, command, &args.out)?;
+        print!("\n{md}");
+        tracing::info!("wrote {}", args.out.join("model.json").display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run_env(args: &Args) -> anyhow::Result<()> {
     let steps = args.samples;
     let mut rows: Vec<(String, Vec<f64>)> = Vec::new();
 
@@ -156,8 +216,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     std::fs::remove_dir(&dir).ok();
 
-    let backends = backend_rows(&args)?;
-    let sampling = sampling_rows(&args, backends[0].ms_per_step)?;
+    let backends = backend_rows(args)?;
+    let sampling = sampling_rows(args, backends[0].ms_per_step)?;
 
     let raw_median = raw[raw.len() / 2];
     let measurements: Vec<Measurement> = rows
@@ -230,7 +290,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     std::fs::write(args.out.join("maze2d-env.md"), &md)?;
     print!("{md}");
     tracing::info!("wrote {} and maze2d-env.md", json.display());
-    Ok(ExitCode::SUCCESS)
+    Ok(())
 }
 
 /// A bang-bang action pattern that keeps the particle moving and hitting walls.

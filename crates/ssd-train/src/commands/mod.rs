@@ -1,6 +1,7 @@
 //! One file per subcommand, plus the progress-bar helper they share.
 
 pub mod bench;
+mod bench_model;
 pub mod data;
 pub mod gen_data;
 pub mod train;

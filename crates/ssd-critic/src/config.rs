@@ -1,0 +1,138 @@
+//! The critic's options, with the paper's values as defaults.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::CriticError;
+
+/// How the target `y` is built for a goal outside the window.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TargetKind {
+    /// Multi-step goal chaining at `t + 1` (paper, equation 5): `gamma * Q'(s_{t+1}, a', g')`.
+    #[default]
+    GoalChaining,
+    /// The naive target the paper rejects for over-estimation:
+    /// `max_{1 <= k' <= h} gamma^k' * Q'(s_{t+k'}, a'_{k'}, g')`.
+    MaxOverK,
+    /// No chaining: a goal outside the window has target 0 (HER-style relabelling alone).
+    InWindowOnly,
+}
+
+/// Where the next action `a'` of the bootstrapped target comes from. The critic takes `a'` from
+/// the batch either way; this names which one the caller must put there.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NextActionSource {
+    /// `a' ~ pi_theta(. | s_{t+1}, g')`, sampled from the diffusion model (the paper).
+    Policy,
+    /// `a' = a_{t+1}` from the dataset (the authors' code; the default: it costs no sampling).
+    #[default]
+    Dataset,
+}
+
+/// How the two target heads are combined in a bootstrapped target.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TargetHeads {
+    /// The smaller of the two (clipped double Q; the default).
+    #[default]
+    Min,
+    /// Their mean.
+    Mean,
+}
+
+/// The authors' conservative term: for each state, `n_actions` uniform random actions, one of
+/// them drawn with probabilities softmax(Q), and a penalty `weight * (mean Q of the drawn)^2`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConservativeConfig {
+    /// Random actions per state (authors: 10).
+    pub n_actions: usize,
+    /// Weight of the penalty.
+    pub weight: f32,
+    /// Random actions are uniform in `[-action_bound, action_bound]` per dimension.
+    pub action_bound: f32,
+}
+
+impl Default for ConservativeConfig {
+    fn default() -> Self {
+        ConservativeConfig { n_actions: 10, weight: 1.0, action_bound: 1.0 }
+    }
+}
+
+/// The goal-conditioned action value `Q_phi(s, a, g)` and how it is trained.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CriticConfig {
+    /// Hidden widths of each Q head's MLP, Mish between layers (paper code: 256, 256, 256).
+    pub hidden: Vec<usize>,
+    /// Adam learning rate (paper: 2e-4).
+    pub learning_rate: f64,
+    /// Discount `gamma` (paper: 0.98; authors' code: 0.99).
+    pub gamma: f64,
+    /// Polyak rate of the target heads (paper code: 0.005).
+    pub tau: f64,
+    /// Update the target heads every this many critic steps (paper code: 10).
+    pub target_every: usize,
+    /// The target for goals outside the window.
+    #[serde(default)]
+    pub target: TargetKind,
+    /// Which next action the caller provides.
+    #[serde(default)]
+    pub next_action: NextActionSource,
+    /// How the target heads are combined.
+    #[serde(default)]
+    pub target_heads: TargetHeads,
+    /// The authors' conservative regulariser; off (`None`) by default.
+    #[serde(default)]
+    pub conservative: Option<ConservativeConfig>,
+}
+
+impl Default for CriticConfig {
+    fn default() -> Self {
+        CriticConfig {
+            hidden: vec![256, 256, 256],
+            learning_rate: 2e-4,
+            gamma: 0.98,
+            tau: 0.005,
+            target_every: 10,
+            target: TargetKind::GoalChaining,
+            next_action: NextActionSource::Dataset,
+            target_heads: TargetHeads::Min,
+            conservative: None,
+        }
+    }
+}
+
+impl CriticConfig {
+    /// Checks the numbers.
+    pub fn validate(&self) -> Result<(), CriticError> {
+        let bad = |m: String| Err(CriticError::InvalidConfig(m));
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return bad(format!("hidden widths must be non-empty and positive: {:?}", self.hidden));
+        }
+        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
+            return bad(format!("gamma must be in (0, 1], got {}", self.gamma));
+        }
+        if !(self.tau > 0.0 && self.tau <= 1.0) {
+            return bad(format!("tau must be in (0, 1], got {}", self.tau));
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return bad(format!("learning_rate must be positive, got {}", self.learning_rate));
+        }
+        if self.target_every == 0 {
+            return bad("target_every must be positive".to_string());
+        }
+        if let Some(c) = &self.conservative
+            && (c.n_actions == 0
+                || !c.weight.is_finite()
+                || c.action_bound.is_nan()
+                || c.action_bound <= 0.0)
+        {
+            return bad(format!(
+                "conservative needs n_actions > 0, finite weight, bound > 0: {c:?}"
+            ));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,456 @@
+//! The DDPM of the paper (Section 2, equation 2; Ho et al. 2020): cosine noise schedule, epsilon
+//! prediction, a weighted L2 loss, conditioning by inpainting, and ancestral sampling.
+//!
+//! Randomness (diffusion steps, noise) is drawn on the host from a caller-supplied generator, so a
+//! seed gives the same numbers on every backend and thread count.
+
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::{Rng, RngExt};
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+
+use crate::error::ModelError;
+use crate::unet::{ConditionPromptedUnet, TrajectoryShape};
+
+/// Which time steps the action weight applies to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ActionWeightSteps {
+    /// Only the first step's action (Diffuser's intent, which the SSD authors inherit; the default).
+    #[default]
+    First,
+    /// Every step's action.
+    All,
+}
+
+/// The diffusion process and its loss and sampling options.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DiffusionConfig {
+    /// Diffusion steps `N` (paper: 50).
+    pub n_timesteps: usize,
+    /// Loss weight of the action dimensions (paper: 1 for Maze2D, 10 for Fetch).
+    pub action_weight: f32,
+    /// Which steps' actions get `action_weight`.
+    #[serde(default)]
+    pub action_weight_steps: ActionWeightSteps,
+    /// Leave the inpainted entries out of the loss (ours; the authors' code, like Diffuser, asks
+    /// the network to predict noise that inpainting removed from its input).
+    pub mask_inpainted_loss: bool,
+    /// Also inpaint the goal into the last token's observation, at these observation dimensions
+    /// starting from this offset (the authors' variant: `Some(0)` for Maze2D's xy); `None`
+    /// inpaints only the first state (the paper).
+    pub goal_inpaint_offset: Option<usize>,
+    /// Scale of the initial noise `x_N` when sampling (DDPM: 1; authors: 0.5).
+    pub init_noise_scale: f32,
+    /// Scale of the noise added at each reverse step (DDPM: 1; authors: 0.5).
+    pub step_noise_scale: f32,
+    /// Clip the predicted `x_0` to [-1, 1] at each reverse step (the data is min-max normalised).
+    pub clip_denoised: bool,
+}
+
+impl Default for DiffusionConfig {
+    fn default() -> Self {
+        DiffusionConfig {
+            n_timesteps: 50,
+            action_weight: 1.0,
+            action_weight_steps: ActionWeightSteps::First,
+            mask_inpainted_loss: true,
+            goal_inpaint_offset: None,
+            init_noise_scale: 1.0,
+            step_noise_scale: 1.0,
+            clip_denoised: true,
+        }
+    }
+}
+
+/// What a plan is conditioned on: the current state (inpainted at the first token), the goal
+/// and the target value (the prompt tokens). All normalised like the trajectories.
+#[derive(Debug, Clone)]
+pub struct Conditions {
+    /// Current states `[B, obs_dim]`.
+    pub state: Tensor<2>,
+    /// Goals `[B, goal_dim]`.
+    pub goal: Tensor<2>,
+    /// Target values `[B, 1]` (the critic's `Q(s_t, a_t, g)` in training, `v` when planning).
+    pub value: Tensor<2>,
+}
+
+impl Conditions {
+    /// Builds conditions from host rows: `states` is `B * obs_dim` long, `goals` `B * goal_dim`,
+    /// `values` `B`.
+    pub fn from_rows(
+        states: &[f32],
+        goals: &[f32],
+        values: &[f32],
+        shape: &TrajectoryShape,
+        device: &Device,
+    ) -> Result<Self, ModelError> {
+        let batch = values.len();
+        if states.len() != batch * shape.obs_dim || goals.len() != batch * shape.goal_dim {
+            return Err(ModelError::Shape(format!(
+                "conditions for {batch} rows need {} state and {} goal numbers, got {} and {}",
+                batch * shape.obs_dim,
+                batch * shape.goal_dim,
+                states.len(),
+                goals.len()
+            )));
+        }
+        let tensor = |data: &[f32], width: usize| {
+            Tensor::<2>::from_data(TensorData::new(data.to_vec(), [batch, width]), device)
+        };
+        Ok(Conditions {
+            state: tensor(states, shape.obs_dim),
+            goal: tensor(goals, shape.goal_dim),
+            value: tensor(values, 1),
+        })
+    }
+
+    fn batch(&self) -> usize {
+        self.state.dims()[0]
+    }
+}
+
+/// The noise schedule's per-step constants, computed in f64 and stored as f32.
+#[derive(Debug, Clone)]
+pub struct NoiseSchedule {
+    /// `beta_n`.
+    pub betas: Vec<f64>,
+    /// `alpha_bar_n = prod_{i <= n} (1 - beta_i)`.
+    pub alphas_cumprod: Vec<f64>,
+    posterior_variance: Vec<f64>,
+    posterior_mean_coef1: Vec<f64>,
+    posterior_mean_coef2: Vec<f64>,
+}
+
+impl NoiseSchedule {
+    /// The cosine schedule of Nichol and Dhariwal (s = 0.008, betas clipped to 0.999):
+    /// `alpha_bar(n) = f(n) / f(0)`, `f(n) = cos^2(((n / N) + s) / (1 + s) * pi / 2)`.
+    pub fn cosine(n_timesteps: usize) -> Self {
+        let s = 0.008;
+        let f = |n: usize| {
+            let x = (n as f64 / n_timesteps as f64 + s) / (1.0 + s) * std::f64::consts::FRAC_PI_2;
+            x.cos().powi(2)
+        };
+        let betas: Vec<f64> =
+            (0..n_timesteps).map(|n| (1.0 - f(n + 1) / f(n)).clamp(0.0, 0.999)).collect();
+        Self::from_betas(betas)
+    }
+
+    fn from_betas(betas: Vec<f64>) -> Self {
+        let mut alphas_cumprod = Vec::with_capacity(betas.len());
+        let mut product = 1.0;
+        for beta in &betas {
+            product *= 1.0 - beta;
+            alphas_cumprod.push(product);
+        }
+        let prev = |n: usize| if n == 0 { 1.0 } else { alphas_cumprod[n - 1] };
+        let n = betas.len();
+        let posterior_variance =
+            (0..n).map(|i| betas[i] * (1.0 - prev(i)) / (1.0 - alphas_cumprod[i])).collect();
+        let posterior_mean_coef1 =
+            (0..n).map(|i| betas[i] * prev(i).sqrt() / (1.0 - alphas_cumprod[i])).collect();
+        let posterior_mean_coef2 = (0..n)
+            .map(|i| (1.0 - prev(i)) * (1.0 - betas[i]).sqrt() / (1.0 - alphas_cumprod[i]))
+            .collect();
+        NoiseSchedule {
+            betas,
+            alphas_cumprod,
+            posterior_variance,
+            posterior_mean_coef1,
+            posterior_mean_coef2,
+        }
+    }
+
+    /// Number of diffusion steps.
+    pub fn len(&self) -> usize {
+        self.betas.len()
+    }
+
+    /// Whether the schedule has no steps.
+    pub fn is_empty(&self) -> bool {
+        self.betas.is_empty()
+    }
+}
+
+/// The DDPM over trajectories of one [`TrajectoryShape`].
+#[derive(Debug, Clone)]
+pub struct Diffusion {
+    config: DiffusionConfig,
+    shape: TrajectoryShape,
+    schedule: NoiseSchedule,
+    /// Per-entry loss weights `[T * D]`.
+    loss_weights: Vec<f32>,
+}
+
+impl Diffusion {
+    /// Builds the process, checking the options against the shape.
+    pub fn new(config: DiffusionConfig, shape: TrajectoryShape) -> Result<Self, ModelError> {
+        if config.n_timesteps == 0 {
+            return Err(ModelError::InvalidConfig("diffusion.n_timesteps must be positive".into()));
+        }
+        if let Some(offset) = config.goal_inpaint_offset
+            && offset + shape.goal_dim > shape.obs_dim
+        {
+            return Err(ModelError::InvalidConfig(format!(
+                "diffusion.goal_inpaint_offset {offset} + goal_dim {} exceeds obs_dim {}",
+                shape.goal_dim, shape.obs_dim
+            )));
+        }
+        for (name, v) in [
+            ("action_weight", config.action_weight),
+            ("init_noise_scale", config.init_noise_scale),
+            ("step_noise_scale", config.step_noise_scale),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(ModelError::InvalidConfig(format!(
+                    "diffusion.{name} must be finite and >= 0, got {v}"
+                )));
+            }
+        }
+        let loss_weights = loss_weights(&config, &shape);
+        Ok(Diffusion {
+            schedule: NoiseSchedule::cosine(config.n_timesteps),
+            config,
+            shape,
+            loss_weights,
+        })
+    }
+
+    /// The options.
+    pub fn config(&self) -> &DiffusionConfig {
+        &self.config
+    }
+
+    /// The trajectory shape.
+    pub fn shape(&self) -> &TrajectoryShape {
+        &self.shape
+    }
+
+    /// The noise schedule.
+    pub fn schedule(&self) -> &NoiseSchedule {
+        &self.schedule
+    }
+
+    /// The per-entry loss weights, `[h + 1, obs + act]` row-major.
+    pub fn loss_weights(&self) -> &[f32] {
+        &self.loss_weights
+    }
+
+    /// Sets the conditioned entries of `x [B, T, D]`: the first token's state, and the last
+    /// token's goal dimensions when goal inpainting is on. The entries equal the conditions
+    /// exactly.
+    pub fn inpaint(&self, x: Tensor<3>, conditions: &Conditions) -> Tensor<3> {
+        let [batch, tokens, _] = x.dims();
+        let obs = self.shape.obs_dim;
+        let mut x = x.slice_assign(
+            [0..batch, 0..1, 0..obs],
+            conditions.state.clone().unsqueeze_dim::<3>(1), // [B, 1, obs]
+        );
+        if let Some(offset) = self.config.goal_inpaint_offset {
+            let goal = self.shape.goal_dim;
+            x = x.slice_assign(
+                [0..batch, tokens - 1..tokens, offset..offset + goal],
+                conditions.goal.clone().unsqueeze_dim::<3>(1), // [B, 1, goal]
+            );
+        }
+        x
+    }
+
+    /// The denoising loss for a batch of clean trajectories `x0 [B, T, D]` (normalised):
+    /// `n ~ U{0..N-1}`, `eps ~ N(0, I)`, `x_n = sqrt(abar_n) x0 + sqrt(1 - abar_n) eps`,
+    /// inpainted; loss = mean of `w * (eps_theta(x_n, n, g, v) - eps)^2`. Returns a scalar `[1]`.
+    pub fn loss<R: Rng + ?Sized>(
+        &self,
+        model: &ConditionPromptedUnet,
+        x0: Tensor<3>,
+        conditions: &Conditions,
+        rng: &mut R,
+    ) -> Result<Tensor<1>, ModelError> {
+        let [batch, tokens, width] = x0.dims();
+        self.check_batch(batch, tokens, width, conditions)?;
+        let device = x0.device();
+        let n_steps = self.schedule.len();
+
+        let steps: Vec<usize> = (0..batch).map(|_| rng.random_range(0..n_steps)).collect();
+        let noise = normal_tensor(rng, [batch, tokens, width], &device); // [B, T, D]
+        let column = |f: &dyn Fn(usize) -> f64| {
+            let values: Vec<f32> = steps.iter().map(|&n| f(n) as f32).collect();
+            Tensor::<3>::from_data(TensorData::new(values, [batch, 1, 1]), &device)
+        };
+        let abar = &self.schedule.alphas_cumprod;
+        let signal = column(&|n| abar[n].sqrt()); // [B, 1, 1]
+        let noise_scale = column(&|n| (1.0 - abar[n]).sqrt()); // [B, 1, 1]
+
+        let x_noisy = x0 * signal + noise.clone() * noise_scale; // [B, T, D]
+        let x_noisy = self.inpaint(x_noisy, conditions);
+        let timesteps = step_tensor(&steps, &device); // [B]
+        let predicted =
+            model.forward(x_noisy, timesteps, conditions.goal.clone(), conditions.value.clone());
+
+        let weights = Tensor::<3>::from_data(
+            TensorData::new(self.loss_weights.clone(), [1, tokens, width]),
+            &device,
+        ); // [1, T, D]
+        Ok(((predicted - noise).powi_scalar(2) * weights).mean())
+    }
+
+    /// Samples `B` plans `[B, T, D]` by ancestral DDPM (`B` = rows of `conditions`), inpainting
+    /// the conditions before the first and after every reverse step. Call it with a model on a
+    /// device without autodiff (e.g. the EMA model, or `model.valid()`).
+    pub fn sample<R: Rng + ?Sized>(
+        &self,
+        model: &ConditionPromptedUnet,
+        conditions: &Conditions,
+        rng: &mut R,
+    ) -> Result<Tensor<3>, ModelError> {
+        let batch = conditions.batch();
+        let (tokens, width) = (self.shape.tokens(), self.shape.token_dim());
+        self.check_batch(batch, tokens, width, conditions)?;
+        let device = conditions.state.device();
+        let s = &self.schedule;
+
+        let mut x = normal_tensor(rng, [batch, tokens, width], &device)
+            .mul_scalar(self.config.init_noise_scale);
+        x = self.inpaint(x, conditions);
+        for n in (0..s.len()).rev() {
+            let timesteps = step_tensor(&vec![n; batch], &device);
+            let eps = model.forward(
+                x.clone(),
+                timesteps,
+                conditions.goal.clone(),
+                conditions.value.clone(),
+            );
+            // x0 = sqrt(1 / abar) x - sqrt(1 / abar - 1) eps
+            let abar = s.alphas_cumprod[n];
+            let mut x0 = x.clone().mul_scalar((1.0 / abar).sqrt())
+                - eps.mul_scalar((1.0 / abar - 1.0).sqrt());
+            if self.config.clip_denoised {
+                x0 = x0.clamp(-1.0, 1.0);
+            }
+            let mean =
+                x0.mul_scalar(s.posterior_mean_coef1[n]) + x.mul_scalar(s.posterior_mean_coef2[n]);
+            x = if n > 0 {
+                let std =
+                    s.posterior_variance[n].max(1e-20).sqrt() * self.config.step_noise_scale as f64;
+                mean + normal_tensor(rng, [batch, tokens, width], &device).mul_scalar(std)
+            } else {
+                mean
+            };
+            x = self.inpaint(x, conditions);
+        }
+        Ok(x)
+    }
+
+    fn check_batch(
+        &self,
+        batch: usize,
+        tokens: usize,
+        width: usize,
+        conditions: &Conditions,
+    ) -> Result<(), ModelError> {
+        let s = &self.shape;
+        let expected = [
+            ("trajectories", vec![batch, tokens, width], vec![batch, s.tokens(), s.token_dim()]),
+            ("state", conditions.state.dims().to_vec(), vec![batch, s.obs_dim]),
+            ("goal", conditions.goal.dims().to_vec(), vec![batch, s.goal_dim]),
+            ("value", conditions.value.dims().to_vec(), vec![batch, 1]),
+        ];
+        for (what, got, want) in expected {
+            if got != want {
+                return Err(ModelError::Shape(format!(
+                    "{what} tensor has shape {got:?}, the model expects {want:?}"
+                )));
+            }
+        }
+        Ok(())
+    }
+}
+
+fn loss_weights(config: &DiffusionConfig, shape: &TrajectoryShape) -> Vec<f32> {
+    let (tokens, width, obs) = (shape.tokens(), shape.token_dim(), shape.obs_dim);
+    let mut w = vec![1.0f32; tokens * width];
+    let action_steps = match config.action_weight_steps {
+        ActionWeightSteps::First => 1,
+        ActionWeightSteps::All => tokens,
+    };
+    for t in 0..action_steps {
+        for d in obs..width {
+            w[t * width + d] = config.action_weight;
+        }
+    }
+    if config.mask_inpainted_loss {
+        w[..obs].fill(0.0);
+        if let Some(offset) = config.goal_inpaint_offset {
+            for d in offset..offset + shape.goal_dim {
+                w[(tokens - 1) * width + d] = 0.0;
+            }
+        }
+    }
+    w
+}
+
+fn normal_tensor<R: Rng + ?Sized>(rng: &mut R, shape: [usize; 3], device: &Device) -> Tensor<3> {
+    let n = shape.iter().product();
+    let values: Vec<f32> = (0..n).map(|_| rng.sample(StandardNormal)).collect();
+    Tensor::from_data(TensorData::new(values, shape), device)
+}
+
+fn step_tensor(steps: &[usize], device: &Device) -> Tensor<1> {
+    let values: Vec<f32> = steps.iter().map(|&n| n as f32).collect();
+    Tensor::from_data(TensorData::new(values, [steps.len()]), device)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shape() -> TrajectoryShape {
+        TrajectoryShape { obs_dim: 4, action_dim: 2, goal_dim: 2, horizon: 3 }
+    }
+
+    #[test]
+    fn the_cosine_schedule_goes_from_signal_to_noise() {
+        let s = NoiseSchedule::cosine(50);
+        assert_eq!(s.len(), 50);
+        // abar_0 = f(1)/f(0) is close to 1, abar_{N-1} = f(N)/f(0) = cos^2(pi/2) = 0 (beta clipped).
+        assert!(s.alphas_cumprod[0] > 0.998, "{}", s.alphas_cumprod[0]);
+        assert!(s.alphas_cumprod[49] < 1e-3, "{}", s.alphas_cumprod[49]);
+        assert!(s.betas.windows(2).all(|w| w[0] <= w[1]), "betas increase");
+        assert!(s.betas.iter().all(|&b| b > 0.0 && b <= 0.999));
+        // The posterior at n = 0 has no variance: x_{-1} is x0 itself.
+        assert_eq!(s.posterior_variance[0], 0.0);
+        assert!((s.posterior_mean_coef1[0] - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn loss_weights_put_the_action_weight_on_actions() {
+        let config = DiffusionConfig { action_weight: 10.0, ..Default::default() };
+        let w = loss_weights(&config, &shape());
+        // Token 0: the state is inpainted (weight 0), the action gets 10.
+        assert_eq!(&w[0..6], &[0.0, 0.0, 0.0, 0.0, 10.0, 10.0]);
+        // Token 1 onwards: 1 everywhere (first-step weighting).
+        assert!(w[6..].iter().all(|&v| v == 1.0));
+
+        let config = DiffusionConfig {
+            action_weight: 10.0,
+            action_weight_steps: ActionWeightSteps::All,
+            mask_inpainted_loss: false,
+            goal_inpaint_offset: Some(0),
+            ..Default::default()
+        };
+        let w = loss_weights(&config, &shape());
+        assert_eq!(&w[0..6], &[1.0, 1.0, 1.0, 1.0, 10.0, 10.0]);
+        assert_eq!(&w[18..24], &[1.0, 1.0, 1.0, 1.0, 10.0, 10.0]);
+    }
+
+    #[test]
+    fn bad_options_are_named() {
+        let config = DiffusionConfig { goal_inpaint_offset: Some(3), ..Default::default() };
+        let err = Diffusion::new(config, shape()).unwrap_err().to_string();
+        assert!(err.contains("goal_inpaint_offset 3"), "{err}");
+        let config = DiffusionConfig { step_noise_scale: f32::NAN, ..Default::default() };
+        let err = Diffusion::new(config, shape()).unwrap_err().to_string();
+        assert!(err.contains("step_noise_scale"), "{err}");
+    }
+}

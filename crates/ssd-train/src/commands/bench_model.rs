@@ -1,0 +1,194 @@
+//! `ssd bench --suite model`: the diffusion model's train step and 50-step planning latency per
+//! preset on the CPU backend (the paper's Maze2D shape: h = 64, obs 4, act 2, goal 2).
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::Context;
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Distribution, Tensor};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use ssd_model::{BackendKind, Conditions, Diffusion, DiffusionConfig, TrajectoryShape, UnetPreset};
+
+/// What to measure.
+#[derive(Debug, Clone)]
+pub struct ModelBenchArgs {
+    /// Presets to measure.
+    pub presets: Vec<UnetPreset>,
+    /// Repetitions (median reported) of each measurement.
+    pub repeats: usize,
+    /// Train steps per repetition.
+    pub train_steps: usize,
+    /// Training batch size (the authors' Maze2D batch: 128).
+    pub train_batch: usize,
+    /// Plan batch sizes.
+    pub plan_batches: Vec<usize>,
+    /// Diffusion steps per plan (paper: 50).
+    pub n_timesteps: usize,
+}
+
+#[derive(Debug, Serialize)]
+struct Row {
+    preset: &'static str,
+    parameters: usize,
+    what: String,
+    backend: &'static str,
+    /// Milliseconds per item (train step or plan call), median of the repetitions.
+    ms_median: f64,
+    ms_min: f64,
+    ms_max: f64,
+}
+
+#[derive(Debug, Serialize)]
+struct Report {
+    what: &'static str,
+    command: String,
+    shape: TrajectoryShape,
+    rows: Vec<Row>,
+}
+
+fn median_ms(mut ms: Vec<f64>) -> (f64, f64, f64) {
+    ms.sort_by(f64::total_cmp);
+    (ms[ms.len() / 2], ms[0], ms[ms.len() - 1])
+}
+
+/// A measurement whose warm-up alone takes longer than this is reported from that one run.
+const LONG_MS: f64 = 10_000.0;
+
+/// Runs `f` once to warm up, then `repeats` times; returns the milliseconds of the measured runs
+/// (only the warm-up's when it was longer than [`LONG_MS`]: a slow preset on a slow machine).
+fn measure(repeats: usize, mut f: impl FnMut() -> anyhow::Result<f64>) -> anyhow::Result<Vec<f64>> {
+    let warm_up = f()?;
+    if warm_up > LONG_MS {
+        return Ok(vec![warm_up]);
+    }
+    (0..repeats.max(1)).map(|_| f()).collect()
+}
+
+/// Measures and writes `model.json` and `model.md` under `out`; returns the Markdown table.
+pub fn run(args: &ModelBenchArgs, command: String, out: &Path) -> anyhow::Result<String> {
+    let shape = TrajectoryShape { obs_dim: 4, action_dim: 2, goal_dim: 2, horizon: 64 };
+    let backend = BackendKind::Flex;
+    let device = backend.device()?;
+    let diffusion = Diffusion::new(
+        DiffusionConfig { n_timesteps: args.n_timesteps, ..Default::default() },
+        shape,
+    )?;
+    let mut rows = Vec::new();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    for &preset in &args.presets {
+        let train_device = device.clone().autodiff();
+        let model = preset.config().init(&shape, &train_device)?;
+        let parameters = model.num_params();
+        let b = args.train_batch;
+        let x0 = Tensor::<3>::random(
+            [b, shape.tokens(), shape.token_dim()],
+            Distribution::Uniform(-1.0, 1.0),
+            &train_device,
+        );
+        let conditions = Conditions {
+            state: x0.clone().narrow(1, 0, 1).narrow(2, 0, shape.obs_dim).squeeze_dim::<2>(1),
+            goal: Tensor::random(
+                [b, shape.goal_dim],
+                Distribution::Uniform(-1.0, 1.0),
+                &train_device,
+            ),
+            value: Tensor::random([b, 1], Distribution::Uniform(0.0, 1.0), &train_device),
+        };
+        let mut optim = AdamConfig::new().init();
+        let mut step =
+            |model: ssd_model::ConditionPromptedUnet, rng: &mut ChaCha8Rng| -> anyhow::Result<_> {
+                let loss = diffusion.loss(&model, x0.clone(), &conditions, rng)?;
+                let grads = GradientsParams::from_grads(loss.backward(), &model);
+                Ok(optim.step(2e-4, model, grads))
+            };
+        let mut slot = Some(model);
+        let ms = measure(args.repeats, || {
+            let mut model = slot.take().expect("the model is put back after each run");
+            let t = Instant::now();
+            for _ in 0..args.train_steps.max(1) {
+                model = step(model, &mut rng)?;
+            }
+            // flex computes eagerly: the steps are done when `step` returns.
+            slot = Some(model);
+            Ok(1e3 * t.elapsed().as_secs_f64() / args.train_steps.max(1) as f64)
+        })?;
+        let model = slot.take().expect("the model is put back after each run");
+        let (ms_median, ms_min, ms_max) = median_ms(ms);
+        tracing::info!("{} train step batch {b}: {ms_median:.1} ms", preset.name());
+        rows.push(Row {
+            preset: preset.name(),
+            parameters,
+            what: format!("train step (loss + backward + Adam), batch {b}"),
+            backend: backend.name(),
+            ms_median,
+            ms_min,
+            ms_max,
+        });
+
+        let planner = model.valid();
+        for &pb in &args.plan_batches {
+            let conditions = Conditions {
+                state: Tensor::random(
+                    [pb, shape.obs_dim],
+                    Distribution::Uniform(-1.0, 1.0),
+                    &device,
+                ),
+                goal: Tensor::random(
+                    [pb, shape.goal_dim],
+                    Distribution::Uniform(-1.0, 1.0),
+                    &device,
+                ),
+                value: Tensor::ones([pb, 1], &device).mul_scalar(0.2),
+            };
+            let plan = |rng: &mut ChaCha8Rng| -> anyhow::Result<f64> {
+                let t = Instant::now();
+                let x = diffusion.sample(&planner, &conditions, rng)?;
+                let _ = x.into_data(); // wait for the result
+                Ok(1e3 * t.elapsed().as_secs_f64())
+            };
+            let ms = measure(args.repeats, || plan(&mut rng))?;
+            let (ms_median, ms_min, ms_max) = median_ms(ms);
+            tracing::info!("{} plan batch {pb}: {ms_median:.1} ms", preset.name());
+            rows.push(Row {
+                preset: preset.name(),
+                parameters,
+                what: format!("plan: {}-step sampling, batch {pb}", args.n_timesteps),
+                backend: backend.name(),
+                ms_median,
+                ms_min,
+                ms_max,
+            });
+        }
+    }
+
+    let report = Report {
+        what: "Condition-Prompted-Unet train step and planning latency (h = 64, Maze2D shape)",
+        command,
+        shape,
+        rows,
+    };
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    std::fs::write(out.join("model.json"), serde_json::to_string_pretty(&report)?)?;
+    let mut md = format!(
+        "| model preset | parameters | measurement (median of {}) | backend | ms | min | max |\n|---|---:|---|---|---:|---:|---:|\n",
+        args.repeats
+    );
+    for r in &report.rows {
+        md.push_str(&format!(
+            "| {} | {:.2}M | {} | {} | {:.1} | {:.1} | {:.1} |\n",
+            r.preset,
+            r.parameters as f64 / 1e6,
+            r.what,
+            r.backend,
+            r.ms_median,
+            r.ms_min,
+            r.ms_max
+        ));
+    }
+    std::fs::write(out.join("model.md"), &md)?;
+    Ok(md)
+}
