@@ -103,12 +103,6 @@ fn wrong_maze_fails_replay() {
 /// `cargo xtask test` installs h5py into .tools/py-test and sets SSD_TEST_PYTHONPATH.
 #[test]
 fn h5py_reads_our_files_like_d4rl_files() {
-    let Some(pythonpath) = std::env::var_os("SSD_TEST_PYTHONPATH") else {
-        eprintln!(
-            "SSD_TEST_PYTHONPATH is not set (run `cargo xtask test`): skipping the h5py check"
-        );
-        return;
-    };
     let dir = tempfile::tempdir().unwrap();
     let (path, _) = write_maze_dataset(dir.path(), "u.hdf5", MazeLayout::Umaze, 10_000, 4);
     let data = D4rlDataset::read(&path).unwrap();
@@ -125,14 +119,7 @@ for key, dtype, ndim in [("observations", "float32", 2), ("actions", "float32", 
 obs = f["observations"][:]
 print(obs.shape[0], int(f["timeouts"][:].sum()), repr(float(obs.astype(np.float64).sum())), f.attrs["env"])
 "#;
-    let out =
-        std::process::Command::new(std::env::var("PYTHON").unwrap_or_else(|_| "python3".into()))
-            .env("PYTHONPATH", pythonpath)
-            .arg("-c")
-            .arg(script)
-            .arg(&path)
-            .output()
-            .expect("python3 runs");
+    let Some(out) = ssd_tests::run_test_python(script, &path) else { return };
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),

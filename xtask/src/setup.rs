@@ -49,9 +49,9 @@ const CMAKE: Wheel = Wheel {
     mb: 28,
 };
 
-/// Python packages for the tests that check our files with h5py (installed with
-/// `pip install --target`, only by `cargo xtask test`).
-const TEST_PYTHON_PACKAGES: [&str; 2] = ["h5py==3.13.0", "numpy==2.2.6"];
+/// Python packages for the tests that check our files with h5py and our checkpoints with
+/// safetensors (installed with `pip install --target`, only by `cargo xtask test`).
+const TEST_PYTHON_PACKAGES: [&str; 3] = ["h5py==3.13.0", "numpy==2.2.6", "safetensors==0.5.3"];
 
 /// Where the tools are, and how to point cargo and our binaries at them.
 pub struct Tools {
@@ -136,7 +136,7 @@ pub fn setup_test_python(root: &Path) -> anyhow::Result<PathBuf> {
     }
     let python = python()?;
     eprintln!(
-        "setup: installing {wanted} for the h5py interoperability tests into {}",
+        "setup: installing {wanted} for the h5py and safetensors interoperability tests into {}",
         dir.display()
     );
     recreate_dir(&dir)?;
