@@ -114,6 +114,20 @@ impl Normalizer {
         }
     }
 
+    /// The normaliser of a subset of the dimensions, in the given order (e.g. the goal's
+    /// dimensions of an observation normaliser: goals are normalised like the states they are).
+    pub fn select(&self, dims: &[usize]) -> Normalizer {
+        let pick = |v: &[f32]| dims.iter().map(|&d| v[d]).collect();
+        match self {
+            Normalizer::MinMax { min, max } => {
+                Normalizer::MinMax { min: pick(min), max: pick(max) }
+            }
+            Normalizer::Gaussian { mean, std } => {
+                Normalizer::Gaussian { mean: pick(mean), std: pick(std) }
+            }
+        }
+    }
+
     /// As JSON, for saving beside a checkpoint.
     pub fn to_json(&self) -> String {
         serde_json::to_string(self).expect("plain numbers serialise")
@@ -128,6 +142,18 @@ impl Normalizer {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_selection_normalises_like_its_source_dimensions() {
+        let data = [0.0, 10.0, -4.0, 2.0, 20.0, 4.0];
+        let full = Normalizer::fit(NormalizerKind::MinMax, &data, 3);
+        let goal = full.select(&[2, 0]);
+        let mut row = [1.0, 5.0, 0.0];
+        full.normalize(&mut row);
+        let mut g = [0.0, 1.0];
+        goal.normalize(&mut g);
+        assert_eq!(g, [row[2], row[0]]);
+    }
 
     const DATA: [f32; 8] = [0.0, 5.0, 2.0, 5.0, 4.0, 5.0, 1.0, 5.0]; // [4, 2]: second column constant
 

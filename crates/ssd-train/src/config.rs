@@ -4,10 +4,13 @@
 //! a default.
 
 use std::path::{Path, PathBuf};
+use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
+use ssd_critic::CriticConfig;
 use ssd_data::{NormalizerKind, SamplerConfig, Segmentation, StaleObservations};
 use ssd_env::{Maze2dCollectConfig, MazeLayout};
+use ssd_model::{DiffusionConfig, EmaConfig, PositionalEmbedding, UnetConfig, UnetPreset};
 
 use crate::error::TrainError;
 
@@ -21,6 +24,110 @@ pub struct ExperimentConfig {
     pub dataset: DatasetConfig,
     /// Windows, goal relabelling and padding for Algorithm 1.
     pub sampler: SamplerConfig,
+    /// The diffusion model's network.
+    #[serde(default)]
+    pub model: ModelConfig,
+    /// The diffusion process.
+    #[serde(default)]
+    pub diffusion: DiffusionConfig,
+    /// The moving average of the diffusion weights.
+    #[serde(default)]
+    pub ema: EmaConfig,
+    /// The critic.
+    #[serde(default)]
+    pub critic: CriticConfig,
+    /// The training loop.
+    #[serde(default)]
+    pub train: TrainConfig,
+    /// Named sets of overrides (`[profiles.paper]`, ...), applied by [`ExperimentConfig::resolve`];
+    /// not part of a resolved config.
+    #[serde(default, skip_serializing)]
+    pub profiles: std::collections::BTreeMap<String, toml::Table>,
+}
+
+/// The Condition-Prompted-Unet: a preset, optionally with some widths changed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelConfig {
+    /// `tiny`, `small` (CPU) or `paper` (the authors' widths, for a GPU).
+    pub preset: UnetPreset,
+    /// Overrides the preset's base width.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dim: Option<usize>,
+    /// Overrides the preset's width multipliers.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dim_mults: Option<Vec<usize>>,
+    /// Overrides the preset's attention heads.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub heads: Option<usize>,
+    /// Overrides the preset's transformer layers per stage.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth: Option<usize>,
+    /// Overrides the preset's feed-forward multiplier.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ff_mult: Option<usize>,
+    /// Overrides the preset's positional embedding.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub positional: Option<PositionalEmbedding>,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        ModelConfig {
+            preset: UnetPreset::Small,
+            dim: None,
+            dim_mults: None,
+            heads: None,
+            depth: None,
+            ff_mult: None,
+            positional: None,
+        }
+    }
+}
+
+impl ModelConfig {
+    /// The preset with the overrides applied.
+    pub fn unet_config(&self) -> Result<UnetConfig, ssd_model::ModelError> {
+        let mut c = self.preset.config();
+        c.dim = self.dim.unwrap_or(c.dim);
+        c.dim_mults = self.dim_mults.clone().unwrap_or(c.dim_mults);
+        c.heads = self.heads.unwrap_or(c.heads);
+        c.depth = self.depth.unwrap_or(c.depth);
+        c.ff_mult = self.ff_mult.unwrap_or(c.ff_mult);
+        c.positional = self.positional.unwrap_or(c.positional);
+        Ok(c)
+    }
+}
+
+/// The training loop of Algorithm 1.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Iterations `K` (paper: 1M for Maze2D, 2M for Fetch).
+    pub steps: usize,
+    /// Adam learning rate of the diffusion model (paper: 2e-4).
+    pub learning_rate: f64,
+    /// Seed of the weights and of every iteration's noise.
+    pub seed: u64,
+    /// `flex` (CPU, default), `ndarray` or `wgpu`.
+    pub backend: String,
+    /// Write a metrics line every this many iterations.
+    pub log_every: usize,
+    /// Write a checkpoint every this many iterations (and at the end).
+    pub checkpoint_every: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            steps: 1_000_000,
+            learning_rate: 2e-4,
+            seed: 0,
+            backend: "flex".into(),
+            log_every: 100,
+            checkpoint_every: 10_000,
+        }
+    }
 }
 
 /// Where the dataset lives and how to generate it when it is absent.
@@ -43,6 +150,18 @@ pub struct DatasetConfig {
     pub normalizer: NormalizerKind,
 }
 
+/// Merges `overrides` into `base`: tables recursively, anything else replaced.
+fn merge(base: &mut toml::Table, overrides: &toml::Table) {
+    for (key, value) in overrides {
+        match (base.get_mut(key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            _ => {
+                base.insert(key.clone(), value.clone());
+            }
+        }
+    }
+}
+
 impl ExperimentConfig {
     /// Reads and checks a config file.
     pub fn load(path: impl AsRef<Path>) -> Result<Self, TrainError> {
@@ -54,10 +173,102 @@ impl ExperimentConfig {
         Self::parse(&text, path)
     }
 
+    /// Applies the profile `profile` (none: the file as written, which is the `quick` profile
+    /// of the shipped configs) and then each `section.key=value` of `sets` (the value in TOML
+    /// syntax; a bare word is taken as a string). Returns the resolved config, whose
+    /// [`ExperimentConfig::to_toml`] is what a run saves.
+    pub fn resolve(
+        &self,
+        profile: Option<&str>,
+        sets: &[String],
+        path: &Path,
+    ) -> Result<Self, TrainError> {
+        let error = |message: String| TrainError::Config { path: path.into(), message };
+        let mut table = toml::Table::try_from(self).map_err(|e| error(e.to_string()))?;
+        if let Some(name) = profile {
+            let overrides = self.profiles.get(name).ok_or_else(|| {
+                let known: Vec<&str> = self.profiles.keys().map(String::as_str).collect();
+                error(format!("no profile {name:?}; this config has: {}", known.join(", ")))
+            })?;
+            merge(&mut table, overrides);
+        }
+        for set in sets {
+            let (key, value) = set
+                .split_once('=')
+                .ok_or_else(|| error(format!("--set {set:?}: expected section.key=value")))?;
+            let value: toml::Value = toml::from_str::<toml::Table>(&format!("v = {value}"))
+                .map(|mut t| t.remove("v").expect("parsed"))
+                .unwrap_or_else(|_| toml::Value::String(value.to_string()));
+            let mut overrides = toml::Table::new();
+            let parts: Vec<&str> = key.trim().split('.').collect();
+            let mut node = &mut overrides;
+            for part in &parts[..parts.len() - 1] {
+                node = node
+                    .entry(part.to_string())
+                    .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+                    .as_table_mut()
+                    .expect("just inserted a table");
+            }
+            node.insert(parts[parts.len() - 1].to_string(), value);
+            merge(&mut table, &overrides);
+        }
+        let text = toml::to_string(&table).map_err(|e| error(e.to_string()))?;
+        let what = match profile {
+            Some(p) => format!("{} (profile {p}, with --set)", path.display()),
+            None => format!("{} (with --set)", path.display()),
+        };
+        let mut resolved = Self::parse(&text, Path::new(&what))?;
+        resolved.profiles = self.profiles.clone();
+        Ok(resolved)
+    }
+
+    /// The config as TOML (without its profiles), as saved beside a run.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("configs serialise")
+    }
+
     /// Parses config text; `path` is only used in errors.
     pub fn parse(text: &str, path: &Path) -> Result<Self, TrainError> {
         let config: ExperimentConfig = toml::from_str(text)
             .map_err(|e| TrainError::Config { path: path.into(), message: e.to_string() })?;
+        config.check(path)?;
+        Ok(config)
+    }
+
+    fn check(&self, path: &Path) -> Result<(), TrainError> {
+        let config = self;
+        let bad = |message: String| Err(TrainError::Config { path: path.into(), message });
+        if let Err(e) = config.model.unet_config().and_then(|u| {
+            let shape = ssd_model::TrajectoryShape {
+                obs_dim: 4,
+                action_dim: 2,
+                goal_dim: 2,
+                horizon: config.sampler.horizon,
+            };
+            u.validate(&shape)
+        }) {
+            return bad(format!("model: {e}"));
+        }
+        if let Err(e) = config.critic.validate() {
+            return bad(format!("critic: {e}"));
+        }
+        if config.critic.next_action == ssd_critic::NextActionSource::Policy {
+            return bad(
+                "critic.next_action = \"policy\" is not implemented yet; use \"dataset\"".into()
+            );
+        }
+        if ssd_model::BackendKind::from_str(&config.train.backend).is_err() {
+            return bad(format!(
+                "train.backend {:?}: known backends are flex, ndarray, wgpu",
+                config.train.backend
+            ));
+        }
+        if config.train.steps == 0
+            || config.train.log_every == 0
+            || config.train.checkpoint_every == 0
+        {
+            return bad("train.steps, log_every and checkpoint_every must be positive".into());
+        }
         config.layout(path)?;
         if !(config.dataset.action_noise >= 0.0 && config.dataset.action_noise.is_finite()) {
             return Err(TrainError::Config {
@@ -74,7 +285,7 @@ impl ExperimentConfig {
                 message: "dataset.samples must be at least 1".into(),
             });
         }
-        Ok(config)
+        Ok(())
     }
 
     /// The Maze2D layout named by `env`.

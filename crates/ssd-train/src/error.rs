@@ -13,6 +13,30 @@ pub enum TrainError {
     /// From a dataset.
     #[error(transparent)]
     Data(#[from] ssd_data::DataError),
+    /// From the diffusion model.
+    #[error(transparent)]
+    Model(#[from] ssd_model::ModelError),
+    /// From the critic.
+    #[error(transparent)]
+    Critic(#[from] ssd_critic::CriticError),
+    /// A NaN or infinite loss: the run stops, keeping its last checkpoint.
+    #[error("the {what} is {value} at iteration {step}; stopping (the last checkpoint is kept)")]
+    NonFinite {
+        /// Which loss.
+        what: &'static str,
+        /// Its value.
+        value: f32,
+        /// The iteration.
+        step: usize,
+    },
+    /// A run folder or checkpoint that cannot be used.
+    #[error("{path}: {message}")]
+    Run {
+        /// The file or folder.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
     /// A configuration file that cannot be read or does not parse.
     #[error("{path}: {message}")]
     Config {

@@ -25,8 +25,11 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod algorithm;
 pub mod config;
 pub mod datasets;
 mod error;
+pub mod run;
+pub mod trainer;
 
 pub use error::TrainError;

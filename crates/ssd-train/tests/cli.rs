@@ -87,6 +87,39 @@ in_window_prob = 0.5
 pad_after_goal = true
 windows = "inside"
 seed = 0
+[model]
+preset = "tiny"
+[diffusion]
+n_timesteps = 5
+action_weight = 1.0
+action_weight_steps = "first"
+mask_inpainted_loss = true
+init_noise_scale = 1.0
+step_noise_scale = 1.0
+clip_denoised = true
+[ema]
+decay = 0.995
+every = 2
+start_step = 2
+[critic]
+hidden = [32, 32]
+learning_rate = 2e-4
+gamma = 0.98
+tau = 0.005
+target_every = 2
+target = "goal-chaining"
+next_action = "dataset"
+target_heads = "min"
+[train]
+steps = 4
+learning_rate = 2e-4
+seed = 0
+backend = "flex"
+log_every = 1
+checkpoint_every = 2
+[profiles.quick]
+[profiles.paper]
+model.preset = "paper"
 "#;
 
 #[test]
@@ -96,11 +129,12 @@ fn train_prepares_the_dataset_once() {
     let first = ssd(dir.path(), &["train", "maze2d-umaze", "--config", "tiny.toml"]);
     let t = text(&first);
     assert!(first.status.success(), "{t}");
-    assert!(t.contains("generating") && t.contains("not available yet"), "{t}");
+    assert!(t.contains("generating") && t.contains("4 iterations"), "{t}");
     assert!(t.contains("episodes (SsdAuthors") && t.contains("windows of 17 steps"), "{t}");
     let bytes = std::fs::read(dir.path().join("data/tiny.hdf5")).unwrap();
 
-    let second = ssd(dir.path(), &["train", "maze2d-umaze", "--config", "tiny.toml"]);
+    let second =
+        ssd(dir.path(), &["train", "maze2d-umaze", "--config", "tiny.toml", "--prepare-only"]);
     assert!(second.status.success(), "{}", text(&second));
     assert!(text(&second).contains("is present"), "{}", text(&second));
     assert_eq!(std::fs::read(dir.path().join("data/tiny.hdf5")).unwrap(), bytes);
@@ -131,4 +165,120 @@ fn config_errors_name_file_key_and_line() {
     let missing = ssd(dir.path(), &["train", "maze2d-nothing"]);
     assert!(!missing.status.success());
     assert!(text(&missing).contains("configs/maze2d-nothing.toml"), "{}", text(&missing));
+}
+
+fn metrics(dir: &Path, name: &str) -> Vec<serde_json::Value> {
+    let path = dir.join("runs/maze2d-umaze").join(name).join("metrics.jsonl");
+    std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["metrics"].clone())
+        .collect()
+}
+
+#[test]
+fn a_resumed_run_matches_an_uninterrupted_one() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();
+    let train = |extra: &[&str]| {
+        let mut args = vec!["train", "maze2d-umaze", "--config", "tiny.toml"];
+        args.extend_from_slice(extra);
+        let out = ssd(dir.path(), &args);
+        assert!(out.status.success(), "{}", text(&out));
+        out
+    };
+    train(&["--name", "whole", "--set", "train.steps=6"]);
+    train(&["--name", "split", "--set", "train.steps=3"]);
+    // Without --resume an existing run is refused, and nothing is touched.
+    let refused =
+        ssd(dir.path(), &["train", "maze2d-umaze", "--config", "tiny.toml", "--name", "split"]);
+    assert!(!refused.status.success() && text(&refused).contains("--resume"), "{}", text(&refused));
+    // A different config is refused on resume.
+    let other = ssd(
+        dir.path(),
+        &[
+            "train",
+            "maze2d-umaze",
+            "--config",
+            "tiny.toml",
+            "--name",
+            "split",
+            "--resume",
+            "--set",
+            "train.steps=6",
+            "--set",
+            "critic.gamma=0.9",
+        ],
+    );
+    assert!(!other.status.success() && text(&other).contains("another config"), "{}", text(&other));
+    // Step 3 was logged after the checkpoint at step 2: resuming redoes it from there.
+    train(&["--name", "split", "--resume", "--set", "train.steps=6"]);
+
+    let (whole, split) = (metrics(dir.path(), "whole"), metrics(dir.path(), "split"));
+    assert_eq!(whole.len(), 6);
+    assert_eq!(whole, split);
+
+    // The planning network of the last checkpoint loads on its own, with its normalisers.
+    let ckpt = dir.path().join("runs/maze2d-umaze/split/checkpoints/step-00000006");
+    let device = ssd_model::BackendKind::Flex.device().unwrap();
+    let (model, meta) =
+        ssd_model::ConditionPromptedUnet::load(&ckpt.join("ema.safetensors"), &device).unwrap();
+    assert_eq!(model.shape().horizon, 16);
+    assert!(meta["ssd.normalizer.obs"].contains("min-max"), "{meta:?}");
+}
+
+#[test]
+fn a_broken_checkpoint_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();
+    let out = ssd(dir.path(), &["train", "maze2d-umaze", "--config", "tiny.toml"]);
+    assert!(out.status.success(), "{}", text(&out));
+    let ckpt = dir.path().join("runs/maze2d-umaze/default/checkpoints/step-00000004");
+    let resume = || {
+        ssd(
+            dir.path(),
+            &[
+                "train",
+                "maze2d-umaze",
+                "--config",
+                "tiny.toml",
+                "--resume",
+                "--set",
+                "train.steps=6",
+            ],
+        )
+    };
+
+    std::fs::write(ckpt.join("model.bpk"), b"not a burnpack file").unwrap();
+    let out = resume();
+    let t = text(&out);
+    assert!(!out.status.success() && t.contains("model.bpk") && !t.contains("panicked"), "{t}");
+
+    std::fs::remove_file(ckpt.join("model.bpk")).unwrap();
+    let out = resume();
+    let t = text(&out);
+    assert!(!out.status.success() && t.contains("model.bpk: missing"), "{t}");
+
+    std::fs::write(ckpt.join("state.json"), "{").unwrap();
+    let out = resume();
+    let t = text(&out);
+    assert!(!out.status.success() && t.contains("corrupt state.json"), "{t}");
+}
+
+#[test]
+fn profiles_and_sets_are_checked() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();
+    let run = |extra: &[&str]| {
+        let mut args = vec!["train", "maze2d-umaze", "--config", "tiny.toml", "--prepare-only"];
+        args.extend_from_slice(extra);
+        ssd(dir.path(), &args)
+    };
+    let out = run(&["--profile", "fast"]);
+    assert!(!out.status.success() && text(&out).contains("paper, quick"), "{}", text(&out));
+    let out = run(&["--set", "train.stepz=3"]);
+    assert!(!out.status.success() && text(&out).contains("stepz"), "{}", text(&out));
+    let out = run(&["--set", "model.preset=huge"]);
+    assert!(!out.status.success() && text(&out).contains("huge"), "{}", text(&out));
+    assert!(run(&["--profile", "paper"]).status.success());
 }

@@ -7,6 +7,7 @@ use anyhow::Context;
 use ssd_data::D4rlDataset;
 use ssd_train::config::ExperimentConfig;
 use ssd_train::datasets::prepare_data;
+use ssd_train::run::RunDir;
 
 use super::gen_data::generate;
 
@@ -18,6 +19,26 @@ pub struct Args {
     /// Use this config file instead of `configs/<experiment>.toml`.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Apply the config's `[profiles.<name>]` overrides (the file as written is the quick
+    /// profile; `paper` is the paper's model size and iterations, meant for a GPU).
+    #[arg(long)]
+    pub profile: Option<String>,
+    /// Override any field, e.g. `--set train.steps=2000 --set model.preset=tiny` (applied after
+    /// the profile; repeatable).
+    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
+    pub sets: Vec<String>,
+    /// Run name: the run folder is `<runs>/<env>/<name>/`.
+    #[arg(long, default_value = "default")]
+    pub name: String,
+    /// Folder of the run folders.
+    #[arg(long, default_value = "runs")]
+    pub runs: PathBuf,
+    /// Continue the run from its last checkpoint (with the same config).
+    #[arg(long)]
+    pub resume: bool,
+    /// Only prepare the dataset, do not train.
+    #[arg(long)]
+    pub prepare_only: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -37,7 +58,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             }
         );
     }
-    let config = ExperimentConfig::load(&config_path)?;
+    let config = ExperimentConfig::load(&config_path)?.resolve(
+        args.profile.as_deref(),
+        &args.sets,
+        &config_path,
+    )?;
     let layout = config.layout(&config_path)?;
     let path = &config.dataset.path;
     if !path.exists() {
@@ -60,12 +85,41 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         config.sampler.horizon + 1,
         prepared.repaired,
     );
+    if args.prepare_only {
+        println!("{}: the dataset is ready at {}", args.experiment, path.display());
+        return Ok(ExitCode::SUCCESS);
+    }
+
+    let run = RunDir::create(args.runs.join(&config.env).join(&args.name))?;
+    let bar = super::progress_bar(config.train.steps as u64, "train");
+    if args.resume
+        && let Some(latest) = run.latest_checkpoint()?
+    {
+        let step = latest.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+        bar.set_position(step.trim_start_matches("step-").parse().unwrap_or(0));
+    }
+    let summary = ssd_train::trainer::train(&config, &prepared, &run, args.resume, |m| {
+        bar.set_position(m.step as u64);
+        if m.step.is_multiple_of(config.train.log_every) {
+            bar.set_message(format!(
+                "train: diffusion {:.4} critic {:.4} Q {:.3}",
+                m.diffusion_loss, m.critic_loss, m.q_mean
+            ));
+        }
+    });
+    bar.finish_and_clear();
+    let summary = summary?;
     println!(
-        "{}: the dataset is ready at {}. Training is not available yet: the SSD trainer \
-         (issue \"ssd-train: Algorithm 1 end to end\") has not landed.",
+        "{}: {} iterations in {} ({} new in {:.1} s, {:.2} it/s); last: {}",
         args.experiment,
-        path.display()
+        summary.steps,
+        run.root().display(),
+        summary.new_steps,
+        summary.seconds,
+        summary.new_steps as f64 / summary.seconds.max(1e-9),
+        summary.last.map(|m| serde_json::to_string(&m).unwrap_or_default()).unwrap_or_default(),
     );
+    println!("Planning and evaluation are not available yet (issue \"ssd-train\", next step).");
     Ok(ExitCode::SUCCESS)
 }
 

@@ -1,0 +1,246 @@
+//! Algorithm 1 of the paper (SSD, training), one iteration per [`Ssd::train_step`].
+//!
+//! ```text
+//! for i in 1..K:
+//!     x_{t:t+h}, g' ~ D, G                  sample a sub-trajectory and its relabelled goal
+//!     critic step on y(x, g')               gamma^(k-1) in the window, else gamma Q(s_{t+1}, a', g')
+//!     if g' = psi(s_{t+k}): PAD after t+k   the sub-trajectory stays at the goal
+//!     diffusion step on x, conditioned on (g', Q(s_t, a_t, g'))
+//!     EMA of the diffusion weights
+//! ```
+//!
+//! The sampler (`ssd-data`) does the first line and PAD; [`critic_batch`] and
+//! [`diffusion_inputs`] turn a batch into each learner's inputs; the learners themselves are
+//! `ssd-critic` and `ssd-model`. Each iteration draws its randomness from a ChaCha8 stream keyed
+//! by (seed, iteration), so a run resumed at iteration `i` continues exactly as an uninterrupted
+//! one.
+
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use ssd_critic::{Critic, CriticBatch, CriticDims, CriticMetrics, RelabelledGoal};
+use ssd_data::{Batch, Normalizer, WindowSampler};
+use ssd_model::{ConditionPromptedUnet, Conditions, Diffusion, Ema, TrajectoryShape, reinitialize};
+
+use crate::config::ExperimentConfig;
+use crate::error::TrainError;
+
+/// The normalisers of the diffusion model's inputs (the critic sees raw values).
+#[derive(Debug, Clone)]
+pub struct Normalizers {
+    /// Observations.
+    pub obs: Normalizer,
+    /// Actions.
+    pub act: Normalizer,
+    /// Goals: the observation normaliser restricted to the goal dimensions.
+    pub goal: Normalizer,
+}
+
+/// What one iteration measured.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StepMetrics {
+    /// Iteration number, counted from 1.
+    pub step: usize,
+    /// The diffusion model's weighted epsilon loss.
+    pub diffusion_loss: f32,
+    /// The critic's TD loss.
+    pub critic_loss: f32,
+    /// The critic's conservative penalty (0 when off).
+    pub critic_penalty: f32,
+    /// Mean `Q1(s_t, a_t, g')` before the critic step.
+    pub q_mean: f32,
+    /// Mean critic target.
+    pub target_mean: f32,
+    /// Mean conditioning value `min(Q1, Q2)(s_t, a_t, g')` given to the diffusion model.
+    pub value_mean: f32,
+    /// Share of in-window goals in the batch.
+    pub in_window: f32,
+}
+
+/// The learners of Algorithm 1 and their optimisers: everything a checkpoint holds.
+pub struct Ssd {
+    /// The denoiser, on the autodiff device.
+    pub model: ConditionPromptedUnet,
+    /// Its Adam state.
+    pub model_optim: ModuleOptimizer,
+    /// The moving average used for planning.
+    pub ema: Ema<ConditionPromptedUnet>,
+    /// The critic (online and target heads, its Adam state).
+    pub critic: Critic,
+    /// Iterations done.
+    pub step: usize,
+    /// The diffusion process.
+    pub diffusion: Diffusion,
+    /// Normalisers of the model's inputs.
+    pub normalizers: Normalizers,
+    config: ExperimentConfig,
+    device: Device,
+}
+
+impl Ssd {
+    /// Fresh learners for `config`, seeded by `config.train.seed`, on `device` (without
+    /// autodiff; training uses its autodiff twin).
+    pub fn new(
+        config: &ExperimentConfig,
+        shape: TrajectoryShape,
+        normalizers: Normalizers,
+        device: &Device,
+    ) -> Result<Self, TrainError> {
+        let seed = config.train.seed;
+        let unet = config.model.unet_config()?;
+        let model = reinitialize(unet.init(&shape, &device.clone().autodiff())?, seed);
+        let dims = CriticDims {
+            state_dim: shape.obs_dim,
+            action_dim: shape.action_dim,
+            goal_dim: shape.goal_dim,
+        };
+        let critic = Critic::new(config.critic.clone(), dims, seed.wrapping_add(1), device)?;
+        let ema = Ema::new(config.ema, &model);
+        Ok(Ssd {
+            model,
+            model_optim: AdamConfig::new().init(),
+            ema,
+            critic,
+            step: 0,
+            diffusion: Diffusion::new(config.diffusion.clone(), shape)?,
+            normalizers,
+            config: config.clone(),
+            device: device.clone(),
+        })
+    }
+
+    /// The experiment this run trains.
+    pub fn config(&self) -> &ExperimentConfig {
+        &self.config
+    }
+
+    /// One iteration of Algorithm 1 on the sampler's batch number `self.step`.
+    pub fn train_step(&mut self, sampler: &WindowSampler) -> Result<StepMetrics, TrainError> {
+        let step = self.step + 1;
+        let mut rng = ChaCha8Rng::seed_from_u64(self.config.train.seed);
+        rng.set_stream(step as u64);
+
+        // Sample sub-trajectories x_{t:t+h} and relabelled goals g' (PAD applied by the sampler).
+        let batch = sampler.sample(self.step as u64);
+
+        // Train the critic on y(x, g').
+        let critic = self.critic.update(&critic_batch(&batch), &mut rng)?;
+
+        // Train the diffusion model on x conditioned on (g', Q(s_t, a_t, g')).
+        let (s_t, a_t) = first_steps(&batch);
+        let value = self.critic.value(&s_t, &a_t, &batch.goals)?;
+        let train_device = self.device.clone().autodiff();
+        let (x0, conditions) = diffusion_inputs(&batch, &value, &self.normalizers, &train_device)?;
+        let loss = self.diffusion.loss(&self.model, x0, &conditions, &mut rng)?;
+        let diffusion_loss = loss.clone().detach().into_scalar::<f32>();
+        if !diffusion_loss.is_finite() {
+            return Err(TrainError::NonFinite {
+                what: "diffusion loss",
+                value: diffusion_loss,
+                step,
+            });
+        }
+        let grads = GradientsParams::from_grads(loss.backward(), &self.model);
+        let model = self.model.clone();
+        self.model = self.model_optim.step(self.config.train.learning_rate, model, grads);
+
+        // EMA of the diffusion weights.
+        self.ema.update(step, &self.model);
+        self.step = step;
+        Ok(step_metrics(step, diffusion_loss, critic, &value))
+    }
+}
+
+fn step_metrics(step: usize, diffusion_loss: f32, c: CriticMetrics, value: &[f32]) -> StepMetrics {
+    StepMetrics {
+        step,
+        diffusion_loss,
+        critic_loss: c.td_loss,
+        critic_penalty: c.penalty,
+        q_mean: c.q_mean,
+        target_mean: c.target_mean,
+        value_mean: value.iter().sum::<f32>() / value.len().max(1) as f32,
+        in_window: c.in_window,
+    }
+}
+
+/// `(s_t, a_t)` of every window, row-major.
+fn first_steps(batch: &Batch) -> (Vec<f32>, Vec<f32>) {
+    let (obs, act) = dims(batch);
+    let (mut s, mut a) = (Vec::new(), Vec::new());
+    for b in 0..batch.batch_size {
+        let row = b * batch.steps;
+        s.extend_from_slice(&batch.observations[row * obs..(row + 1) * obs]);
+        a.extend_from_slice(&batch.actions[row * act..(row + 1) * act]);
+    }
+    (s, a)
+}
+
+fn dims(batch: &Batch) -> (usize, usize) {
+    let rows = (batch.batch_size * batch.steps).max(1);
+    (batch.observations.len() / rows, batch.actions.len() / rows)
+}
+
+/// The critic's view of a batch, in raw units: `(s_t, a_t, g')`, where the goal lies, and
+/// `(s_{t+1}, a_{t+1})` for the goal-chaining target (the dataset's next action; the `policy`
+/// source is not implemented yet and is rejected by the config check). The naive max-over-k
+/// target also gets `s_{t+1..=t+h}` and their actions.
+pub fn critic_batch(batch: &Batch) -> CriticBatch {
+    let (obs, act) = dims(batch);
+    let (states, actions) = first_steps(batch);
+    let mut b = CriticBatch {
+        states,
+        actions,
+        goals: batch.goals.clone(),
+        relabelled: batch.goal_step.iter().map(|&k| RelabelledGoal::from_goal_step(k)).collect(),
+        ..CriticBatch::default()
+    };
+    for w in 0..batch.batch_size {
+        let first = w * batch.steps;
+        let next = first + 1;
+        b.next_states.extend_from_slice(&batch.observations[next * obs..(next + 1) * obs]);
+        b.next_actions.extend_from_slice(&batch.actions[next * act..(next + 1) * act]);
+        let end = first + batch.steps;
+        b.later_states.extend_from_slice(&batch.observations[next * obs..end * obs]);
+        b.later_actions.extend_from_slice(&batch.actions[next * act..end * act]);
+    }
+    b
+}
+
+/// The diffusion model's inputs: normalised `[obs | act]` windows `[B, h + 1, obs + act]` and
+/// the conditions (normalised first state and goal, the critic's value).
+pub fn diffusion_inputs(
+    batch: &Batch,
+    value: &[f32],
+    n: &Normalizers,
+    device: &Device,
+) -> Result<(Tensor<3>, Conditions), TrainError> {
+    let (obs, act) = dims(batch);
+    let rows = batch.batch_size * batch.steps;
+    let (mut o, mut a) = (batch.observations.clone(), batch.actions.clone());
+    n.obs.normalize(&mut o);
+    n.act.normalize(&mut a);
+    let mut x = Vec::with_capacity(rows * (obs + act));
+    for r in 0..rows {
+        x.extend_from_slice(&o[r * obs..(r + 1) * obs]);
+        x.extend_from_slice(&a[r * act..(r + 1) * act]);
+    }
+    let mut goals = batch.goals.clone();
+    n.goal.normalize(&mut goals);
+    let first: Vec<f32> =
+        (0..batch.batch_size).flat_map(|b| o[b * batch.steps * obs..][..obs].to_vec()).collect();
+    let b = batch.batch_size;
+    let x0 = Tensor::<3>::from_data(TensorData::new(x, [b, batch.steps, obs + act]), device);
+    let tensor = |v: Vec<f32>, w: usize| Tensor::<2>::from_data(TensorData::new(v, [b, w]), device);
+    let goal_dim = goals.len() / b.max(1);
+    Ok((
+        x0,
+        Conditions {
+            state: tensor(first, obs),
+            goal: tensor(goals, goal_dim),
+            value: tensor(value.to_vec(), 1),
+        },
+    ))
+}

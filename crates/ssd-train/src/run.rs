@@ -1,0 +1,239 @@
+//! Run folders: `runs/<env>/<name>/` with the resolved config, metrics as JSON lines, and
+//! checkpoints that resume a run exactly.
+//!
+//! ```text
+//! runs/maze2d-umaze/default/
+//!   config.toml                 the resolved config (profile and --set applied)
+//!   metrics.jsonl               one JSON object per logged iteration
+//!   checkpoints/step-00001000/  one folder per checkpoint, complete once state.json exists
+//!     model.bpk  model-optim.bpk  ema.bpk  critic.bpk  critic-target.bpk  critic-optim.bpk
+//!     ema.safetensors           the planning network with its normalisers (for users)
+//!     state.json                iteration, normalisers, format
+//! ```
+//!
+//! A checkpoint is written into a `.tmp-` folder and renamed into place, so a crash leaves the
+//! previous checkpoint intact. Training weights use burn's burnpack format, which keeps the
+//! parameter ids the optimiser states are keyed by; `ema.safetensors` is the portable export.
+
+use std::path::{Path, PathBuf};
+
+use burn::module::Module;
+use burn::store::{BurnpackStore, ModuleSnapshot};
+use burn::tensor::Device;
+use serde::{Deserialize, Serialize};
+use ssd_critic::{Critic, CriticDims, TwinQ};
+use ssd_data::Normalizer;
+use ssd_model::Ema;
+
+use crate::algorithm::{Normalizers, Ssd};
+use crate::config::ExperimentConfig;
+use crate::error::TrainError;
+
+/// The value of `format` in `state.json`.
+pub const CHECKPOINT_FORMAT: &str = "ssd-train-checkpoint/1";
+
+/// What `state.json` of a checkpoint holds.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CheckpointState {
+    /// [`CHECKPOINT_FORMAT`].
+    pub format: String,
+    /// Iterations done.
+    pub step: usize,
+    /// Critic updates done (its target-network clock).
+    pub critic_steps: usize,
+    /// Observation normaliser.
+    pub obs_normalizer: Normalizer,
+    /// Action normaliser.
+    pub act_normalizer: Normalizer,
+    /// Goal normaliser.
+    pub goal_normalizer: Normalizer,
+}
+
+/// A run's folder.
+#[derive(Debug, Clone)]
+pub struct RunDir {
+    root: PathBuf,
+}
+
+impl RunDir {
+    /// The folder `root`, created if needed.
+    pub fn create(root: impl Into<PathBuf>) -> Result<Self, TrainError> {
+        let root = root.into();
+        std::fs::create_dir_all(root.join("checkpoints")).map_err(|e| run_error(&root, e))?;
+        Ok(RunDir { root })
+    }
+
+    /// The folder.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// `config.toml`.
+    pub fn config_path(&self) -> PathBuf {
+        self.root.join("config.toml")
+    }
+
+    /// `metrics.jsonl`.
+    pub fn metrics_path(&self) -> PathBuf {
+        self.root.join("metrics.jsonl")
+    }
+
+    /// Complete checkpoints, oldest first.
+    pub fn checkpoints(&self) -> Result<Vec<PathBuf>, TrainError> {
+        let dir = self.root.join("checkpoints");
+        let mut found: Vec<PathBuf> = std::fs::read_dir(&dir)
+            .map_err(|e| run_error(&dir, e))?
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| {
+                p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("step-"))
+                    && p.join("state.json").exists()
+            })
+            .collect();
+        found.sort();
+        Ok(found)
+    }
+
+    /// The newest complete checkpoint.
+    pub fn latest_checkpoint(&self) -> Result<Option<PathBuf>, TrainError> {
+        Ok(self.checkpoints()?.pop())
+    }
+
+    /// Deletes all but the newest `keep` complete checkpoints.
+    pub fn prune_checkpoints(&self, keep: usize) -> Result<(), TrainError> {
+        let all = self.checkpoints()?;
+        for old in &all[..all.len().saturating_sub(keep)] {
+            std::fs::remove_dir_all(old).map_err(|e| run_error(old, e))?;
+        }
+        Ok(())
+    }
+
+    /// Writes a checkpoint of `ssd` at its current iteration; returns its folder.
+    pub fn save_checkpoint(&self, ssd: &Ssd) -> Result<PathBuf, TrainError> {
+        let name = format!("step-{:08}", ssd.step);
+        let dir = self.root.join("checkpoints");
+        let tmp = dir.join(format!(".tmp-{name}"));
+        let done = dir.join(&name);
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp).map_err(|e| run_error(&tmp, e))?;
+        }
+        std::fs::create_dir_all(&tmp).map_err(|e| run_error(&tmp, e))?;
+
+        save_pack(&ssd.model, &tmp.join("model.bpk"))?;
+        save_pack(ssd.ema.model(), &tmp.join("ema.bpk"))?;
+        save_pack(ssd.critic.online(), &tmp.join("critic.bpk"))?;
+        save_pack(ssd.critic.target(), &tmp.join("critic-target.bpk"))?;
+        let optim = |o: &burn::optim::ModuleOptimizer, file: &str| {
+            let path = tmp.join(file);
+            o.save(&path).map_err(|e| run_error(&path, e))
+        };
+        optim(&ssd.model_optim, "model-optim.bpk")?;
+        optim(ssd.critic.optimizer(), "critic-optim.bpk")?;
+
+        let n = &ssd.normalizers;
+        let mut meta = ssd_model::checkpoint::Metadata::new();
+        meta.insert("ssd.normalizer.obs".into(), n.obs.to_json());
+        meta.insert("ssd.normalizer.act".into(), n.act.to_json());
+        meta.insert("ssd.normalizer.goal".into(), n.goal.to_json());
+        meta.insert("ssd.step".into(), ssd.step.to_string());
+        ssd.ema.model().save(&tmp.join("ema.safetensors"), &meta)?;
+
+        let state = CheckpointState {
+            format: CHECKPOINT_FORMAT.into(),
+            step: ssd.step,
+            critic_steps: ssd.critic.steps(),
+            obs_normalizer: n.obs.clone(),
+            act_normalizer: n.act.clone(),
+            goal_normalizer: n.goal.clone(),
+        };
+        let state_path = tmp.join("state.json");
+        let json = serde_json::to_string_pretty(&state).expect("plain data serialises");
+        std::fs::write(&state_path, json).map_err(|e| run_error(&state_path, e))?;
+
+        if done.exists() {
+            std::fs::remove_dir_all(&done).map_err(|e| run_error(&done, e))?;
+        }
+        std::fs::rename(&tmp, &done).map_err(|e| run_error(&done, e))?;
+        Ok(done)
+    }
+}
+
+/// Rebuilds the learners of `config` from the checkpoint folder `dir`, on `device`.
+pub fn load_checkpoint(
+    dir: &Path,
+    config: &ExperimentConfig,
+    shape: ssd_model::TrajectoryShape,
+    device: &Device,
+) -> Result<Ssd, TrainError> {
+    let state_path = dir.join("state.json");
+    let text = std::fs::read_to_string(&state_path).map_err(|e| {
+        run_error(&state_path, format!("not a complete checkpoint (cannot read state.json: {e})"))
+    })?;
+    let state: CheckpointState = serde_json::from_str(&text)
+        .map_err(|e| run_error(&state_path, format!("corrupt state.json: {e}")))?;
+    if state.format != CHECKPOINT_FORMAT {
+        return Err(run_error(
+            &state_path,
+            format!("format {:?}, this program reads {CHECKPOINT_FORMAT:?}", state.format),
+        ));
+    }
+    let normalizers = Normalizers {
+        obs: state.obs_normalizer,
+        act: state.act_normalizer,
+        goal: state.goal_normalizer,
+    };
+    let mut ssd = Ssd::new(config, shape, normalizers, device)?;
+    load_pack(&mut ssd.model, &dir.join("model.bpk"))?;
+    let mut ema_model = ssd.model.valid();
+    load_pack(&mut ema_model, &dir.join("ema.bpk"))?;
+    ssd.ema = Ema::from_model(config.ema, ema_model);
+    let optim = |file: &str| {
+        let path = dir.join(file);
+        burn::optim::AdamConfig::new().init().load(&path).map_err(|e| run_error(&path, e))
+    };
+    ssd.model_optim = optim("model-optim.bpk")?;
+
+    let dims = CriticDims {
+        state_dim: shape.obs_dim,
+        action_dim: shape.action_dim,
+        goal_dim: shape.goal_dim,
+    };
+    let input = dims.state_dim + dims.action_dim + dims.goal_dim;
+    let mut online = TwinQ::new(input, &config.critic.hidden, 0, &device.clone().autodiff());
+    load_pack(&mut online, &dir.join("critic.bpk"))?;
+    let mut target = TwinQ::new(input, &config.critic.hidden, 0, device);
+    load_pack(&mut target, &dir.join("critic-target.bpk"))?;
+    ssd.critic = Critic::from_parts(
+        config.critic.clone(),
+        dims,
+        device,
+        online,
+        Some(target),
+        Some(optim("critic-optim.bpk")?),
+        state.critic_steps,
+    );
+    ssd.step = state.step;
+    Ok(ssd)
+}
+
+fn save_pack<M: ModuleSnapshot>(module: &M, path: &Path) -> Result<(), TrainError> {
+    let mut store = BurnpackStore::from_file(path).overwrite(true).auto_extension(false);
+    module.save_into(&mut store).map_err(|e| run_error(path, e))
+}
+
+fn load_pack<M: ModuleSnapshot>(module: &mut M, path: &Path) -> Result<(), TrainError> {
+    if !path.exists() {
+        return Err(run_error(path, "missing from the checkpoint"));
+    }
+    let mut store = BurnpackStore::from_file(path).auto_extension(false);
+    let result = module.load_from(&mut store).map_err(|e| run_error(path, e))?;
+    if !result.unused.is_empty() {
+        return Err(run_error(path, format!("unexpected tensors {}", result.unused.join(", "))));
+    }
+    Ok(())
+}
+
+fn run_error(path: &Path, e: impl std::fmt::Display) -> TrainError {
+    TrainError::Run { path: path.to_path_buf(), message: e.to_string() }
+}

@@ -1,0 +1,172 @@
+//! The outer training loop: sample, update, log; every N iterations checkpoint.
+
+use std::io::Write;
+use std::time::Instant;
+
+use ssd_data::WindowSampler;
+use ssd_model::{BackendKind, TrajectoryShape};
+
+use crate::algorithm::{Normalizers, Ssd, StepMetrics};
+use crate::config::ExperimentConfig;
+use crate::datasets::PreparedData;
+use crate::error::TrainError;
+use crate::run::{RunDir, load_checkpoint};
+
+/// Checkpoints kept in a run folder (the newest ones).
+pub const KEEP_CHECKPOINTS: usize = 3;
+
+/// How a training run ended.
+#[derive(Debug, Clone)]
+pub struct TrainSummary {
+    /// Iterations done in total (including those before a resume).
+    pub steps: usize,
+    /// Iterations done by this call.
+    pub new_steps: usize,
+    /// Wall-clock seconds of this call's iterations.
+    pub seconds: f64,
+    /// The last metrics.
+    pub last: Option<StepMetrics>,
+}
+
+/// The shape of the trajectories of `prepared` under `config`.
+pub fn trajectory_shape(config: &ExperimentConfig, prepared: &PreparedData) -> TrajectoryShape {
+    TrajectoryShape {
+        obs_dim: prepared.store.obs_dim(),
+        action_dim: prepared.store.act_dim(),
+        goal_dim: prepared.store.goal_map().goal_dim(),
+        horizon: config.sampler.horizon,
+    }
+}
+
+/// Trains `config` on `prepared` in `run`, from scratch or (with `resume`) from the run's last
+/// checkpoint, up to `config.train.steps` iterations. `on_step` sees every iteration's metrics
+/// (for a progress bar). A metrics line per `log_every` iterations goes to `metrics.jsonl`, a
+/// checkpoint per `checkpoint_every` and one at the end.
+pub fn train(
+    config: &ExperimentConfig,
+    prepared: &PreparedData,
+    run: &RunDir,
+    resume: bool,
+    mut on_step: impl FnMut(&StepMetrics),
+) -> Result<TrainSummary, TrainError> {
+    let backend: BackendKind = config.train.backend.parse()?;
+    let device = backend.device()?;
+    let shape = trajectory_shape(config, prepared);
+    let sampler = WindowSampler::new(&prepared.store, config.sampler.clone()).map_err(|e| {
+        TrainError::Run { path: run.root().to_path_buf(), message: format!("sampler: {e}") }
+    })?;
+
+    let saved_config = run.config_path();
+    let latest = run.latest_checkpoint()?;
+    let mut ssd = match (resume, latest) {
+        (true, Some(dir)) => {
+            // Only the number of iterations may change on resume.
+            let saved = std::fs::read_to_string(&saved_config).unwrap_or_default();
+            let same = ExperimentConfig::parse(&saved, &saved_config).is_ok_and(|mut saved| {
+                saved.train.steps = config.train.steps;
+                saved.to_toml() == config.to_toml()
+            });
+            if !same {
+                return Err(TrainError::Run {
+                    path: saved_config,
+                    message: "the run was started with another config; resume with the same \
+                              profile and --set flags, or start a new run with --name"
+                        .into(),
+                });
+            }
+            tracing::info!("resuming from {}", dir.display());
+            std::fs::write(&saved_config, config.to_toml()).map_err(|e| TrainError::Run {
+                path: saved_config.clone(),
+                message: e.to_string(),
+            })?;
+            load_checkpoint(&dir, config, shape, &device)?
+        }
+        (false, Some(dir)) => {
+            return Err(TrainError::Run {
+                path: run.root().to_path_buf(),
+                message: format!(
+                    "the run already has checkpoints (latest {}); pass --resume to continue it, \
+                     or --name for a new run",
+                    dir.display()
+                ),
+            });
+        }
+        (_, None) => {
+            let obs = prepared.obs_normalizer.clone();
+            let normalizers = Normalizers {
+                goal: obs.select(&prepared.store.goal_map().dims),
+                obs,
+                act: prepared.act_normalizer.clone(),
+            };
+            std::fs::write(&saved_config, config.to_toml()).map_err(|e| TrainError::Run {
+                path: saved_config.clone(),
+                message: e.to_string(),
+            })?;
+            if run.metrics_path().exists() {
+                std::fs::remove_file(run.metrics_path()).ok(); // from a run that never checkpointed
+            }
+            Ssd::new(config, shape, normalizers, &device)?
+        }
+    };
+
+    let metrics_path = run.metrics_path();
+    if resume {
+        keep_metrics_up_to(&metrics_path, ssd.step)?;
+    }
+    let mut metrics = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&metrics_path)
+        .map_err(|e| TrainError::Run { path: metrics_path.clone(), message: e.to_string() })?;
+    let start_step = ssd.step;
+    let started = Instant::now();
+    let mut last = None;
+    while ssd.step < config.train.steps {
+        let m = ssd.train_step(&sampler)?;
+        on_step(&m);
+        if m.step.is_multiple_of(config.train.log_every) {
+            let elapsed = started.elapsed().as_secs_f64();
+            let line = serde_json::json!({
+                "metrics": m,
+                "steps_per_s": (m.step - start_step) as f64 / elapsed.max(1e-9),
+            });
+            writeln!(metrics, "{line}").map_err(|e| TrainError::Run {
+                path: metrics_path.clone(),
+                message: e.to_string(),
+            })?;
+        }
+        if m.step.is_multiple_of(config.train.checkpoint_every) || m.step == config.train.steps {
+            // Metrics up to here are on disk before the checkpoint that covers them.
+            metrics.flush().ok();
+            run.save_checkpoint(&ssd)?;
+            run.prune_checkpoints(KEEP_CHECKPOINTS)?;
+        }
+        last = Some(m);
+    }
+    Ok(TrainSummary {
+        steps: ssd.step,
+        new_steps: ssd.step - start_step,
+        seconds: started.elapsed().as_secs_f64(),
+        last,
+    })
+}
+
+/// Drops the metrics lines of iterations after `step` (logged after the checkpoint a run resumes
+/// from), so a resumed run's file reads as an uninterrupted one's.
+fn keep_metrics_up_to(path: &std::path::Path, step: usize) -> Result<(), TrainError> {
+    let Ok(text) = std::fs::read_to_string(path) else { return Ok(()) };
+    let kept: String = text
+        .lines()
+        .filter(|line| {
+            serde_json::from_str::<serde_json::Value>(line)
+                .ok()
+                .and_then(|v| v["metrics"]["step"].as_u64())
+                .is_some_and(|s| s as usize <= step)
+        })
+        .map(|line| format!("{line}\n"))
+        .collect();
+    let tmp = path.with_extension("jsonl.tmp");
+    std::fs::write(&tmp, kept)
+        .and_then(|_| std::fs::rename(&tmp, path))
+        .map_err(|e| TrainError::Run { path: path.to_path_buf(), message: e.to_string() })
+}
