@@ -1,10 +1,13 @@
-//! SSD's composition crate: it joins `ssd-env` (physics), `ssd-data` (storage) and, as they
-//! land, `ssd-model` and `ssd-critic` into the trainer, planner and evaluation, and it ships the
-//! `ssd` command-line program that `cargo xtask` builds and calls.
+//! SSD's composition crate: it joins `ssd-env` (physics), `ssd-data` (storage), `ssd-model`
+//! (the diffusion model) and `ssd-critic` (the critic) into the trainer (and, next, the planner
+//! and evaluation), and it ships the `ssd` command-line program that `cargo xtask` builds and
+//! calls.
 //!
-//! Today it holds the dataset side of the pipeline:
-//!
-//! - [`config::ExperimentConfig`], the TOML experiment configs of `configs/`;
+//! - [`algorithm::Ssd`], Algorithm 1 of the paper, one iteration per
+//!   [`algorithm::Ssd::train_step`]; [`trainer::train`], the outer loop; [`run::RunDir`], run
+//!   folders and checkpoints;
+//! - [`config::ExperimentConfig`], the TOML experiment configs of `configs/`, with profiles and
+//!   `--set` overrides;
 //! - [`datasets::maze2d_dataset`], from a collected stream to D4RL's arrays, and
 //!   [`datasets::maze2d_attributes`], the provenance written beside them;
 //! - [`datasets::replay_maze2d`], the replay check of `ssd data verify`.

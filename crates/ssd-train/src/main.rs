@@ -21,8 +21,8 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Prepare everything for an experiment and train SSD on it (training lands with the
-    /// trainer; today this prepares and checks the dataset).
+    /// Prepare an experiment (config, dataset) and train SSD on it (Algorithm 1) into a run
+    /// folder, resumably. Planning and evaluation are not implemented yet.
     Train(commands::train::Args),
     /// Generate a dataset by the D4RL procedure: `data/<env>.hdf5` in D4RL's layout.
     GenData(commands::gen_data::Args),

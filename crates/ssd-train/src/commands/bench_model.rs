@@ -165,6 +165,8 @@ pub fn run(args: &ModelBenchArgs, command: String, out: &Path) -> anyhow::Result
         }
     }
 
+    rows.push(ssd_iteration_row(args)?);
+
     let report = Report {
         what: "Condition-Prompted-Unet train step and planning latency (h = 64, Maze2D shape)",
         command,
@@ -191,4 +193,54 @@ pub fn run(args: &ModelBenchArgs, command: String, out: &Path) -> anyhow::Result
     }
     std::fs::write(out.join("model.md"), &md)?;
     Ok(md)
+}
+
+/// Milliseconds per iteration of Algorithm 1 (critic step + diffusion step + EMA) with the
+/// quick profile of `configs/maze2d-umaze.toml`, on a 200k-step umaze stream generated here.
+fn ssd_iteration_row(args: &ModelBenchArgs) -> anyhow::Result<Row> {
+    use ssd_env::{Maze2dCollectConfig, MazeLayout, collect_maze2d};
+    use ssd_train::algorithm::{Normalizers, Ssd};
+    use ssd_train::config::ExperimentConfig;
+    use ssd_train::datasets::{maze2d_dataset, prepare_data};
+    use ssd_train::trainer::trajectory_shape;
+
+    let path = Path::new("configs/maze2d-umaze.toml");
+    let config = ExperimentConfig::load(path)?.resolve(None, &[], path)?;
+    let collect =
+        Maze2dCollectConfig { n_samples: 200_000, ..Maze2dCollectConfig::d4rl(MazeLayout::Umaze) };
+    let data = maze2d_dataset(collect_maze2d(&collect, usize::MAX, |_| {})?);
+    let prepared = prepare_data(&config, data, "memory".as_ref())?;
+    let obs = prepared.obs_normalizer.clone();
+    let normalizers = Normalizers {
+        goal: obs.select(&prepared.store.goal_map().dims),
+        obs,
+        act: prepared.act_normalizer.clone(),
+    };
+    let shape = trajectory_shape(&config, &prepared);
+    let device = BackendKind::Flex.device()?;
+    let mut ssd = Ssd::new(&config, shape, normalizers, &device)?;
+    let sampler = ssd_data::WindowSampler::new(&prepared.store, config.sampler.clone())?;
+    let parameters = ssd.model.num_params();
+    let steps = args.train_steps.max(1);
+    let ms = measure(args.repeats, || {
+        let t = Instant::now();
+        for _ in 0..steps {
+            ssd.train_step(&sampler)?;
+        }
+        Ok(1e3 * t.elapsed().as_secs_f64() / steps as f64)
+    })?;
+    let (ms_median, ms_min, ms_max) = median_ms(ms);
+    tracing::info!("SSD iteration (quick profile): {ms_median:.1} ms");
+    Ok(Row {
+        preset: config.model.preset.name(),
+        parameters,
+        what: format!(
+            "SSD iteration (critic + diffusion + EMA), quick profile, batch {}",
+            config.sampler.batch_size
+        ),
+        backend: BackendKind::Flex.name(),
+        ms_median,
+        ms_min,
+        ms_max,
+    })
 }
