@@ -51,6 +51,13 @@ enum Task {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
     },
+    /// Evaluate a run's newest checkpoint, e.g. `cargo xtask eval runs/maze2d-umaze/default`.
+    #[command(disable_help_flag = true)]
+    Eval {
+        /// Arguments for `ssd eval`.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
     /// Generate a dataset by the D4RL procedure, e.g. `cargo xtask gen-data maze2d-large`.
     #[command(disable_help_flag = true)]
     GenData {
@@ -96,6 +103,7 @@ fn run(task: Task) -> anyhow::Result<ExitCode> {
         Task::Test { args } => test(&root, &tools, &args),
         Task::Bench { args } => ssd(&root, &tools, "bench", &args),
         Task::Train { args } => ssd(&root, &tools, "train", &args),
+        Task::Eval { args } => ssd(&root, &tools, "eval", &args),
         Task::GenData { args } => ssd(&root, &tools, "gen-data", &args),
         Task::Data { args } => ssd(&root, &tools, "data", &args),
         Task::Ssd { args } => match args.split_first() {

@@ -39,6 +39,9 @@ pub struct ExperimentConfig {
     /// The training loop.
     #[serde(default)]
     pub train: TrainConfig,
+    /// Planning and evaluation.
+    #[serde(default)]
+    pub eval: EvalSection,
     /// Named sets of overrides (`[profiles.paper]`, ...), applied by [`ExperimentConfig::resolve`];
     /// not part of a resolved config.
     #[serde(default, skip_serializing)]
@@ -96,6 +99,24 @@ impl ModelConfig {
         c.ff_mult = self.ff_mult.unwrap_or(c.ff_mult);
         c.positional = self.positional.unwrap_or(c.positional);
         Ok(c)
+    }
+}
+
+/// Planning and evaluation (Maze2D: both protocols at the end of training).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvalSection {
+    /// Episodes per protocol (the bar: at least 50).
+    pub episodes: usize,
+    /// The target value `v` of the plans (paper: umaze 0.2, medium 0.05, large 0.1).
+    pub target_v: f32,
+    /// Evaluate when training ends.
+    pub at_end: bool,
+}
+
+impl Default for EvalSection {
+    fn default() -> Self {
+        EvalSection { episodes: 50, target_v: 0.2, at_end: true }
     }
 }
 
@@ -345,7 +366,12 @@ seed = 0
         let mut n = 0;
         for entry in std::fs::read_dir(&dir).unwrap() {
             let path = entry.unwrap().path();
-            ExperimentConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
+            let c = ExperimentConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
+            let layout = c.layout(&path).unwrap();
+            assert_eq!(c.eval.target_v, crate::eval::paper_target_v(layout), "{}", path.display());
+            for profile in ["quick", "paper"] {
+                c.resolve(Some(profile), &[], &path).unwrap_or_else(|e| panic!("{e}"));
+            }
             n += 1;
         }
         assert_eq!(n, 3);

@@ -32,6 +32,7 @@ pub mod algorithm;
 pub mod config;
 pub mod datasets;
 mod error;
+pub mod eval;
 pub mod run;
 pub mod trainer;
 

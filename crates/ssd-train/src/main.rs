@@ -24,6 +24,9 @@ enum Command {
     /// Prepare an experiment (config, dataset) and train SSD on it (Algorithm 1) into a run
     /// folder, resumably. Planning and evaluation are not implemented yet.
     Train(commands::train::Args),
+    /// Plan with a run's newest checkpoint on Maze2D (single-task and Multi2D) and report D4RL's
+    /// normalised score.
+    Eval(commands::eval::Args),
     /// Generate a dataset by the D4RL procedure: `data/<env>.hdf5` in D4RL's layout.
     GenData(commands::gen_data::Args),
     /// Inspect or verify dataset files.
@@ -59,6 +62,7 @@ fn main() -> ExitCode {
         Command::Data(DataCommand::Inspect(args)) => commands::data::inspect(args),
         Command::Data(DataCommand::Verify(args)) => commands::data::verify(args),
         Command::Bench(args) => commands::bench::run(args),
+        Command::Eval(args) => commands::eval::run(args),
     };
     match result {
         Ok(code) => code,

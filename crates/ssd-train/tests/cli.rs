@@ -117,6 +117,10 @@ seed = 0
 backend = "flex"
 log_every = 1
 checkpoint_every = 2
+[eval]
+episodes = 2
+target_v = 0.2
+at_end = true
 [profiles.quick]
 [profiles.paper]
 model.preset = "paper"
@@ -130,6 +134,9 @@ fn train_prepares_the_dataset_once() {
     let t = text(&first);
     assert!(first.status.success(), "{t}");
     assert!(t.contains("generating") && t.contains("4 iterations"), "{t}");
+    // A tiny model is evaluated under both protocols at the end.
+    assert!(t.contains("maze2d-umaze single-task (2 episodes, v = 0.2): normalised score"), "{t}");
+    assert!(t.contains("maze2d-umaze multi-task (2 episodes"), "{t}");
     assert!(t.contains("episodes (SsdAuthors") && t.contains("windows of 17 steps"), "{t}");
     let bytes = std::fs::read(dir.path().join("data/tiny.hdf5")).unwrap();
 

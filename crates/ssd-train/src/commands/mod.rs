@@ -3,6 +3,7 @@
 pub mod bench;
 mod bench_model;
 pub mod data;
+pub mod eval;
 pub mod gen_data;
 pub mod train;
 

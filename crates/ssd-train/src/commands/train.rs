@@ -119,7 +119,24 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         summary.new_steps as f64 / summary.seconds.max(1e-9),
         summary.last.map(|m| serde_json::to_string(&m).unwrap_or_default()).unwrap_or_default(),
     );
-    println!("Planning and evaluation are not available yet (issue \"ssd-train\", next step).");
+    if config.eval.at_end
+        && let Some(checkpoint) = run.latest_checkpoint()?
+    {
+        let tasks = [ssd_env::MazeTask::SingleGoal, ssd_env::MazeTask::MultiGoal];
+        let reports = ssd_train::eval::evaluate_checkpoint(
+            &checkpoint,
+            &config,
+            &tasks,
+            config.eval.episodes,
+            None,
+            None,
+            config.train.seed,
+        )?;
+        for r in &reports {
+            println!("{}", r.summary());
+        }
+        tracing::info!("wrote {}", checkpoint.join("eval.json").display());
+    }
     Ok(ExitCode::SUCCESS)
 }
 

@@ -1,0 +1,67 @@
+//! `ssd eval`: plan with a run's newest checkpoint and report D4RL's normalised score.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use ssd_env::MazeTask;
+use ssd_train::config::ExperimentConfig;
+use ssd_train::eval::evaluate_checkpoint;
+use ssd_train::run::RunDir;
+
+/// Flags of `ssd eval`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// A run folder, e.g. `runs/maze2d-umaze/default`.
+    pub run: PathBuf,
+    /// Episodes per protocol (all planned in lockstep batches; default: the config's
+    /// `eval.episodes`).
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Target value v of the plans (default: the config's `eval.target_v`, the paper's per
+    /// maze: umaze 0.2, medium 0.05, large 0.1).
+    #[arg(long)]
+    pub target_v: Option<f32>,
+    /// Only the Multi2D protocol (a random goal per episode).
+    #[arg(long, conflicts_with = "single")]
+    pub multi: bool,
+    /// Only the single-task protocol (the fixed goal).
+    #[arg(long)]
+    pub single: bool,
+    /// Waypoints followed before replanning (default h / 2, the authors').
+    #[arg(long)]
+    pub replan_every: Option<usize>,
+    /// Seed of the episodes and of the sampling noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let run = RunDir::create(&args.run)?;
+    let config = ExperimentConfig::load(run.config_path())?;
+    let checkpoint = run
+        .latest_checkpoint()?
+        .with_context(|| format!("{} has no complete checkpoint", args.run.display()))?;
+    let tasks: &[MazeTask] = if args.multi {
+        &[MazeTask::MultiGoal]
+    } else if args.single {
+        &[MazeTask::SingleGoal]
+    } else {
+        &[MazeTask::SingleGoal, MazeTask::MultiGoal]
+    };
+    println!("{}", checkpoint.display());
+    let reports = evaluate_checkpoint(
+        &checkpoint,
+        &config,
+        tasks,
+        args.episodes.unwrap_or(config.eval.episodes),
+        args.target_v,
+        args.replan_every,
+        args.seed,
+    )?;
+    for r in &reports {
+        println!("{}", r.summary());
+    }
+    tracing::info!("wrote {}", checkpoint.join("eval.json").display());
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,248 @@
+//! Planning and batched evaluation on Maze2D (paper Section 4.1; the authors' controller).
+//!
+//! Every episode of an evaluation steps in lockstep with the others. An episode without a plan
+//! (at the start, or when it has followed `replan_every` waypoints) gets one from a single
+//! batched sampling call for all such episodes: a plan of `h + 1` states with the current state
+//! inpainted, conditioned on the goal and the target value `v`. The particle follows the plan's
+//! waypoints `plan[1..]` with the authors' PD law `(wp_xy - xy) + (wp_vel - vel)`; once within
+//! 0.5 of the goal it holds it with `10 (goal - xy) - vel` and stops planning.
+//!
+//! The score is D4RL's normalised return `100 (R - min) / (max - min)`, `R` the summed sparse
+//! reward over the episode's `max_episode_steps`.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use ssd_env::{GoalEnv, Maze2dEnv, MazeLayout, MazeTask, within_goal};
+use ssd_model::{ConditionPromptedUnet, Conditions, Diffusion};
+
+use crate::algorithm::Normalizers;
+use crate::config::ExperimentConfig;
+use crate::error::TrainError;
+use crate::run::CheckpointState;
+
+/// The paper's target value `v` per maze (its hyperparameter table).
+pub fn paper_target_v(layout: MazeLayout) -> f32 {
+    match layout {
+        MazeLayout::Umaze => 0.2,
+        MazeLayout::Medium => 0.05,
+        MazeLayout::Large => 0.1,
+    }
+}
+
+/// How to plan and how many episodes to run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EvalConfig {
+    /// Episodes (all in one lockstep batch).
+    pub episodes: usize,
+    /// The target value `v` the plans are conditioned on (paper: umaze 0.2, medium 0.05,
+    /// large 0.1).
+    pub target_v: f32,
+    /// Waypoints followed before replanning (the authors: h / 2).
+    pub replan_every: usize,
+    /// Single-task (the fixed G goal) or Multi2D (a random goal per episode).
+    pub task: MazeTask,
+    /// Seed of the episodes' starts and goals and of the sampling noise.
+    pub seed: u64,
+}
+
+/// The outcome of an evaluation.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalReport {
+    /// The environment.
+    pub env: String,
+    /// `single-task` or `multi-task`.
+    pub protocol: &'static str,
+    /// Episodes.
+    pub episodes: usize,
+    /// The target value of the plans.
+    pub target_v: f32,
+    /// Waypoints followed before replanning.
+    pub replan_every: usize,
+    /// The evaluation seed.
+    pub seed: u64,
+    /// Normalised score of each episode.
+    pub scores: Vec<f64>,
+    /// Their mean.
+    pub mean: f64,
+    /// Standard error of the mean.
+    pub stderr: f64,
+    /// Share of episodes that were within 0.5 of the goal at their last step.
+    pub success: f64,
+    /// Plans sampled (rows over all batched calls).
+    pub plans: usize,
+    /// Wall-clock seconds.
+    pub seconds: f64,
+}
+
+/// Evaluates the planning network `model` (on a device without autodiff) on `layout`.
+pub fn evaluate_maze2d(
+    model: &ConditionPromptedUnet,
+    diffusion: &Diffusion,
+    normalizers: &Normalizers,
+    layout: MazeLayout,
+    config: EvalConfig,
+) -> Result<EvalReport, TrainError> {
+    let started = std::time::Instant::now();
+    let n = config.episodes;
+    let shape = *diffusion.shape();
+    let device = model_device(model);
+    let mut envs = Vec::with_capacity(n);
+    let mut goals = Vec::with_capacity(n);
+    for i in 0..n {
+        let mut env = Maze2dEnv::new(layout, config.task)?;
+        env.reset(config.seed.wrapping_mul(1_000_003).wrapping_add(i as u64));
+        goals.push(env.target());
+        envs.push(env);
+    }
+    let mut plans: Vec<Option<(Vec<[f64; 4]>, usize)>> = vec![None; n];
+    let mut returns = vec![0.0f64; n];
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    let mut planned = 0;
+    let steps = layout.max_episode_steps();
+    for _ in 0..steps {
+        // Which episodes need a plan now: not holding the goal, and out of waypoints.
+        let need: Vec<usize> = (0..n)
+            .filter(|&i| {
+                !within_goal(envs[i].xy(), goals[i])
+                    && plans[i].as_ref().is_none_or(|(_, k)| *k >= config.replan_every)
+            })
+            .collect();
+        if !need.is_empty() {
+            let mut states = Vec::with_capacity(need.len() * shape.obs_dim);
+            let mut goal_rows = Vec::with_capacity(need.len() * shape.goal_dim);
+            for &i in &need {
+                let (xy, v) = (envs[i].xy(), envs[i].velocity());
+                states.extend([xy[0], xy[1], v[0], v[1]].map(|x| x as f32));
+                goal_rows.extend(goals[i].map(|x| x as f32));
+            }
+            normalizers.obs.normalize(&mut states);
+            normalizers.goal.normalize(&mut goal_rows);
+            let values = vec![config.target_v; need.len()];
+            let conditions = Conditions::from_rows(&states, &goal_rows, &values, &shape, &device)?;
+            let x = diffusion.sample(model, &conditions, &mut rng)?;
+            let x = x
+                .into_data()
+                .try_to_vec::<f32>()
+                .map_err(|e| TrainError::Run { path: "plan".into(), message: format!("{e:?}") })?;
+            planned += need.len();
+            let (tokens, width) = (shape.tokens(), shape.token_dim());
+            for (row, &i) in need.iter().enumerate() {
+                let mut obs: Vec<f32> = (0..tokens)
+                    .flat_map(|t| x[(row * tokens + t) * width..][..shape.obs_dim].to_vec())
+                    .collect();
+                normalizers.obs.unnormalize(&mut obs);
+                let waypoints: Vec<[f64; 4]> = obs
+                    .chunks_exact(shape.obs_dim)
+                    .skip(1) // the first token is the inpainted current state
+                    .map(|o| [o[0] as f64, o[1] as f64, o[2] as f64, o[3] as f64])
+                    .collect();
+                plans[i] = Some((waypoints, 0));
+            }
+        }
+        for i in 0..n {
+            let (xy, vel) = (envs[i].xy(), envs[i].velocity());
+            let action = if within_goal(xy, goals[i]) {
+                plans[i] = None;
+                [10.0 * (goals[i][0] - xy[0]) - vel[0], 10.0 * (goals[i][1] - xy[1]) - vel[1]]
+            } else {
+                let (waypoints, k) = plans[i].as_mut().expect("planned above");
+                let wp = waypoints[(*k).min(waypoints.len() - 1)];
+                *k += 1;
+                [(wp[0] - xy[0]) + (wp[2] - vel[0]), (wp[1] - xy[1]) + (wp[3] - vel[1])]
+            };
+            returns[i] += envs[i].step(&action)?.reward;
+        }
+    }
+    let scores: Vec<f64> = returns.iter().map(|&r| layout.normalized_score(r)).collect();
+    let mean = scores.iter().sum::<f64>() / n as f64;
+    let var = scores.iter().map(|s| (s - mean).powi(2)).sum::<f64>() / (n.max(2) - 1) as f64;
+    let success = (0..n).filter(|&i| within_goal(envs[i].xy(), goals[i])).count();
+    Ok(EvalReport {
+        env: layout.name().to_string(),
+        protocol: match config.task {
+            MazeTask::SingleGoal => "single-task",
+            MazeTask::MultiGoal => "multi-task",
+        },
+        episodes: n,
+        target_v: config.target_v,
+        replan_every: config.replan_every,
+        seed: config.seed,
+        scores,
+        mean,
+        stderr: (var / n as f64).sqrt(),
+        success: success as f64 / n as f64,
+        plans: planned,
+        seconds: started.elapsed().as_secs_f64(),
+    })
+}
+
+fn model_device(model: &ConditionPromptedUnet) -> burn::tensor::Device {
+    use burn::module::Module;
+    model.devices().into_iter().next().expect("a model lives on a device")
+}
+
+/// Evaluates the planning network of the checkpoint folder `checkpoint` of a run of `config`
+/// under each of `tasks`, with `episodes` episodes, the target value `target_v` (None: the
+/// config's) and `replan_every` (None: h / 2). Writes `eval.json` into the checkpoint folder.
+pub fn evaluate_checkpoint(
+    checkpoint: &std::path::Path,
+    config: &ExperimentConfig,
+    tasks: &[MazeTask],
+    episodes: usize,
+    target_v: Option<f32>,
+    replan_every: Option<usize>,
+    seed: u64,
+) -> Result<Vec<EvalReport>, TrainError> {
+    let run_error = |path: std::path::PathBuf, message: String| TrainError::Run { path, message };
+    let layout = config.layout(checkpoint)?;
+    let state_path = checkpoint.join("state.json");
+    let text = std::fs::read_to_string(&state_path)
+        .map_err(|e| run_error(state_path.clone(), e.to_string()))?;
+    let state: CheckpointState = serde_json::from_str(&text)
+        .map_err(|e| run_error(state_path.clone(), format!("corrupt state.json: {e}")))?;
+    let backend: ssd_model::BackendKind = config.train.backend.parse()?;
+    let device = backend.device()?;
+    let (model, _) = ConditionPromptedUnet::load(&checkpoint.join("ema.safetensors"), &device)?;
+    let shape = model.shape();
+    let diffusion = Diffusion::new(config.diffusion.clone(), shape)?;
+    let normalizers = Normalizers {
+        obs: state.obs_normalizer,
+        act: state.act_normalizer,
+        goal: state.goal_normalizer,
+    };
+    let mut reports = Vec::new();
+    for &task in tasks {
+        let eval = EvalConfig {
+            episodes,
+            target_v: target_v.unwrap_or(config.eval.target_v),
+            replan_every: replan_every.unwrap_or((shape.horizon / 2).max(1)),
+            task,
+            seed,
+        };
+        reports.push(evaluate_maze2d(&model, &diffusion, &normalizers, layout, eval)?);
+    }
+    let out = checkpoint.join("eval.json");
+    let json = serde_json::to_string_pretty(&reports).expect("plain data serialises");
+    std::fs::write(&out, json).map_err(|e| run_error(out.clone(), e.to_string()))?;
+    Ok(reports)
+}
+
+impl EvalReport {
+    /// One line for people.
+    pub fn summary(&self) -> String {
+        format!(
+            "{} {} ({} episodes, v = {}): normalised score {:.1} ± {:.1} (s.e.), success {:.0}%, \
+             {} plans in {:.1} s",
+            self.env,
+            self.protocol,
+            self.episodes,
+            self.target_v,
+            self.mean,
+            self.stderr,
+            100.0 * self.success,
+            self.plans,
+            self.seconds
+        )
+    }
+}
