@@ -137,6 +137,11 @@ pub fn evaluate_maze2d(
                     .skip(1) // the first token is the inpainted current state
                     .map(|o| [o[0] as f64, o[1] as f64, o[2] as f64, o[3] as f64])
                     .collect();
+                if row == 0 {
+                    // `RUST_LOG=ssd_train=debug` shows every 8th waypoint of one plan per call.
+                    let every_8th: Vec<[f64; 4]> = waypoints.iter().step_by(8).copied().collect();
+                    tracing::debug!(from = ?envs[i].xy(), goal = ?goals[i], ?every_8th, "plan");
+                }
                 plans[i] = Some((waypoints, 0));
             }
         }

@@ -31,6 +31,10 @@ pub struct Args {
     /// Waypoints followed before replanning (default h / 2, the authors').
     #[arg(long)]
     pub replan_every: Option<usize>,
+    /// Override fields of the run's config for this evaluation, e.g.
+    /// `--set diffusion.step_noise_scale=0.5` (repeatable).
+    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
+    pub sets: Vec<String>,
     /// Seed of the episodes and of the sampling noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -38,7 +42,8 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let run = RunDir::create(&args.run)?;
-    let config = ExperimentConfig::load(run.config_path())?;
+    let config =
+        ExperimentConfig::load(run.config_path())?.resolve(None, &args.sets, &run.config_path())?;
     let checkpoint = run
         .latest_checkpoint()?
         .with_context(|| format!("{} has no complete checkpoint", args.run.display()))?;
