@@ -21,8 +21,8 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Prepare an experiment (config, dataset) and train SSD on it (Algorithm 1) into a run
-    /// folder, resumably. Planning and evaluation are not implemented yet.
+    /// Prepare an experiment (config, dataset), train SSD on it (Algorithm 1) into a run folder,
+    /// resumably, and evaluate the result on both Maze2D protocols.
     Train(commands::train::Args),
     /// Plan with a run's newest checkpoint on Maze2D (single-task and Multi2D) and report D4RL's
     /// normalised score.
