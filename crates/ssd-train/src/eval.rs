@@ -21,6 +21,17 @@ use crate::config::ExperimentConfig;
 use crate::error::TrainError;
 use crate::run::CheckpointState;
 
+/// The authors' plan follower: `(wp_xy - xy) + (wp_vel - vel)` toward the waypoint
+/// `wp = [x, y, vx, vy]`.
+pub fn waypoint_action(xy: [f64; 2], vel: [f64; 2], wp: [f64; 4]) -> [f64; 2] {
+    [(wp[0] - xy[0]) + (wp[2] - vel[0]), (wp[1] - xy[1]) + (wp[3] - vel[1])]
+}
+
+/// The authors' goal hold: `10 (goal - xy) - vel`.
+pub fn goal_hold_action(xy: [f64; 2], vel: [f64; 2], goal: [f64; 2]) -> [f64; 2] {
+    [10.0 * (goal[0] - xy[0]) - vel[0], 10.0 * (goal[1] - xy[1]) - vel[1]]
+}
+
 /// The paper's target value `v` per maze (its hyperparameter table).
 pub fn paper_target_v(layout: MazeLayout) -> f32 {
     match layout {
@@ -149,12 +160,12 @@ pub fn evaluate_maze2d(
             let (xy, vel) = (envs[i].xy(), envs[i].velocity());
             let action = if within_goal(xy, goals[i]) {
                 plans[i] = None;
-                [10.0 * (goals[i][0] - xy[0]) - vel[0], 10.0 * (goals[i][1] - xy[1]) - vel[1]]
+                goal_hold_action(xy, vel, goals[i])
             } else {
                 let (waypoints, k) = plans[i].as_mut().expect("planned above");
                 let wp = waypoints[(*k).min(waypoints.len() - 1)];
                 *k += 1;
-                [(wp[0] - xy[0]) + (wp[2] - vel[0]), (wp[1] - xy[1]) + (wp[3] - vel[1])]
+                waypoint_action(xy, vel, wp)
             };
             returns[i] += envs[i].step(&action)?.reward;
         }
