@@ -263,8 +263,7 @@ impl Critic {
         }
 
         let grads = GradientsParams::from_grads(loss.backward(), &self.online);
-        let online = std::mem::replace(&mut self.online, self.target.clone());
-        self.online = self.optim.step(self.config.learning_rate, online, grads);
+        self.online = self.optim.step(self.config.learning_rate, self.online.clone(), grads);
         self.steps += 1;
         if self.steps.is_multiple_of(self.config.target_every) {
             let target = self.target.clone();

@@ -38,6 +38,19 @@ pub struct Normalizers {
     pub goal: Normalizer,
 }
 
+impl Normalizers {
+    /// The normalisers fitted by [`prepare_data`](crate::datasets::prepare_data); the goal's
+    /// is the observation normaliser restricted to the goal dimensions.
+    pub fn from_prepared(prepared: &crate::datasets::PreparedData) -> Self {
+        let obs = prepared.obs_normalizer.clone();
+        Normalizers {
+            goal: obs.select(&prepared.store.goal_map().dims),
+            obs,
+            act: prepared.act_normalizer.clone(),
+        }
+    }
+}
+
 /// What one iteration measured.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct StepMetrics {

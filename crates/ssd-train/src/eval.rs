@@ -212,21 +212,12 @@ pub fn evaluate_checkpoint(
 ) -> Result<Vec<EvalReport>, TrainError> {
     let run_error = |path: std::path::PathBuf, message: String| TrainError::Run { path, message };
     let layout = config.layout(checkpoint)?;
-    let state_path = checkpoint.join("state.json");
-    let text = std::fs::read_to_string(&state_path)
-        .map_err(|e| run_error(state_path.clone(), e.to_string()))?;
-    let state: CheckpointState = serde_json::from_str(&text)
-        .map_err(|e| run_error(state_path.clone(), format!("corrupt state.json: {e}")))?;
+    let normalizers = CheckpointState::read(checkpoint)?.into_normalizers();
     let backend: ssd_model::BackendKind = config.train.backend.parse()?;
     let device = backend.device()?;
     let (model, _) = ConditionPromptedUnet::load(&checkpoint.join("ema.safetensors"), &device)?;
     let shape = model.shape();
     let diffusion = Diffusion::new(config.diffusion.clone(), shape)?;
-    let normalizers = Normalizers {
-        obs: state.obs_normalizer,
-        act: state.act_normalizer,
-        goal: state.goal_normalizer,
-    };
     let mut reports = Vec::new();
     for &task in tasks {
         let eval = EvalConfig {

@@ -50,6 +50,34 @@ pub struct CheckpointState {
     pub goal_normalizer: Normalizer,
 }
 
+impl CheckpointState {
+    /// Reads and checks `state.json` of the checkpoint folder `dir`.
+    pub fn read(dir: &Path) -> Result<Self, TrainError> {
+        let path = dir.join("state.json");
+        let text = std::fs::read_to_string(&path).map_err(|e| {
+            run_error(&path, format!("not a complete checkpoint (cannot read state.json: {e})"))
+        })?;
+        let state: CheckpointState = serde_json::from_str(&text)
+            .map_err(|e| run_error(&path, format!("corrupt state.json: {e}")))?;
+        if state.format != CHECKPOINT_FORMAT {
+            return Err(run_error(
+                &path,
+                format!("format {:?}, this program reads {CHECKPOINT_FORMAT:?}", state.format),
+            ));
+        }
+        Ok(state)
+    }
+
+    /// The normalisers the checkpoint was trained with.
+    pub fn into_normalizers(self) -> Normalizers {
+        Normalizers {
+            obs: self.obs_normalizer,
+            act: self.act_normalizer,
+            goal: self.goal_normalizer,
+        }
+    }
+}
+
 /// A run's folder.
 #[derive(Debug, Clone)]
 pub struct RunDir {
@@ -166,23 +194,10 @@ pub fn load_checkpoint(
     shape: ssd_model::TrajectoryShape,
     device: &Device,
 ) -> Result<Ssd, TrainError> {
-    let state_path = dir.join("state.json");
-    let text = std::fs::read_to_string(&state_path).map_err(|e| {
-        run_error(&state_path, format!("not a complete checkpoint (cannot read state.json: {e})"))
-    })?;
-    let state: CheckpointState = serde_json::from_str(&text)
-        .map_err(|e| run_error(&state_path, format!("corrupt state.json: {e}")))?;
-    if state.format != CHECKPOINT_FORMAT {
-        return Err(run_error(
-            &state_path,
-            format!("format {:?}, this program reads {CHECKPOINT_FORMAT:?}", state.format),
-        ));
-    }
-    let normalizers = Normalizers {
-        obs: state.obs_normalizer,
-        act: state.act_normalizer,
-        goal: state.goal_normalizer,
-    };
+    let state = CheckpointState::read(dir)?;
+    let critic_steps = state.critic_steps;
+    let step = state.step;
+    let normalizers = state.into_normalizers();
     let mut ssd = Ssd::new(config, shape, normalizers, device)?;
     load_pack(&mut ssd.model, &dir.join("model.bpk"))?;
     let mut ema_model = ssd.model.valid();
@@ -211,9 +226,9 @@ pub fn load_checkpoint(
         online,
         Some(target),
         Some(optim("critic-optim.bpk")?),
-        state.critic_steps,
+        critic_steps,
     );
-    ssd.step = state.step;
+    ssd.step = step;
     Ok(ssd)
 }
 

@@ -92,12 +92,7 @@ pub fn train(
             });
         }
         (_, None) => {
-            let obs = prepared.obs_normalizer.clone();
-            let normalizers = Normalizers {
-                goal: obs.select(&prepared.store.goal_map().dims),
-                obs,
-                act: prepared.act_normalizer.clone(),
-            };
+            let normalizers = Normalizers::from_prepared(prepared);
             std::fs::write(&saved_config, config.to_toml()).map_err(|e| TrainError::Run {
                 path: saved_config.clone(),
                 message: e.to_string(),

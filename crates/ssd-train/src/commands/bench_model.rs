@@ -210,12 +210,7 @@ fn ssd_iteration_row(args: &ModelBenchArgs) -> anyhow::Result<Row> {
         Maze2dCollectConfig { n_samples: 200_000, ..Maze2dCollectConfig::d4rl(MazeLayout::Umaze) };
     let data = maze2d_dataset(collect_maze2d(&collect, usize::MAX, |_| {})?);
     let prepared = prepare_data(&config, data, "memory".as_ref())?;
-    let obs = prepared.obs_normalizer.clone();
-    let normalizers = Normalizers {
-        goal: obs.select(&prepared.store.goal_map().dims),
-        obs,
-        act: prepared.act_normalizer.clone(),
-    };
+    let normalizers = Normalizers::from_prepared(&prepared);
     let shape = trajectory_shape(&config, &prepared);
     let device = BackendKind::Flex.device()?;
     let mut ssd = Ssd::new(&config, shape, normalizers, &device)?;
