@@ -47,6 +47,21 @@ pub struct DiffusionConfig {
     pub step_noise_scale: f32,
     /// Clip the predicted `x_0` to [-1, 1] at each reverse step (the data is min-max normalised).
     pub clip_denoised: bool,
+    /// What the network predicts: the noise (`epsilon`, the paper and the authors' code) or the
+    /// clean trajectory (`sample`, Diffuser's Maze2D setting).
+    #[serde(default)]
+    pub prediction: Prediction,
+}
+
+/// The network's regression target.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Prediction {
+    /// The noise `epsilon` added to `x_0` (Ho et al. 2020).
+    #[default]
+    Epsilon,
+    /// The clean trajectory `x_0` itself.
+    Sample,
 }
 
 impl Default for DiffusionConfig {
@@ -60,6 +75,7 @@ impl Default for DiffusionConfig {
             init_noise_scale: 1.0,
             step_noise_scale: 1.0,
             clip_denoised: true,
+            prediction: Prediction::Epsilon,
         }
     }
 }
@@ -282,7 +298,7 @@ impl Diffusion {
         let signal = column(&|n| abar[n].sqrt()); // [B, 1, 1]
         let noise_scale = column(&|n| (1.0 - abar[n]).sqrt()); // [B, 1, 1]
 
-        let x_noisy = x0 * signal + noise.clone() * noise_scale; // [B, T, D]
+        let x_noisy = x0.clone() * signal + noise.clone() * noise_scale; // [B, T, D]
         let x_noisy = self.inpaint(x_noisy, conditions);
         let timesteps = step_tensor(&steps, &device); // [B]
         let predicted =
@@ -292,7 +308,11 @@ impl Diffusion {
             TensorData::new(self.loss_weights.clone(), [1, tokens, width]),
             &device,
         ); // [1, T, D]
-        Ok(((predicted - noise).powi_scalar(2) * weights).mean())
+        let target = match self.config.prediction {
+            Prediction::Epsilon => noise,
+            Prediction::Sample => x0,
+        };
+        Ok(((predicted - target).powi_scalar(2) * weights).mean())
     }
 
     /// Samples `B` plans `[B, T, D]` by ancestral DDPM (`B` = rows of `conditions`), inpainting
@@ -315,16 +335,21 @@ impl Diffusion {
         x = self.inpaint(x, conditions);
         for n in (0..s.len()).rev() {
             let timesteps = step_tensor(&vec![n; batch], &device);
-            let eps = model.forward(
+            let out = model.forward(
                 x.clone(),
                 timesteps,
                 conditions.goal.clone(),
                 conditions.value.clone(),
             );
-            // x0 = sqrt(1 / abar) x - sqrt(1 / abar - 1) eps
-            let abar = s.alphas_cumprod[n];
-            let mut x0 = x.clone().mul_scalar((1.0 / abar).sqrt())
-                - eps.mul_scalar((1.0 / abar - 1.0).sqrt());
+            let mut x0 = match self.config.prediction {
+                Prediction::Epsilon => {
+                    // x0 = sqrt(1 / abar) x - sqrt(1 / abar - 1) eps
+                    let abar = s.alphas_cumprod[n];
+                    x.clone().mul_scalar((1.0 / abar).sqrt())
+                        - out.mul_scalar((1.0 / abar - 1.0).sqrt())
+                }
+                Prediction::Sample => out,
+            };
             if self.config.clip_denoised {
                 x0 = x0.clamp(-1.0, 1.0);
             }

@@ -69,7 +69,9 @@ mod init;
 mod unet;
 
 pub use backend::BackendKind;
-pub use diffusion::{ActionWeightSteps, Conditions, Diffusion, DiffusionConfig, NoiseSchedule};
+pub use diffusion::{
+    ActionWeightSteps, Conditions, Diffusion, DiffusionConfig, NoiseSchedule, Prediction,
+};
 pub use ema::{Ema, EmaConfig};
 pub use error::ModelError;
 pub use init::reinitialize;

@@ -15,12 +15,15 @@
 //! Every stage sees two prompt tokens, the embedded target value `v` and goal `g` projected to the
 //! stage's width, appended after the trajectory tokens; their outputs are dropped at the end of
 //! the stage. The diffusion-time embedding is added to every token at the start of every stage.
-//! Stage widths are `w_i = dim * dim_mults[i]`. Each stage is `depth` pre-LN transformer layers:
+//! Stage widths are `w_i = dim * dim_mults[i]`. Each stage is `conv_blocks` residual temporal
+//! blocks (two kernel-5 convolutions over the token axis with the time embedding added, as in
+//! Diffuser and the authors' stages), then `depth` pre-LN transformer layers:
 //! `x + Attn(LN(x))` then `x + FF(LN(x))`, attention with per-head scale `1/sqrt(w / heads)`.
 //!
 //! Where this differs from the authors' `TemporalUnetTransformer` (see `docs/fidelity.md`):
 //! down- and up-sampling merge and split neighbouring token pairs with linear maps instead of
-//! strided convolutions, the stages carry no convolutional residual blocks, the prompt tokens are
+//! strided convolutions, the residual blocks normalise each token with LayerNorm instead of
+//! GroupNorm(8) and do not see the prompt tokens, the prompt tokens are
 //! re-projected at every stage instead of riding through the down-sampling, positions are learned
 //! (the authors have none, their convolutions give position), and every transformer layer's
 //! attention and feed-forward run (theirs run only the first layer and drop its feed-forward).
@@ -98,14 +101,18 @@ impl UnetPreset {
                 depth: 1,
                 ff_mult: 2,
                 positional: PositionalEmbedding::Learned,
+                conv_blocks: 1,
+                conv_kernel: 5,
             },
             UnetPreset::Small => UnetConfig {
-                dim: 64,
-                dim_mults: vec![1, 2, 2],
+                dim: 32,
+                dim_mults: vec![1, 2, 4],
                 heads: 4,
                 depth: 1,
                 ff_mult: 2,
                 positional: PositionalEmbedding::Learned,
+                conv_blocks: 1,
+                conv_kernel: 5,
             },
             UnetPreset::Paper => UnetConfig {
                 dim: 128,
@@ -114,6 +121,8 @@ impl UnetPreset {
                 depth: 2,
                 ff_mult: 4,
                 positional: PositionalEmbedding::Learned,
+                conv_blocks: 1,
+                conv_kernel: 5,
             },
         }
     }
@@ -159,6 +168,17 @@ pub struct UnetConfig {
     /// How positions are embedded.
     #[serde(default)]
     pub positional: PositionalEmbedding,
+    /// Residual temporal convolution blocks per stage, run before its transformer layers
+    /// (authors: 2 per level; 0 = attention only).
+    #[serde(default)]
+    pub conv_blocks: usize,
+    /// Kernel size of those convolutions over the token axis (authors: 5; must be odd).
+    #[serde(default = "default_conv_kernel")]
+    pub conv_kernel: usize,
+}
+
+fn default_conv_kernel() -> usize {
+    5
 }
 
 impl UnetConfig {
@@ -167,6 +187,9 @@ impl UnetConfig {
         let bad = |msg: String| Err(ModelError::InvalidConfig(msg));
         if self.dim == 0 || self.heads == 0 || self.depth == 0 || self.ff_mult == 0 {
             return bad(format!("dim, heads, depth and ff_mult must be positive: {self:?}"));
+        }
+        if self.conv_blocks > 0 && self.conv_kernel.is_multiple_of(2) {
+            return bad(format!("conv_kernel must be odd, got {}", self.conv_kernel));
         }
         if self.dim_mults.is_empty() || self.dim_mults.contains(&0) {
             return bad(format!("dim_mults must be non-empty and positive: {:?}", self.dim_mults));
@@ -418,11 +441,13 @@ impl TimeEmbedding {
     }
 }
 
-/// One U-net stage: time added, prompt tokens appended, `depth` transformer layers.
+/// One U-net stage: `conv_blocks` residual temporal blocks, then time added, prompt tokens
+/// appended and `depth` transformer layers.
 #[derive(Module, Debug)]
 struct Stage {
     time: Linear,
     prompt: Linear,
+    convs: Vec<ConvBlock>,
     layers: Vec<TransformerLayer>,
 }
 
@@ -437,6 +462,9 @@ impl Stage {
         Stage {
             time: linear(time_dim, width, device),
             prompt: linear(prompt_dim, width, device),
+            convs: (0..config.conv_blocks)
+                .map(|_| ConvBlock::new(width, config.conv_kernel, device))
+                .collect(),
             layers: (0..config.depth)
                 .map(|_| TransformerLayer::new(width, config.heads, config.ff_mult, device))
                 .collect(),
@@ -447,6 +475,10 @@ impl Stage {
     fn forward(&self, x: Tensor<3>, time: Tensor<2>, prompts: Tensor<3>) -> Tensor<3> {
         let len = x.dims()[1];
         let time = self.time.forward(time).unsqueeze_dim::<3>(1); // [B, 1, w]
+        let mut x = x;
+        for conv in &self.convs {
+            x = conv.forward(x, time.clone()); // [B, L, w]
+        }
         let prompts = self.prompt.forward(prompts); // [B, 2, w]
         let mut h = Tensor::cat(vec![x, prompts], 1) + time; // [B, L + 2, w]
         for layer in &self.layers {
@@ -454,6 +486,51 @@ impl Stage {
         }
         h.narrow(1, 0, len) // [B, L, w]
     }
+}
+
+/// A residual temporal block (Diffuser's, as in the authors' stages):
+/// `x + Mish(LN(conv(Mish(LN(conv(x))) + time)))`, each `conv` over the token axis with kernel
+/// `k` and zero padding, written as a linear map of the `k` neighbouring tokens (an explicit
+/// im2col, so it runs on the fast matrix product of every backend). LayerNorm over each token's
+/// channels stands in for the authors' GroupNorm(8).
+#[derive(Module, Debug)]
+struct ConvBlock {
+    first: Linear,
+    first_norm: LayerNorm,
+    second: Linear,
+    second_norm: LayerNorm,
+    kernel: usize,
+}
+
+impl ConvBlock {
+    fn new(width: usize, kernel: usize, device: &Device) -> Self {
+        ConvBlock {
+            first: linear(kernel * width, width, device),
+            first_norm: LayerNormConfig::new(width).init(device),
+            second: linear(kernel * width, width, device),
+            second_norm: LayerNormConfig::new(width).init(device),
+            kernel,
+        }
+    }
+
+    /// `x [B, L, w]`, `time [B, 1, w]` -> `[B, L, w]`.
+    fn forward(&self, x: Tensor<3>, time: Tensor<3>) -> Tensor<3> {
+        let h = mish(self.first_norm.forward(temporal_conv(x.clone(), &self.first, self.kernel)));
+        let h = h + time; // [B, L, w]
+        let h = mish(self.second_norm.forward(temporal_conv(h, &self.second, self.kernel)));
+        x + h
+    }
+}
+
+/// `[B, L, w] -> [B, L, k w]` (each token next to its `k - 1` neighbours, zeros past the ends)
+/// `-> Linear -> [B, L, w']`.
+fn temporal_conv(x: Tensor<3>, linear: &Linear, kernel: usize) -> Tensor<3> {
+    let [batch, len, width] = x.dims();
+    let pad = kernel / 2;
+    let zeros = Tensor::<3>::zeros([batch, pad, width], &x.device());
+    let padded = Tensor::cat(vec![zeros.clone(), x, zeros], 1); // [B, L + 2 pad, w]
+    let windows = (0..kernel).map(|k| padded.clone().narrow(1, k, len)).collect();
+    linear.forward(Tensor::cat(windows, 2)) // [B, L, w']
 }
 
 /// A pre-LN transformer layer: `x + Attn(LN(x))`, then `x + FF(LN(x))`.

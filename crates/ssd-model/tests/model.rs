@@ -11,7 +11,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use ssd_model::{
     BackendKind, ConditionPromptedUnet, Conditions, Diffusion, DiffusionConfig, ModelError,
-    TrajectoryShape, UnetPreset, checkpoint, reinitialize,
+    Prediction, TrajectoryShape, UnetPreset, checkpoint, reinitialize,
 };
 
 const CPU: [BackendKind; 2] = [BackendKind::Flex, BackendKind::Ndarray];
@@ -117,22 +117,26 @@ fn gradients_reach_every_parameter() {
 
 #[test]
 fn overfitting_one_batch_drives_the_loss_down_by_ninety_percent() {
-    let device = BackendKind::Flex.device().unwrap().autodiff();
-    let shape = maze_shape(8);
-    let mut model = reinitialize(UnetPreset::Tiny.config().init(&shape, &device).unwrap(), 3);
-    let diffusion = Diffusion::new(DiffusionConfig::default(), shape).unwrap();
-    let (x0, c) = batch(&shape, 8, &device);
-    let mut optim = AdamConfig::new().init();
-    let mut losses = Vec::new();
-    for _ in 0..300 {
-        // The same diffusion steps and noise every time: one batch, to be memorised.
-        let loss = diffusion.loss(&model, x0.clone(), &c, &mut rng(7)).unwrap();
-        losses.push(loss.clone().into_scalar::<f32>());
-        let grads = GradientsParams::from_grads(loss.backward(), &model);
-        model = optim.step(3e-3, model, grads);
+    // Both regression targets: the noise (the paper) and the clean sample (Diffuser's Maze2D).
+    for prediction in [Prediction::Epsilon, Prediction::Sample] {
+        let device = BackendKind::Flex.device().unwrap().autodiff();
+        let shape = maze_shape(8);
+        let mut model = reinitialize(UnetPreset::Tiny.config().init(&shape, &device).unwrap(), 3);
+        let config = DiffusionConfig { prediction, ..Default::default() };
+        let diffusion = Diffusion::new(config, shape).unwrap();
+        let (x0, c) = batch(&shape, 8, &device);
+        let mut optim = AdamConfig::new().init();
+        let mut losses = Vec::new();
+        for _ in 0..300 {
+            // The same diffusion steps and noise every time: one batch, to be memorised.
+            let loss = diffusion.loss(&model, x0.clone(), &c, &mut rng(7)).unwrap();
+            losses.push(loss.clone().into_scalar::<f32>());
+            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            model = optim.step(3e-3, model, grads);
+        }
+        let (first, last) = (losses[0], *losses.last().unwrap());
+        assert!(last < 0.1 * first, "{prediction:?}: loss {first} -> {last}");
     }
-    let (first, last) = (losses[0], *losses.last().unwrap());
-    assert!(last < 0.1 * first, "loss {first} -> {last}");
 }
 
 #[test]

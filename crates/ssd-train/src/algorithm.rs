@@ -140,6 +140,9 @@ impl Ssd {
 
         // Train the critic on y(x, g').
         let critic = self.critic.update(&critic_batch(&batch), &mut rng)?;
+        if !critic.td_loss.is_finite() {
+            return Err(TrainError::NonFinite { what: "critic loss", value: critic.td_loss, step });
+        }
 
         // Train the diffusion model on x conditioned on (g', Q(s_t, a_t, g')).
         let (s_t, a_t) = first_steps(&batch);

@@ -72,6 +72,12 @@ pub struct ModelConfig {
     /// Overrides the preset's positional embedding.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub positional: Option<PositionalEmbedding>,
+    /// Overrides the preset's residual temporal blocks per stage.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub conv_blocks: Option<usize>,
+    /// Overrides the preset's temporal convolution kernel size.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub conv_kernel: Option<usize>,
 }
 
 impl Default for ModelConfig {
@@ -84,6 +90,8 @@ impl Default for ModelConfig {
             depth: None,
             ff_mult: None,
             positional: None,
+            conv_blocks: None,
+            conv_kernel: None,
         }
     }
 }
@@ -98,6 +106,8 @@ impl ModelConfig {
         c.depth = self.depth.unwrap_or(c.depth);
         c.ff_mult = self.ff_mult.unwrap_or(c.ff_mult);
         c.positional = self.positional.unwrap_or(c.positional);
+        c.conv_blocks = self.conv_blocks.unwrap_or(c.conv_blocks);
+        c.conv_kernel = self.conv_kernel.unwrap_or(c.conv_kernel);
         Ok(c)
     }
 }
@@ -112,11 +122,40 @@ pub struct EvalSection {
     pub target_v: f32,
     /// Evaluate when training ends.
     pub at_end: bool,
+    /// Also evaluate both protocols every this many iterations during training, with the EMA
+    /// network, into `metrics.jsonl` (0 = never).
+    #[serde(default)]
+    pub every: usize,
+    /// How plans become actions: `waypoint` (the authors' PD controller) or `inverse-dynamics`
+    /// (the paper's `F(s_t, s_(t+1))`, fitted on the dataset before evaluating).
+    #[serde(default)]
+    pub follower: FollowerKind,
+    /// How the inverse dynamics model is fitted (used by `follower = "inverse-dynamics"`).
+    #[serde(default)]
+    pub inverse_dynamics: crate::inverse::InverseDynamicsConfig,
+}
+
+/// How a plan's waypoints become actions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FollowerKind {
+    /// The authors' waypoint PD controller.
+    #[default]
+    Waypoint,
+    /// An inverse dynamics model fitted on the dataset (the paper).
+    InverseDynamics,
 }
 
 impl Default for EvalSection {
     fn default() -> Self {
-        EvalSection { episodes: 50, target_v: 0.2, at_end: true }
+        EvalSection {
+            episodes: 50,
+            target_v: 0.2,
+            at_end: true,
+            every: 0,
+            follower: FollowerKind::Waypoint,
+            inverse_dynamics: Default::default(),
+        }
     }
 }
 

@@ -4,8 +4,9 @@
 //! (at the start, or when it has followed `replan_every` waypoints) gets one from a single
 //! batched sampling call for all such episodes: a plan of `h + 1` states with the current state
 //! inpainted, conditioned on the goal and the target value `v`. The particle follows the plan's
-//! waypoints `plan[1..]` with the authors' PD law `(wp_xy - xy) + (wp_vel - vel)`; once within
-//! 0.5 of the goal it holds it with `10 (goal - xy) - vel` and stops planning.
+//! waypoints `plan[1..]` with the authors' PD law `(wp_xy - xy) + (wp_vel - vel)`, or (the paper's
+//! text) with the action `F(s, wp)` of an inverse dynamics model fitted on the dataset; once
+//! within 0.5 of the goal it holds it with `10 (goal - xy) - vel` and stops planning.
 //!
 //! The score is D4RL's normalised return `100 (R - min) / (max - min)`, `R` the summed sparse
 //! reward over the episode's `max_episode_steps`.
@@ -17,9 +18,68 @@ use ssd_env::{GoalEnv, Maze2dEnv, MazeLayout, MazeTask, within_goal};
 use ssd_model::{ConditionPromptedUnet, Conditions, Diffusion};
 
 use crate::algorithm::Normalizers;
-use crate::config::ExperimentConfig;
+use crate::config::{ExperimentConfig, FollowerKind};
+use crate::datasets::PreparedData;
 use crate::error::TrainError;
+use crate::inverse::InverseDynamics;
 use crate::run::CheckpointState;
+
+/// How a plan's waypoints become actions.
+#[derive(Debug, Clone)]
+pub enum Follower {
+    /// The authors' PD law, [`waypoint_action`].
+    Waypoint,
+    /// The paper's inverse dynamics model `a = F(s, wp)`.
+    InverseDynamics(Box<InverseDynamics>),
+}
+
+impl Follower {
+    /// The follower `config.eval.follower` names; an inverse dynamics model is fitted on
+    /// `prepared` (the config's dataset is read and prepared when it is None).
+    pub fn from_config(
+        config: &ExperimentConfig,
+        prepared: Option<&PreparedData>,
+        device: &burn::tensor::Device,
+    ) -> Result<Self, TrainError> {
+        match config.eval.follower {
+            FollowerKind::Waypoint => Ok(Follower::Waypoint),
+            FollowerKind::InverseDynamics => {
+                let owned;
+                let prepared = match prepared {
+                    Some(p) => p,
+                    None => {
+                        let path = &config.dataset.path;
+                        let data = ssd_data::D4rlDataset::read(path)?;
+                        owned = crate::datasets::prepare_data(config, data, path)?;
+                        &owned
+                    }
+                };
+                let started = std::time::Instant::now();
+                let f = InverseDynamics::fit(
+                    &prepared.store,
+                    &prepared.obs_normalizer,
+                    &config.eval.inverse_dynamics,
+                    config.train.seed,
+                    device,
+                )?;
+                tracing::info!(
+                    "inverse dynamics model fitted in {:.1} s (last batch MSE {:.4})",
+                    started.elapsed().as_secs_f64(),
+                    f.final_loss
+                );
+                Ok(Follower::InverseDynamics(Box::new(f)))
+            }
+        }
+    }
+
+    /// The name used in configs and reports.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Follower::Waypoint => "waypoint",
+            Follower::InverseDynamics(_) => "inverse-dynamics",
+        }
+    }
+}
 
 /// The authors' plan follower: `(wp_xy - xy) + (wp_vel - vel)` toward the waypoint
 /// `wp = [x, y, vx, vy]`.
@@ -70,6 +130,8 @@ pub struct EvalReport {
     pub target_v: f32,
     /// Waypoints followed before replanning.
     pub replan_every: usize,
+    /// How the waypoints were followed: `waypoint` or `inverse-dynamics`.
+    pub follower: &'static str,
     /// The evaluation seed.
     pub seed: u64,
     /// Normalised score of each episode.
@@ -82,6 +144,10 @@ pub struct EvalReport {
     pub success: f64,
     /// Plans sampled (rows over all batched calls).
     pub plans: usize,
+    /// Mean xy distance from the inpainted current state to the plan's next state, over all
+    /// plans: a plan anchored to the state moves ~0.03 per step like the data; larger values
+    /// mean plans that jump away from where the particle is.
+    pub first_step: f64,
     /// Wall-clock seconds.
     pub seconds: f64,
 }
@@ -93,6 +159,7 @@ pub fn evaluate_maze2d(
     normalizers: &Normalizers,
     layout: MazeLayout,
     config: EvalConfig,
+    follower: &Follower,
 ) -> Result<EvalReport, TrainError> {
     let started = std::time::Instant::now();
     let n = config.episodes;
@@ -110,6 +177,7 @@ pub fn evaluate_maze2d(
     let mut returns = vec![0.0f64; n];
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     let mut planned = 0;
+    let mut first_step = 0.0;
     let steps = layout.max_episode_steps();
     for _ in 0..steps {
         // Which episodes need a plan now: not holding the goal, and out of waypoints.
@@ -143,6 +211,8 @@ pub fn evaluate_maze2d(
                     .flat_map(|t| x[(row * tokens + t) * width..][..shape.obs_dim].to_vec())
                     .collect();
                 normalizers.obs.unnormalize(&mut obs);
+                first_step += ((obs[shape.obs_dim] - obs[0]) as f64)
+                    .hypot((obs[shape.obs_dim + 1] - obs[1]) as f64);
                 let waypoints: Vec<[f64; 4]> = obs
                     .chunks_exact(shape.obs_dim)
                     .skip(1) // the first token is the inpainted current state
@@ -156,18 +226,37 @@ pub fn evaluate_maze2d(
                 plans[i] = Some((waypoints, 0));
             }
         }
+        let mut actions = vec![[0.0f64; 2]; n];
+        let (mut follow, mut states, mut targets) = (Vec::new(), Vec::new(), Vec::new());
         for i in 0..n {
             let (xy, vel) = (envs[i].xy(), envs[i].velocity());
-            let action = if within_goal(xy, goals[i]) {
+            if within_goal(xy, goals[i]) {
                 plans[i] = None;
-                goal_hold_action(xy, vel, goals[i])
+                actions[i] = goal_hold_action(xy, vel, goals[i]);
             } else {
                 let (waypoints, k) = plans[i].as_mut().expect("planned above");
                 let wp = waypoints[(*k).min(waypoints.len() - 1)];
                 *k += 1;
-                waypoint_action(xy, vel, wp)
-            };
-            returns[i] += envs[i].step(&action)?.reward;
+                match follower {
+                    Follower::Waypoint => actions[i] = waypoint_action(xy, vel, wp),
+                    Follower::InverseDynamics(_) => {
+                        follow.push(i);
+                        states.extend([xy[0], xy[1], vel[0], vel[1]].map(|x| x as f32));
+                        targets.extend(wp.map(|x| x as f32));
+                    }
+                }
+            }
+        }
+        if let Follower::InverseDynamics(f) = follower
+            && !follow.is_empty()
+        {
+            let a = f.actions(&states, &targets);
+            for (row, &i) in follow.iter().enumerate() {
+                actions[i] = [a[2 * row] as f64, a[2 * row + 1] as f64];
+            }
+        }
+        for i in 0..n {
+            returns[i] += envs[i].step(&actions[i])?.reward;
         }
     }
     let scores: Vec<f64> = returns.iter().map(|&r| layout.normalized_score(r)).collect();
@@ -183,12 +272,14 @@ pub fn evaluate_maze2d(
         episodes: n,
         target_v: config.target_v,
         replan_every: config.replan_every,
+        follower: follower.name(),
         seed: config.seed,
         scores,
         mean,
         stderr: (var / n as f64).sqrt(),
         success: success as f64 / n as f64,
         plans: planned,
+        first_step: first_step / planned.max(1) as f64,
         seconds: started.elapsed().as_secs_f64(),
     })
 }
@@ -218,6 +309,7 @@ pub fn evaluate_checkpoint(
     let (model, _) = ConditionPromptedUnet::load(&checkpoint.join("ema.safetensors"), &device)?;
     let shape = model.shape();
     let diffusion = Diffusion::new(config.diffusion.clone(), shape)?;
+    let follower = Follower::from_config(config, None, &device)?;
     let mut reports = Vec::new();
     for &task in tasks {
         let eval = EvalConfig {
@@ -227,7 +319,7 @@ pub fn evaluate_checkpoint(
             task,
             seed,
         };
-        reports.push(evaluate_maze2d(&model, &diffusion, &normalizers, layout, eval)?);
+        reports.push(evaluate_maze2d(&model, &diffusion, &normalizers, layout, eval, &follower)?);
     }
     let out = checkpoint.join("eval.json");
     let json = serde_json::to_string_pretty(&reports).expect("plain data serialises");
@@ -239,17 +331,19 @@ impl EvalReport {
     /// One line for people.
     pub fn summary(&self) -> String {
         format!(
-            "{} {} ({} episodes, v = {}): normalised score {:.1} ± {:.1} (s.e.), success {:.0}%, \
-             {} plans in {:.1} s",
+            "{} {} ({} episodes, v = {}, {} follower): normalised score {:.1} ± {:.1} (s.e.), \
+             success {:.0}%, {} plans in {:.1} s (first step {:.3})",
             self.env,
             self.protocol,
             self.episodes,
             self.target_v,
+            self.follower,
             self.mean,
             self.stderr,
             100.0 * self.success,
             self.plans,
-            self.seconds
+            self.seconds,
+            self.first_step
         )
     }
 }

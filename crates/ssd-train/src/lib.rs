@@ -33,6 +33,7 @@ pub mod config;
 pub mod datasets;
 mod error;
 pub mod eval;
+pub mod inverse;
 pub mod run;
 pub mod trainer;
 

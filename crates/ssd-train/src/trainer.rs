@@ -116,6 +116,7 @@ pub fn train(
     let start_step = ssd.step;
     let started = Instant::now();
     let mut last = None;
+    let mut follower = None;
     while ssd.step < config.train.steps {
         let m = ssd.train_step(&sampler)?;
         on_step(&m);
@@ -125,6 +126,22 @@ pub fn train(
                 "metrics": m,
                 "steps_per_s": (m.step - start_step) as f64 / elapsed.max(1e-9),
             });
+            writeln!(metrics, "{line}").map_err(|e| TrainError::Run {
+                path: metrics_path.clone(),
+                message: e.to_string(),
+            })?;
+        }
+        if config.eval.every > 0 && m.step.is_multiple_of(config.eval.every) {
+            if follower.is_none() {
+                follower =
+                    Some(crate::eval::Follower::from_config(config, Some(prepared), &device)?);
+            }
+            let follower = follower.as_ref().expect("set above");
+            let reports = evaluate_during_training(&ssd, config, run, follower)?;
+            for r in &reports {
+                tracing::info!("iteration {}: {}", m.step, r.summary());
+            }
+            let line = serde_json::json!({ "eval": { "step": m.step, "reports": reports } });
             writeln!(metrics, "{line}").map_err(|e| TrainError::Run {
                 path: metrics_path.clone(),
                 message: e.to_string(),
@@ -146,6 +163,37 @@ pub fn train(
     })
 }
 
+/// Both Maze2D protocols on the EMA network, as at the end of training.
+fn evaluate_during_training(
+    ssd: &Ssd,
+    config: &ExperimentConfig,
+    run: &RunDir,
+    follower: &crate::eval::Follower,
+) -> Result<Vec<crate::eval::EvalReport>, TrainError> {
+    let layout = config.layout(run.root())?;
+    let shape = *ssd.diffusion.shape();
+    [ssd_env::MazeTask::SingleGoal, ssd_env::MazeTask::MultiGoal]
+        .into_iter()
+        .map(|task| {
+            let eval = crate::eval::EvalConfig {
+                episodes: config.eval.episodes,
+                target_v: config.eval.target_v,
+                replan_every: (shape.horizon / 2).max(1),
+                task,
+                seed: config.train.seed,
+            };
+            crate::eval::evaluate_maze2d(
+                ssd.ema.model(),
+                &ssd.diffusion,
+                &ssd.normalizers,
+                layout,
+                eval,
+                follower,
+            )
+        })
+        .collect()
+}
+
 /// Drops the metrics lines of iterations after `step` (logged after the checkpoint a run resumes
 /// from), so a resumed run's file reads as an uninterrupted one's.
 fn keep_metrics_up_to(path: &std::path::Path, step: usize) -> Result<(), TrainError> {
@@ -155,7 +203,7 @@ fn keep_metrics_up_to(path: &std::path::Path, step: usize) -> Result<(), TrainEr
         .filter(|line| {
             serde_json::from_str::<serde_json::Value>(line)
                 .ok()
-                .and_then(|v| v["metrics"]["step"].as_u64())
+                .and_then(|v| v["metrics"]["step"].as_u64().or(v["eval"]["step"].as_u64()))
                 .is_some_and(|s| s as usize <= step)
         })
         .map(|line| format!("{line}\n"))

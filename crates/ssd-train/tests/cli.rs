@@ -135,7 +135,10 @@ fn train_prepares_the_dataset_once() {
     assert!(first.status.success(), "{t}");
     assert!(t.contains("generating") && t.contains("4 iterations"), "{t}");
     // A tiny model is evaluated under both protocols at the end.
-    assert!(t.contains("maze2d-umaze single-task (2 episodes, v = 0.2): normalised score"), "{t}");
+    assert!(
+        t.contains("maze2d-umaze single-task (2 episodes, v = 0.2, waypoint follower): normalised"),
+        "{t}"
+    );
     assert!(t.contains("maze2d-umaze multi-task (2 episodes"), "{t}");
     assert!(t.contains("episodes (SsdAuthors") && t.contains("windows of 17 steps"), "{t}");
     let bytes = std::fs::read(dir.path().join("data/tiny.hdf5")).unwrap();
@@ -145,6 +148,52 @@ fn train_prepares_the_dataset_once() {
     assert!(second.status.success(), "{}", text(&second));
     assert!(text(&second).contains("is present"), "{}", text(&second));
     assert_eq!(std::fs::read(dir.path().join("data/tiny.hdf5")).unwrap(), bytes);
+
+    // Evaluation with the paper's inverse dynamics follower, fitted on the run's dataset.
+    let out = ssd(
+        dir.path(),
+        &[
+            "eval",
+            "runs/maze2d-umaze/default",
+            "--episodes",
+            "2",
+            "--single",
+            "--set",
+            "eval.follower=inverse-dynamics",
+            "--set",
+            "eval.inverse_dynamics.steps=20",
+        ],
+    );
+    let t = text(&out);
+    assert!(out.status.success(), "{t}");
+    assert!(t.contains("inverse dynamics model fitted"), "{t}");
+    assert!(t.contains("single-task (2 episodes, v = 0.2, inverse-dynamics follower)"), "{t}");
+
+    // Evaluation during training goes to metrics.jsonl.
+    let out = ssd(
+        dir.path(),
+        &[
+            "train",
+            "maze2d-umaze",
+            "--config",
+            "tiny.toml",
+            "--name",
+            "evals",
+            "--set",
+            "eval.every=2",
+        ],
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let lines =
+        std::fs::read_to_string(dir.path().join("runs/maze2d-umaze/evals/metrics.jsonl")).unwrap();
+    let evals: Vec<serde_json::Value> = lines
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|v| v.get("eval").is_some())
+        .collect();
+    assert_eq!(evals.len(), 2, "{lines}");
+    assert_eq!(evals[1]["eval"]["step"], 4);
+    assert_eq!(evals[1]["eval"]["reports"][1]["protocol"], "multi-task");
 }
 
 #[test]
@@ -288,4 +337,54 @@ fn profiles_and_sets_are_checked() {
     let out = run(&["--set", "model.preset=huge"]);
     assert!(!out.status.success() && text(&out).contains("huge"), "{}", text(&out));
     assert!(run(&["--profile", "paper"]).status.success());
+}
+
+#[test]
+fn a_non_finite_loss_stops_the_run_and_keeps_the_last_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();
+    // Adam moves every weight by about the learning rate: 1e30 overflows the next forward pass.
+    let out = ssd(
+        dir.path(),
+        &[
+            "train",
+            "maze2d-umaze",
+            "--config",
+            "tiny.toml",
+            "--set",
+            "train.learning_rate=1e30",
+            "--set",
+            "train.checkpoint_every=1",
+            "--set",
+            "train.steps=6",
+        ],
+    );
+    let t = text(&out);
+    assert!(!out.status.success(), "{t}");
+    assert!(t.contains("diffusion loss is NaN") || t.contains("diffusion loss is inf"), "{t}");
+    assert!(t.contains("last checkpoint is kept") && !t.contains("panicked"), "{t}");
+    let checkpoints: Vec<String> =
+        std::fs::read_dir(dir.path().join("runs/maze2d-umaze/default/checkpoints"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+    // The failing iteration wrote nothing; the checkpoints before it are whole.
+    let failed: usize = t
+        .split("at iteration ")
+        .nth(1)
+        .and_then(|rest| rest.split(';').next())
+        .and_then(|n| n.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no iteration in {t}"));
+    assert!(failed >= 2, "{t}");
+    let mut expected: Vec<String> =
+        (1..failed).rev().take(3).map(|s| format!("step-{s:08}")).collect();
+    let mut got = checkpoints.clone();
+    expected.sort();
+    got.sort();
+    assert_eq!(got, expected, "{t}");
+    let last = dir
+        .path()
+        .join("runs/maze2d-umaze/default/checkpoints")
+        .join(&expected[expected.len() - 1]);
+    assert!(last.join("state.json").exists() && last.join("ema.safetensors").exists());
 }

@@ -1,16 +1,28 @@
-//! The planner's waypoint follower tracks real trajectories: given a dataset window as the
-//! "plan", the authors' PD law keeps the particle close to it. (So when evaluation scores are
-//! low, the plans are to blame, not the follower.)
+//! The planner's followers track real trajectories: given a dataset window as the "plan", the
+//! authors' PD law and the paper's inverse dynamics model keep the particle close to it. (So when
+//! evaluation scores are low, the plans are to blame, not the follower.)
 
+use ssd_data::{D4rlDataset, EpisodeStore, Normalizer, NormalizerKind, Segmentation};
 use ssd_env::{GoalEnv, Maze2dCollectConfig, Maze2dEnv, MazeLayout, MazeTask, collect_maze2d};
 use ssd_train::eval::waypoint_action;
+use ssd_train::inverse::{InverseDynamics, InverseDynamicsConfig};
 
-#[test]
-fn the_waypoint_follower_tracks_dataset_trajectories() {
-    let config =
-        Maze2dCollectConfig { n_samples: 20_000, ..Maze2dCollectConfig::d4rl(MazeLayout::Umaze) };
+fn dataset(seed: u64) -> D4rlDataset {
+    let config = Maze2dCollectConfig {
+        n_samples: 20_000,
+        seed,
+        ..Maze2dCollectConfig::d4rl(MazeLayout::Umaze)
+    };
     let stream = collect_maze2d(&config, usize::MAX, |_| {}).unwrap();
-    let data = ssd_train::datasets::maze2d_dataset(stream);
+    ssd_train::datasets::maze2d_dataset(stream)
+}
+
+/// Follows 32 dataset states from each of 20 windows' starts with `act(xy, vel, waypoint)`;
+/// returns the mean and worst distance to the last waypoint and the mean distance travelled.
+fn track(
+    data: &D4rlDataset,
+    mut act: impl FnMut([f64; 2], [f64; 2], [f64; 4]) -> [f64; 2],
+) -> (f64, f64, f64) {
     let qpos = &data.infos["qpos"];
     let qvel = &data.infos["qvel"];
     let mut env = Maze2dEnv::new(MazeLayout::Umaze, MazeTask::SingleGoal).unwrap();
@@ -26,7 +38,7 @@ fn the_waypoint_follower_tracks_dataset_trajectories() {
         for k in 1..=follow {
             let wp = state(start + k);
             let (xy, vel) = (env.xy(), env.velocity());
-            env.step(&waypoint_action(xy, vel, wp)).unwrap();
+            env.step(&act(xy, vel, wp)).unwrap();
         }
         let end = state(start + follow);
         let xy = env.xy();
@@ -40,8 +52,42 @@ fn the_waypoint_follower_tracks_dataset_trajectories() {
         mean(&errors),
         mean(&travelled)
     );
+    (mean(&errors), worst, mean(&travelled))
+}
+
+#[test]
+fn the_waypoint_follower_tracks_dataset_trajectories() {
+    let (error, worst, travelled) = track(&dataset(0), waypoint_action);
     // Measured: error 0.101 (max 0.192) over paths of 0.906 on average. A follower that lagged
     // (a wrong sign, a missing velocity term) ends far from the plan's last waypoint.
-    assert!(mean(&errors) < 0.2 && worst < 0.4, "mean {} worst {worst}", mean(&errors));
-    assert!(mean(&travelled) > 0.5, "the windows must move for the check to mean anything");
+    assert!(error < 0.2 && worst < 0.4, "mean {error} worst {worst}");
+    assert!(travelled > 0.5, "the windows must move for the check to mean anything");
+}
+
+#[test]
+fn the_inverse_dynamics_follower_tracks_dataset_trajectories() {
+    // F is fitted on one dataset and tracks the windows of another (another generator seed).
+    let train = dataset(1);
+    let segmentation = Segmentation::Timeouts { max_len: None };
+    let store = EpisodeStore::from_d4rl(
+        train,
+        &segmentation,
+        ssd_data::StaleObservations::Repair,
+        "memory".as_ref(),
+    )
+    .unwrap();
+    let obs = Normalizer::fit(NormalizerKind::MinMax, store.observations(), store.obs_dim());
+    let config = InverseDynamicsConfig { steps: 1500, ..Default::default() };
+    let device = ssd_model::BackendKind::Flex.device().unwrap();
+    let f = InverseDynamics::fit(&store, &obs, &config, 0, &device).unwrap();
+    eprintln!("inverse dynamics: last batch MSE {:.4}", f.final_loss);
+    let (error, worst, travelled) = track(&dataset(0), |xy, vel, wp| {
+        let s = [xy[0], xy[1], vel[0], vel[1]].map(|x| x as f32);
+        let a = f.actions(&s, &wp.map(|x| x as f32));
+        [a[0] as f64, a[1] as f64]
+    });
+    // Measured: error 0.003 (max 0.004) over the same paths of 0.906, against 0.101 for the PD
+    // law. An F that ignored its target state would drift off the window.
+    assert!(error < 0.05 && worst < 0.1, "mean {error} worst {worst}");
+    assert!(travelled > 0.5);
 }

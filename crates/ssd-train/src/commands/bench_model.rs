@@ -165,7 +165,7 @@ pub fn run(args: &ModelBenchArgs, command: String, out: &Path) -> anyhow::Result
         }
     }
 
-    rows.push(ssd_iteration_row(args)?);
+    rows.extend(ssd_iteration_rows(args)?);
 
     let report = Report {
         what: "Condition-Prompted-Unet train step and planning latency (h = 64, Maze2D shape)",
@@ -196,8 +196,9 @@ pub fn run(args: &ModelBenchArgs, command: String, out: &Path) -> anyhow::Result
 }
 
 /// Milliseconds per iteration of Algorithm 1 (critic step + diffusion step + EMA) with the
-/// quick profile of `configs/maze2d-umaze.toml`, on a 200k-step umaze stream generated here.
-fn ssd_iteration_row(args: &ModelBenchArgs) -> anyhow::Result<Row> {
+/// quick profile of `configs/maze2d-umaze.toml`, on a 200k-step umaze stream generated here, and
+/// milliseconds per evaluation episode of the same network.
+fn ssd_iteration_rows(args: &ModelBenchArgs) -> anyhow::Result<Vec<Row>> {
     use ssd_env::{Maze2dCollectConfig, MazeLayout, collect_maze2d};
     use ssd_train::algorithm::{Normalizers, Ssd};
     use ssd_train::config::ExperimentConfig;
@@ -226,7 +227,7 @@ fn ssd_iteration_row(args: &ModelBenchArgs) -> anyhow::Result<Row> {
     })?;
     let (ms_median, ms_min, ms_max) = median_ms(ms);
     tracing::info!("SSD iteration (quick profile): {ms_median:.1} ms");
-    Ok(Row {
+    let iteration = Row {
         preset: config.model.preset.name(),
         parameters,
         what: format!(
@@ -237,5 +238,48 @@ fn ssd_iteration_row(args: &ModelBenchArgs) -> anyhow::Result<Row> {
         ms_median,
         ms_min,
         ms_max,
-    })
+    };
+
+    // Evaluation: single-task episodes in one lockstep batch, planning with the EMA network
+    // (after the iterations above, so the plans are untrained: every episode runs its 300
+    // steps and replans every h / 2, the most planning an episode can need).
+    let episodes = EVAL_EPISODES;
+    let eval = ssd_train::eval::EvalConfig {
+        episodes,
+        target_v: config.eval.target_v,
+        replan_every: (shape.horizon / 2).max(1),
+        task: ssd_env::MazeTask::SingleGoal,
+        seed: 0,
+    };
+    let follower = ssd_train::eval::Follower::Waypoint;
+    let ms = measure(args.repeats, || {
+        let report = ssd_train::eval::evaluate_maze2d(
+            ssd.ema.model(),
+            &ssd.diffusion,
+            &ssd.normalizers,
+            MazeLayout::Umaze,
+            eval,
+            &follower,
+        )?;
+        Ok(1e3 * report.seconds / episodes as f64)
+    })?;
+    let (ms_median, ms_min, ms_max) = median_ms(ms);
+    tracing::info!("evaluation: {ms_median:.1} ms per episode ({:.2} episodes/s)", 1e3 / ms_median);
+    let evaluation = Row {
+        preset: config.model.preset.name(),
+        parameters,
+        what: format!(
+            "evaluation, ms per episode (umaze single-task, {episodes} episodes in lockstep, \
+             replanning every {})",
+            eval.replan_every
+        ),
+        backend: BackendKind::Flex.name(),
+        ms_median,
+        ms_min,
+        ms_max,
+    };
+    Ok(vec![iteration, evaluation])
 }
+
+/// Episodes of the evaluation measurement.
+const EVAL_EPISODES: usize = 16;
