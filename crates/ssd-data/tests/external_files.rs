@@ -121,7 +121,9 @@ fn fetch_shape_errors_name_the_key() {
     let err = data.write(&path, &Attributes::new()).unwrap_err();
     assert!(err.to_string().contains("'u'"), "{err}");
 
-    // A file whose actions have the wrong episode length.
+    // A file whose actions have the wrong episode length (its own path, closed explicitly
+    // before it is read: a CI run once found the file still locked after a plain drop).
+    let path = dir.path().join("bad-u.hdf5");
     let file = hdf5::File::create(&path).unwrap();
     for (key, shape) in
         [("o", [2, 50, 10]), ("ag", [2, 50, 3]), ("g", [2, 49, 3]), ("u", [2, 48, 4])]
@@ -129,9 +131,9 @@ fn fetch_shape_errors_name_the_key() {
         let arr = ndarray::Array3::<f32>::zeros(shape);
         file.new_dataset_builder().with_data(&arr).create(key).unwrap();
     }
-    drop(file);
+    file.close().unwrap();
     let err = FetchDataset::read(&path).unwrap_err();
-    assert!(err.to_string().contains("bad.hdf5") && err.to_string().contains("'u'"), "{err}");
+    assert!(err.to_string().contains("bad-u.hdf5") && err.to_string().contains("'u'"), "{err}");
     assert!(err.to_string().contains("[2, 49, 4]"), "{err}");
     assert!(FetchDataset::read(Path::new("/nonexistent.hdf5")).is_err());
 }
