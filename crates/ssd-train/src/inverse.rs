@@ -119,7 +119,7 @@ impl InverseDynamics {
                 input.extend_from_slice(store.observation(row + 1));
                 target.extend_from_slice(store.action(row));
             }
-            normalize_pairs(obs, &mut input, od);
+            obs.normalize(&mut input); // both states of each [s | s'] row
             let x = Tensor::<2>::from_data(TensorData::new(input, [b, 2 * od]), &train_device);
             let y = Tensor::<2>::from_data(TensorData::new(target, [b, ad]), &train_device);
             let loss = (net.forward(x) - y).powi_scalar(2).mean();
@@ -152,7 +152,7 @@ impl InverseDynamics {
             input.extend_from_slice(&states[i * self.obs_dim..(i + 1) * self.obs_dim]);
             input.extend_from_slice(&next[i * self.obs_dim..(i + 1) * self.obs_dim]);
         }
-        normalize_pairs(&self.obs, &mut input, self.obs_dim);
+        self.obs.normalize(&mut input); // both states of each [s | s'] row
         let device = self.net.devices().into_iter().next().expect("a module lives on a device");
         let x = Tensor::<2>::from_data(TensorData::new(input, [n, 2 * self.obs_dim]), &device);
         let out = self.net.forward(x).clamp(-1.0, 1.0).into_data();
@@ -160,11 +160,4 @@ impl InverseDynamics {
         debug_assert_eq!(out.len(), n * self.act_dim);
         out
     }
-}
-
-/// Normalises the two states of each `[s | s']` row in place.
-fn normalize_pairs(obs: &Normalizer, rows: &mut [f32], obs_dim: usize) {
-    // `[s | s']` rows are two observation rows back to back.
-    debug_assert!(rows.len().is_multiple_of(2 * obs_dim));
-    obs.normalize(rows);
 }
