@@ -28,7 +28,8 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Task {
-    /// Install MuJoCo 3.17.0 and CMake into .tools/ (from PyPI wheels, sha256-checked).
+    /// Install MuJoCo 3.17.0, CMake and the Fetch models into .tools/ (from PyPI wheels,
+    /// sha256-checked).
     Setup,
     /// The whole test suite: formatting, clippy -D warnings, a compile check of the wgpu feature,
     /// and `cargo test --release` for the workspace (the command CI runs).

@@ -7,6 +7,11 @@
 //!   `mujoco-rs` looks for.
 //! - CMake 3.31.6 from PyPI's `cmake` wheel, for building the bundled HDF5 (hdf5-metno-src needs
 //!   CMake >= 3.26; Debian 12 ships 3.25).
+//! - The MuJoCo models of the Fetch tasks (Reach, Push, Slide, PickAndPlace) from PyPI's
+//!   pure-Python `gymnasium-robotics==1.4.2` wheel (MIT). Only the Fetch assets are kept, in the
+//!   layout their XML expects: `.tools/gymnasium-robotics-1.4.2/assets/fetch/*.xml`, the meshes
+//!   in `assets/stls/fetch/` and the block texture in `assets/textures/`, next to the wheel's
+//!   `LICENSE` and the assets' `LICENSE.md`. `SSD_FETCH_ASSETS` points at `assets/fetch`.
 //!
 //! Wheels are fetched with `pip download` (so any machine with Python 3 and pip works, behind
 //! the same proxies as pip), checked against the sha256 below, and unpacked with Python's
@@ -23,8 +28,9 @@ use sha2::{Digest, Sha256};
 struct Wheel {
     name: &'static str,
     version: &'static str,
-    /// `pip download --platform`.
-    platform: &'static str,
+    /// `pip download --platform` of a CPython 3.11 binary wheel; `None` for a pure-Python
+    /// (`py3-none-any`) wheel, which fits every platform.
+    platform: Option<&'static str>,
     file: &'static str,
     sha256: &'static str,
     /// Approximate download size, for the message.
@@ -34,7 +40,7 @@ struct Wheel {
 const MUJOCO: Wheel = Wheel {
     name: "mujoco",
     version: "3.17.0",
-    platform: "manylinux_2_28_x86_64",
+    platform: Some("manylinux_2_28_x86_64"),
     file: "mujoco-3.17.0-cp311-cp311-manylinux_2_27_x86_64.manylinux_2_28_x86_64.whl",
     sha256: "d66928d86a2d1b601bbaa4dc11db50214d17d5301bb8afd84721313b67ff0874",
     mb: 26,
@@ -43,11 +49,34 @@ const MUJOCO: Wheel = Wheel {
 const CMAKE: Wheel = Wheel {
     name: "cmake",
     version: "3.31.6",
-    platform: "manylinux_2_17_x86_64",
+    platform: Some("manylinux_2_17_x86_64"),
     file: "cmake-3.31.6-py3-none-manylinux_2_17_x86_64.manylinux2014_x86_64.whl",
     sha256: "1c8b05df0602365da91ee6a3336fe57525b137706c4ab5675498f662ae1dbcec",
     mb: 28,
 };
+
+const GYMNASIUM_ROBOTICS: Wheel = Wheel {
+    name: "gymnasium-robotics",
+    version: "1.4.2",
+    platform: None,
+    file: "gymnasium_robotics-1.4.2-py3-none-any.whl",
+    sha256: "a1743530431cb377e6b3b956d284bc96436fc68bac1648ef205054c178e7dc4b",
+    mb: 26,
+};
+
+/// Where the assets lie inside the `gymnasium-robotics` wheel.
+const WHEEL_ASSETS: &str = "gymnasium_robotics/envs/assets";
+/// The wheel's licence file.
+const WHEEL_LICENSE: &str = "gymnasium_robotics-1.4.2.dist-info/licenses/LICENSE";
+/// The folders of `WHEEL_ASSETS` the Fetch models use, copied whole: the XML files and the
+/// meshes that `shared.xml` names (`meshdir="../stls/fetch"`).
+const FETCH_ASSET_DIRS: [&str; 2] = ["fetch", "stls/fetch"];
+/// Single files of `WHEEL_ASSETS` the Fetch models use: the block texture of `shared.xml`
+/// (`texturedir="../textures"`) and the assets' licence.
+const FETCH_ASSET_FILES: [&str; 2] = ["textures/block.png", "LICENSE.md"];
+/// The Fetch model files that must be present after unpacking.
+const FETCH_XML: [&str; 6] =
+    ["reach.xml", "push.xml", "slide.xml", "pick_and_place.xml", "shared.xml", "robot.xml"];
 
 /// Python packages for the tests that check our files with h5py and our checkpoints with
 /// safetensors (installed with `pip install --target`, only by `cargo xtask test`).
@@ -59,6 +88,9 @@ pub struct Tools {
     pub mujoco_lib: PathBuf,
     /// The `cmake` executable (for the `CMAKE` variable that the `cmake` crate reads).
     pub cmake: PathBuf,
+    /// Folder with the Fetch models (`push.xml`, ...), for `SSD_FETCH_ASSETS`, which `ssd-env`
+    /// reads.
+    pub fetch_assets: PathBuf,
 }
 
 impl Tools {
@@ -66,6 +98,7 @@ impl Tools {
     pub fn apply_env(&self, cmd: &mut Command) {
         cmd.env("MUJOCO_DYNAMIC_LINK_DIR", &self.mujoco_lib);
         cmd.env("CMAKE", &self.cmake);
+        cmd.env("SSD_FETCH_ASSETS", &self.fetch_assets);
         let mut paths = vec![self.mujoco_lib.clone()];
         if let Some(old) = std::env::var_os("LD_LIBRARY_PATH") {
             paths.extend(std::env::split_paths(&old));
@@ -76,9 +109,10 @@ impl Tools {
     /// One line for the user.
     pub fn summary(&self) -> String {
         format!(
-            "MuJoCo 3.17.0 in {}, CMake 3.31.6 at {}",
+            "MuJoCo 3.17.0 in {}, CMake 3.31.6 at {}, Fetch models (gymnasium-robotics 1.4.2) in {}",
             self.mujoco_lib.display(),
-            self.cmake.display()
+            self.cmake.display(),
+            self.fetch_assets.display()
         )
     }
 }
@@ -89,13 +123,15 @@ pub fn setup(root: &Path) -> anyhow::Result<Tools> {
         bail!(
             "cargo xtask setup supports x86_64 Linux only for now (the pinned MuJoCo and CMake wheels \
              are for that platform); on other platforms install MuJoCo 3.17.0 and CMake >= 3.26 \
-             yourself and set MUJOCO_DYNAMIC_LINK_DIR and CMAKE"
+             yourself and set MUJOCO_DYNAMIC_LINK_DIR and CMAKE, and point SSD_FETCH_ASSETS at \
+             gymnasium_robotics/envs/assets/fetch of an unpacked gymnasium-robotics 1.4.2 wheel"
         );
     }
     check_build_tools()?;
     let tools = root.join(".tools");
     let mujoco_dir = tools.join(format!("mujoco-{}", MUJOCO.version));
     let cmake_dir = tools.join(format!("cmake-{}", CMAKE.version));
+    let robotics_dir = tools.join(format!("gymnasium-robotics-{}", GYMNASIUM_ROBOTICS.version));
 
     if !is_complete(&mujoco_dir, MUJOCO.sha256) {
         let staging = unpack(&tools, &MUJOCO)?;
@@ -123,7 +159,53 @@ pub fn setup(root: &Path) -> anyhow::Result<Tools> {
         std::fs::remove_dir_all(&staging).ok();
         mark_complete(&cmake_dir, CMAKE.sha256)?;
     }
-    Ok(Tools { mujoco_lib: mujoco_dir.join("lib"), cmake: cmake_dir.join("cmake/data/bin/cmake") })
+    if !is_complete(&robotics_dir, GYMNASIUM_ROBOTICS.sha256) {
+        let staging = unpack(&tools, &GYMNASIUM_ROBOTICS)?;
+        recreate_dir(&robotics_dir)?;
+        install_fetch_assets(&staging, &robotics_dir)?;
+        std::fs::remove_dir_all(&staging).ok();
+        mark_complete(&robotics_dir, GYMNASIUM_ROBOTICS.sha256)?;
+    }
+    Ok(Tools {
+        mujoco_lib: mujoco_dir.join("lib"),
+        cmake: cmake_dir.join("cmake/data/bin/cmake"),
+        fetch_assets: robotics_dir.join("assets/fetch"),
+    })
+}
+
+/// Copies the Fetch models, their meshes and texture, and the licences from the unpacked
+/// `gymnasium-robotics` wheel in `staging` into `dest` (keeping the relative layout the XML files
+/// expect), and checks that the models are there.
+fn install_fetch_assets(staging: &Path, dest: &Path) -> anyhow::Result<()> {
+    let missing = |what: &str| format!("the wheel {} has no {what}", GYMNASIUM_ROBOTICS.file);
+    let src = staging.join(WHEEL_ASSETS);
+    let assets = dest.join("assets");
+    for dir in FETCH_ASSET_DIRS {
+        let to = assets.join(dir);
+        std::fs::create_dir_all(&to)?;
+        let entries = std::fs::read_dir(src.join(dir))
+            .with_context(|| missing(&format!("{WHEEL_ASSETS}/{dir}/")))?;
+        for entry in entries {
+            let entry = entry?;
+            if entry.file_type()?.is_file() {
+                std::fs::copy(entry.path(), to.join(entry.file_name()))?;
+            }
+        }
+    }
+    for file in FETCH_ASSET_FILES {
+        let to = assets.join(file);
+        std::fs::create_dir_all(to.parent().expect("a file in a folder"))?;
+        std::fs::copy(src.join(file), &to)
+            .with_context(|| missing(&format!("{WHEEL_ASSETS}/{file}")))?;
+    }
+    std::fs::copy(staging.join(WHEEL_LICENSE), dest.join("LICENSE"))
+        .with_context(|| missing(WHEEL_LICENSE))?;
+    for xml in FETCH_XML {
+        if !assets.join("fetch").join(xml).is_file() {
+            bail!("{}", missing(&format!("{WHEEL_ASSETS}/fetch/{xml}")));
+        }
+    }
+    Ok(())
 }
 
 /// Installs the test-only Python packages into `.tools/py-test` and returns that folder (for
@@ -234,10 +316,17 @@ fn download(downloads: &Path, wheel: &Wheel) -> anyhow::Result<()> {
         wheel.mb,
         downloads.display()
     );
-    let st = Command::new(&python)
-        .args(["-m", "pip", "download", "--quiet", "--disable-pip-version-check", "--no-deps"])
-        .args(["--only-binary=:all:", "--implementation", "cp", "--python-version", "3.11"])
-        .args(["--platform", wheel.platform, "--dest"])
+    let mut cmd = Command::new(&python);
+    cmd.args(["-m", "pip", "download", "--quiet", "--disable-pip-version-check", "--no-deps"])
+        .arg("--only-binary=:all:");
+    // As for CPython 3.11 (whatever the Python running pip), so that version limits of the
+    // wheels are checked against the same version everywhere.
+    cmd.args(["--python-version", "3.11"]);
+    if let Some(platform) = wheel.platform {
+        cmd.args(["--implementation", "cp", "--platform", platform]);
+    }
+    let st = cmd
+        .arg("--dest")
         .arg(downloads)
         .arg(format!("{}=={}", wheel.name, wheel.version))
         .status()
@@ -262,8 +351,8 @@ fn python() -> anyhow::Result<String> {
         .is_ok_and(|o| o.status.success());
     if !ok {
         bail!(
-            "set-up needs Python 3 with pip to fetch MuJoCo 3.17.0 and CMake from PyPI, and \
-             `{python} -m pip --version` failed. Install them (Debian/Ubuntu: \
+            "set-up needs Python 3 with pip to fetch MuJoCo 3.17.0, CMake and the Fetch models \
+             from PyPI, and `{python} -m pip --version` failed. Install them (Debian/Ubuntu: \
              `sudo apt-get install python3 python3-pip`; without root: https://pip.pypa.io/en/stable/installation/) \
              or point the PYTHON variable at a Python that has pip"
         );

@@ -16,6 +16,16 @@ pub enum EnvError {
     /// A maze layout string that cannot be parsed.
     #[error("bad maze layout: {0}")]
     BadLayout(String),
+    /// The Fetch models (gymnasium-robotics' XML, meshes and texture) are not where we look.
+    #[error(
+        "the Fetch models were not found: {reason}; run `cargo xtask setup`, which installs them \
+         into .tools/ (cargo's config points SSD_FETCH_ASSETS there), or set SSD_FETCH_ASSETS to \
+         the `envs/assets/fetch` folder of an unpacked gymnasium-robotics 1.4.2 wheel"
+    )]
+    FetchAssets {
+        /// What is missing.
+        reason: String,
+    },
     /// MuJoCo refused the model we built.
     #[error("MuJoCo could not load the {env} model: {message}")]
     Model {

@@ -1,4 +1,4 @@
-//! The goal-conditioned environment interface shared by Maze2D and (later) Fetch.
+//! The goal-conditioned environment interface shared by Maze2D and Fetch.
 
 use crate::error::EnvError;
 

@@ -8,7 +8,10 @@
 //! - [`Maze2dEnv`], D4RL's Maze2D point mass in the three layouts of [`MazeLayout`], with D4RL's
 //!   model options, step, reward, reset and target rules;
 //! - [`WaypointController`] and [`GridPlanner`], D4RL's data-collection controller;
-//! - [`collect_maze2d`], D4RL's dataset procedure, returning a [`Maze2dStream`] of plain arrays.
+//! - [`collect_maze2d`], D4RL's dataset procedure, returning a [`Maze2dStream`] of plain arrays;
+//! - [`FetchEnv`], gymnasium-robotics' Fetch arm in the four tasks of [`FetchTask`] (Reach, Push,
+//!   Slide, PickAndPlace), on the package's own models, with its set-up, reset, goal, step,
+//!   observation and reward rules (module [`fetch`] has the task constants).
 //!
 //! # Example
 //!
@@ -37,14 +40,23 @@
 //! `cargo xtask setup` installs it and `.cargo/config.toml` points there. This crate's build
 //! script copies the library next to the build outputs so that `cargo test` and `cargo run`
 //! find it at run time.
+//!
+//! The Fetch models (gymnasium-robotics 1.4.2's `envs/assets/fetch/*.xml` with their meshes and
+//! texture) are not in the repository either: `cargo xtask setup` unpacks them from the pinned
+//! PyPI wheel into `.tools/gymnasium-robotics-1.4.2/assets/`, and `.cargo/config.toml` points
+//! `SSD_FETCH_ASSETS` at the `fetch` folder there. [`fetch_assets_dir`] reads the variable at
+//! run time, falling back to its value at build time; without either, [`FetchEnv::new`] fails
+//! with [`EnvError::FetchAssets`].
 #![deny(missing_docs)]
 
 mod error;
+pub mod fetch;
 mod goal_env;
 pub mod maze2d;
 mod seed;
 
 pub use error::EnvError;
+pub use fetch::{FetchEnv, FetchTask, fetch_assets_dir};
 pub use goal_env::{EnvSpec, GoalEnv, Transition};
 pub use maze2d::{
     ControllerConfig, GridPlanner, Maze2dCollectConfig, Maze2dEnv, Maze2dStream, MazeGrid,
