@@ -122,6 +122,9 @@ pub struct EvalSection {
     pub target_v: f32,
     /// Evaluate when training ends.
     pub at_end: bool,
+    /// Waypoints followed before replanning; unset: h / 2 (the authors' code).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub replan_every: Option<usize>,
     /// Also evaluate both protocols every this many iterations during training, with the EMA
     /// network, into `metrics.jsonl` (0 = never).
     #[serde(default)]
@@ -146,12 +149,21 @@ pub enum FollowerKind {
     InverseDynamics,
 }
 
+impl EvalSection {
+    /// Waypoints followed before replanning with plans of horizon `horizon`: `replan_every`,
+    /// or `horizon / 2` when it is unset.
+    pub fn replan_every(&self, horizon: usize) -> usize {
+        self.replan_every.unwrap_or(horizon / 2).max(1)
+    }
+}
+
 impl Default for EvalSection {
     fn default() -> Self {
         EvalSection {
             episodes: 50,
             target_v: 0.2,
             at_end: true,
+            replan_every: None,
             every: 0,
             follower: FollowerKind::Waypoint,
             inverse_dynamics: Default::default(),
@@ -329,6 +341,14 @@ impl ExperimentConfig {
         {
             return bad("train.steps, log_every and checkpoint_every must be positive".into());
         }
+        if let Some(r) = config.eval.replan_every
+            && !(1..=config.sampler.horizon).contains(&r)
+        {
+            return bad(format!(
+                "eval.replan_every must be in 1..={} (the plan's waypoints), got {r}",
+                config.sampler.horizon
+            ));
+        }
         config.layout(path)?;
         if !(config.dataset.action_noise >= 0.0 && config.dataset.action_noise.is_finite()) {
             return Err(TrainError::Config {
@@ -407,10 +427,15 @@ seed = 0
             let path = entry.unwrap().path();
             let c = ExperimentConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
             let layout = c.layout(&path).unwrap();
-            assert_eq!(c.eval.target_v, crate::eval::paper_target_v(layout), "{}", path.display());
             for profile in ["quick", "paper"] {
                 c.resolve(Some(profile), &[], &path).unwrap_or_else(|e| panic!("{e}"));
             }
+            // The paper profile plans with the paper's v; a quick profile may pick another from
+            // the paper's target-value ablation range.
+            let paper = c.resolve(Some("paper"), &[], &path).unwrap();
+            let name = path.display();
+            assert_eq!(paper.eval.target_v, crate::eval::paper_target_v(layout), "{name}");
+            assert!((0.0125..=0.8).contains(&c.eval.target_v), "{name}");
             n += 1;
         }
         assert_eq!(n, 3);

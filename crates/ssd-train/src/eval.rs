@@ -218,6 +218,13 @@ pub fn evaluate_maze2d(
                     .skip(1) // the first token is the inpainted current state
                     .map(|o| [o[0] as f64, o[1] as f64, o[2] as f64, o[3] as f64])
                     .collect();
+                // `RUST_LOG=ssd_train=trace` shows every 4th waypoint of every plan.
+                tracing::trace!(
+                    episode = i,
+                    from = ?envs[i].xy(),
+                    plan = ?waypoints.iter().step_by(4).map(|w| [w[0], w[1]]).collect::<Vec<_>>(),
+                    "plan"
+                );
                 if row == 0 {
                     // `RUST_LOG=ssd_train=debug` shows every 8th waypoint of one plan per call.
                     let every_8th: Vec<[f64; 4]> = waypoints.iter().step_by(8).copied().collect();
@@ -291,7 +298,8 @@ fn model_device(model: &ConditionPromptedUnet) -> burn::tensor::Device {
 
 /// Evaluates the planning network of the checkpoint folder `checkpoint` of a run of `config`
 /// under each of `tasks`, with `episodes` episodes, the target value `target_v` (None: the
-/// config's) and `replan_every` (None: h / 2). Writes `eval.json` into the checkpoint folder.
+/// config's) and `replan_every` (None: the config's `eval.replan_every`, by default h / 2).
+/// Writes `eval.json` into the checkpoint folder.
 pub fn evaluate_checkpoint(
     checkpoint: &std::path::Path,
     config: &ExperimentConfig,
@@ -315,7 +323,7 @@ pub fn evaluate_checkpoint(
         let eval = EvalConfig {
             episodes,
             target_v: target_v.unwrap_or(config.eval.target_v),
-            replan_every: replan_every.unwrap_or((shape.horizon / 2).max(1)),
+            replan_every: replan_every.unwrap_or(config.eval.replan_every(shape.horizon)).max(1),
             task,
             seed,
         };
@@ -331,13 +339,14 @@ impl EvalReport {
     /// One line for people.
     pub fn summary(&self) -> String {
         format!(
-            "{} {} ({} episodes, v = {}, {} follower): normalised score {:.1} ± {:.1} (s.e.), \
-             success {:.0}%, {} plans in {:.1} s (first step {:.3})",
+            "{} {} ({} episodes, v = {}, {} follower, replanning every {}): normalised score \
+             {:.1} ± {:.1} (s.e.), success {:.0}%, {} plans in {:.1} s (first step {:.3})",
             self.env,
             self.protocol,
             self.episodes,
             self.target_v,
             self.follower,
+            self.replan_every,
             self.mean,
             self.stderr,
             100.0 * self.success,

@@ -178,7 +178,7 @@ fn evaluate_during_training(
             let eval = crate::eval::EvalConfig {
                 episodes: config.eval.episodes,
                 target_v: config.eval.target_v,
-                replan_every: (shape.horizon / 2).max(1),
+                replan_every: config.eval.replan_every(shape.horizon),
                 task,
                 seed: config.train.seed,
             };

@@ -136,7 +136,10 @@ fn train_prepares_the_dataset_once() {
     assert!(t.contains("generating") && t.contains("4 iterations"), "{t}");
     // A tiny model is evaluated under both protocols at the end.
     assert!(
-        t.contains("maze2d-umaze single-task (2 episodes, v = 0.2, waypoint follower): normalised"),
+        t.contains(
+            "maze2d-umaze single-task (2 episodes, v = 0.2, waypoint follower, replanning every \
+             8): normalised"
+        ),
         "{t}"
     );
     assert!(t.contains("maze2d-umaze multi-task (2 episodes"), "{t}");
@@ -162,12 +165,16 @@ fn train_prepares_the_dataset_once() {
             "eval.follower=inverse-dynamics",
             "--set",
             "eval.inverse_dynamics.steps=20",
+            "--set",
+            "eval.replan_every=5",
         ],
     );
     let t = text(&out);
     assert!(out.status.success(), "{t}");
     assert!(t.contains("inverse dynamics model fitted"), "{t}");
-    assert!(t.contains("single-task (2 episodes, v = 0.2, inverse-dynamics follower)"), "{t}");
+    let expected =
+        "single-task (2 episodes, v = 0.2, inverse-dynamics follower, replanning every 5)";
+    assert!(t.contains(expected), "{t}");
 
     // Evaluation during training goes to metrics.jsonl.
     let out = ssd(
@@ -336,6 +343,8 @@ fn profiles_and_sets_are_checked() {
     assert!(!out.status.success() && text(&out).contains("stepz"), "{}", text(&out));
     let out = run(&["--set", "model.preset=huge"]);
     assert!(!out.status.success() && text(&out).contains("huge"), "{}", text(&out));
+    let out = run(&["--set", "eval.replan_every=17"]);
+    assert!(!out.status.success() && text(&out).contains("eval.replan_every"), "{}", text(&out));
     assert!(run(&["--profile", "paper"]).status.success());
 }
 

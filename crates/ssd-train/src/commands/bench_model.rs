@@ -247,7 +247,7 @@ fn ssd_iteration_rows(args: &ModelBenchArgs) -> anyhow::Result<Vec<Row>> {
     let eval = ssd_train::eval::EvalConfig {
         episodes,
         target_v: config.eval.target_v,
-        replan_every: (shape.horizon / 2).max(1),
+        replan_every: config.eval.replan_every(shape.horizon),
         task: ssd_env::MazeTask::SingleGoal,
         seed: 0,
     };

@@ -28,7 +28,8 @@ pub struct Args {
     /// Only the single-task protocol (the fixed goal).
     #[arg(long)]
     pub single: bool,
-    /// Waypoints followed before replanning (default h / 2, the authors').
+    /// Waypoints followed before replanning (default: the config's `eval.replan_every`, h / 2
+    /// when unset, the authors')
     #[arg(long)]
     pub replan_every: Option<usize>,
     /// Override fields of the run's config for this evaluation, e.g.
