@@ -59,7 +59,8 @@ enum Task {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
     },
-    /// Generate a dataset by the D4RL procedure, e.g. `cargo xtask gen-data maze2d-large`.
+    /// Generate a dataset, e.g. `cargo xtask gen-data maze2d-large` (D4RL's procedure) or
+    /// `cargo xtask gen-data fetch-push` (GoFAR's random + scripted-expert mix).
     #[command(disable_help_flag = true)]
     GenData {
         /// Arguments for `ssd gen-data`.

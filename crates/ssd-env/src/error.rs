@@ -34,6 +34,37 @@ pub enum EnvError {
         /// MuJoCo's message.
         message: String,
     },
+    /// [`crate::FetchEnv::reset_to`] given an object position for Reach (which has no object), or
+    /// none for a task with an object.
+    #[error(
+        "{env}: reset_to was {} an object position, but the task {} an object",
+        if *object_given { "given" } else { "not given" },
+        if *has_object { "has" } else { "has no" }
+    )]
+    ResetMismatch {
+        /// Which environment.
+        env: String,
+        /// Whether the task has an object.
+        has_object: bool,
+        /// Whether an object position was given.
+        object_given: bool,
+    },
+    /// Collection settings that cannot be used.
+    #[error("bad collection settings: {message}")]
+    Config {
+        /// What is wrong.
+        message: String,
+    },
+    /// An operation made for one task was given an environment of another.
+    #[error("{what} needs a {expected} environment, got {found}")]
+    WrongTask {
+        /// The operation.
+        what: &'static str,
+        /// The task it needs.
+        expected: &'static str,
+        /// The task it got.
+        found: &'static str,
+    },
     /// An input slice of the wrong length.
     #[error("{what} has length {found}, expected {expected}")]
     Shape {

@@ -11,7 +11,11 @@
 //! - [`collect_maze2d`], D4RL's dataset procedure, returning a [`Maze2dStream`] of plain arrays;
 //! - [`FetchEnv`], gymnasium-robotics' Fetch arm in the four tasks of [`FetchTask`] (Reach, Push,
 //!   Slide, PickAndPlace), on the package's own models, with its set-up, reset, goal, step,
-//!   observation and reward rules (module [`fetch`] has the task constants).
+//!   observation and reward rules (module [`fetch`] has the task constants), and
+//!   [`FetchEnv::reset_to`] to start an episode from a recorded object position and goal;
+//! - [`FetchExpert`], scripted experts for the four tasks, and [`collect_fetch`], GoFAR's offline
+//!   data procedure (random and expert episodes, mixed), returning [`FetchEpisodes`] of plain
+//!   arrays.
 //!
 //! # Example
 //!
@@ -56,7 +60,10 @@ pub mod maze2d;
 mod seed;
 
 pub use error::EnvError;
-pub use fetch::{FetchEnv, FetchTask, fetch_assets_dir};
+pub use fetch::{
+    FetchCollectConfig, FetchEnv, FetchEpisodes, FetchExpert, FetchPolicy, FetchTask,
+    collect_fetch, fetch_assets_dir,
+};
 pub use goal_env::{EnvSpec, GoalEnv, Transition};
 pub use maze2d::{
     ControllerConfig, GridPlanner, Maze2dCollectConfig, Maze2dEnv, Maze2dStream, MazeGrid,

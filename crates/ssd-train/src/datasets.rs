@@ -1,5 +1,6 @@
 //! Datasets for training: generating them with `ssd-env`'s collectors, storing them with
-//! `ssd-data`, and checking recorded data against our simulator by replay.
+//! `ssd-data`, and checking recorded data against our simulator by replay. Maze2D here; Fetch
+//! ([`fetch_dataset`], [`fetch_attributes`], [`replay_fetch`]) in the `fetch` submodule.
 
 use std::path::Path;
 
@@ -13,6 +14,13 @@ use ssd_env::{GoalEnv, Maze2dCollectConfig, Maze2dEnv, Maze2dStream, MazeLayout,
 
 use crate::config::ExperimentConfig;
 use crate::error::TrainError;
+
+mod fetch;
+
+pub use fetch::{
+    EpisodeDeviation, FetchReplayReport, fetch_attributes, fetch_dataset, guess_fetch_task,
+    replay_fetch,
+};
 
 /// The MuJoCo version our simulator runs (fixed by `mujoco-rs` 7.0.0).
 pub const MUJOCO_VERSION: &str = "3.17.0";

@@ -10,7 +10,9 @@
 //!   `--set` overrides;
 //! - [`datasets::maze2d_dataset`], from a collected stream to D4RL's arrays, and
 //!   [`datasets::maze2d_attributes`], the provenance written beside them;
-//! - [`datasets::replay_maze2d`], the replay check of `ssd data verify`.
+//! - [`datasets::replay_maze2d`], the replay check of `ssd data verify`;
+//! - [`datasets::fetch_dataset`] and [`datasets::fetch_attributes`], the same for Fetch episodes
+//!   in GoFAR's layout, and [`datasets::replay_fetch`], their replay check.
 //!
 //! # Example
 //!

@@ -27,7 +27,8 @@ enum Command {
     /// Plan with a run's newest checkpoint on Maze2D (single-task and Multi2D) and report D4RL's
     /// normalised score.
     Eval(commands::eval::Args),
-    /// Generate a dataset by the D4RL procedure: `data/<env>.hdf5` in D4RL's layout.
+    /// Generate a dataset: `data/<env>.hdf5`, Maze2D by the D4RL procedure in D4RL's layout,
+    /// Fetch by GoFAR's (random and scripted-expert episodes) in GoFAR's layout.
     GenData(commands::gen_data::Args),
     /// Inspect or verify dataset files.
     #[command(subcommand)]
@@ -40,8 +41,9 @@ enum Command {
 enum DataCommand {
     /// Print keys, shapes, dtypes, attributes, segment counts and statistics of a file.
     Inspect(commands::data::InspectArgs),
-    /// Replay a Maze2D file's recorded actions from its recorded states through our simulator
-    /// and report the largest state deviation per segment.
+    /// Replay a file's recorded actions through our simulator and report the largest deviation:
+    /// Maze2D from its recorded states, per segment; Fetch from each episode's recorded object
+    /// position and goal, per episode.
     Verify(commands::data::VerifyArgs),
 }
 

@@ -406,6 +406,59 @@ impl FetchEnv {
         self.goal = goal;
     }
 
+    /// Starts an episode from a given object position and goal instead of drawn ones: what
+    /// [`GoalEnv::reset`] does (`mj_resetData`, restore the set-up state, place the object's xy,
+    /// forward) with `object_xy` for the draw of the object position and `goal` for the draw of
+    /// the goal. Returns the first observation. The environment's generator is left as it is.
+    ///
+    /// This is how a recorded episode is replayed: the first observation of a Fetch episode
+    /// holds the object's position (dims 3..5 are its xy, since the object site sits at the
+    /// body's origin) and the goal is recorded beside it, so `reset_to` with those values and
+    /// the recorded actions reproduces the episode. `object_xy` must be `Some` for the tasks
+    /// with an object and `None` for Reach ([`EnvError::ResetMismatch`] otherwise); non-finite
+    /// values are [`EnvError::NonFinite`].
+    ///
+    /// ```
+    /// use ssd_env::{FetchEnv, FetchTask, GoalEnv};
+    ///
+    /// let mut env = FetchEnv::new(FetchTask::Push)?;
+    /// let first = env.reset(3);
+    /// let (object, goal) = (env.object_pos().unwrap(), env.target());
+    /// env.step(&[0.5, 0.0, 0.0, 0.0])?;
+    /// // Back to the same start, without the seed.
+    /// let again = env.reset_to(Some([object[0], object[1]]), goal)?;
+    /// assert_eq!(again, first);
+    /// # Ok::<(), ssd_env::EnvError>(())
+    /// ```
+    pub fn reset_to(
+        &mut self,
+        object_xy: Option<[f64; 2]>,
+        goal: [f64; 3],
+    ) -> Result<Vec<f64>, EnvError> {
+        check_input("goal", &goal, GOAL_DIM)?;
+        let placement = match (self.ids.object, object_xy) {
+            (Some((adr, _)), Some(xy)) => {
+                check_input("object position", &xy, 2)?;
+                Some((adr, xy))
+            }
+            (None, None) => None,
+            (object, given) => {
+                return Err(EnvError::ResetMismatch {
+                    env: self.task.name().to_string(),
+                    has_object: object.is_some(),
+                    object_given: given.is_some(),
+                });
+            }
+        };
+        restore(&mut self.data, self.initial_time, &self.initial_qpos, &self.initial_qvel);
+        if let Some((adr, xy)) = placement {
+            self.data.qpos_mut()[adr..adr + 2].copy_from_slice(&xy);
+        }
+        self.data.forward();
+        self.goal = goal;
+        Ok(self.observation())
+    }
+
     /// `_set_action`: the mocap target and, with actuators, the finger controls.
     fn set_action(&mut self, action: [f64; 4]) {
         let pos = [action[0] * ACTION_SCALE, action[1] * ACTION_SCALE, action[2] * ACTION_SCALE];

@@ -1,0 +1,195 @@
+//! Fetch data through the `ssd` program: `gen-data` of a tiny file, `data verify` (our own file
+//! replays to exactly 0) and `data inspect`, determinism across thread counts, and bad input that
+//! must give a clear message, a non-zero exit status and no panic.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use ssd_data::{Attributes, FetchDataset};
+
+fn ssd(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ssd"))
+        .current_dir(dir)
+        .args(args)
+        .env("RUST_LOG", "info")
+        .output()
+        .expect("the ssd binary runs")
+}
+
+fn text(out: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr))
+}
+
+fn assert_clear_failure(out: &Output, needles: &[&str]) {
+    let t = text(out);
+    assert!(!out.status.success(), "{t}");
+    assert!(!t.contains("panicked"), "{t}");
+    for needle in needles {
+        assert!(t.contains(needle), "{needle:?} not in:\n{t}");
+    }
+}
+
+#[test]
+fn gen_data_verify_and_inspect_a_fetch_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = ["gen-data", "fetch-push", "--episodes", "8", "--expert-fraction", "0.25"];
+    let out = ssd(dir.path(), &[&args[..], &["--seed", "5", "--threads", "1"]].concat());
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("8 episodes of 50 observations, 2 expert"), "{}", text(&out));
+    let file = dir.path().join("data/fetch-push.hdf5");
+
+    // The data crate's loader reads it: GoFAR's layout, 50 observations and 49 actions.
+    let data = FetchDataset::read(&file).unwrap();
+    assert_eq!((data.n_episodes, data.obs_per_episode, data.obs_dim), (8, 50, 25));
+    assert_eq!(data.u.len(), 8 * 49 * 4);
+    let attributes = ssd_data::read_attributes(&file).unwrap();
+    assert_eq!(attributes["env"], "fetch-push");
+    assert_eq!(attributes["expert_episodes"], "6..8");
+    assert!(attributes["expert"].starts_with("approach-and-push"));
+    assert!(attributes["expert_success_rate"].parse::<f64>().is_ok());
+
+    // Same seed on another number of threads: the same bytes.
+    let other = ssd(
+        dir.path(),
+        &[&args[..], &["--seed", "5", "--threads", "3", "--out", "again.hdf5"]].concat(),
+    );
+    assert!(other.status.success(), "{}", text(&other));
+    assert_eq!(
+        std::fs::read(&file).unwrap(),
+        std::fs::read(dir.path().join("again.hdf5")).unwrap()
+    );
+
+    let verify = ssd(dir.path(), &["data", "verify", "data/fetch-push.hdf5"]);
+    let t = text(&verify);
+    assert!(verify.status.success(), "{t}");
+    assert!(t.contains("fetch-push, 8 episodes of 50 observations"), "{t}");
+    assert!(t.contains("largest observation deviation: 0.000e0") && t.contains("PASS"), "{t}");
+
+    let inspect = ssd(dir.path(), &["data", "inspect", "data/fetch-push.hdf5"]);
+    let t = text(&inspect);
+    assert!(inspect.status.success(), "{t}");
+    assert!(t.contains("[8, 50, 25]") && t.contains("[8, 49, 4]") && t.contains("seed = 5"), "{t}");
+    assert!(
+        t.contains("episodes: 8 of 50 observations and 49 actions") && t.contains("u per column"),
+        "{t}"
+    );
+
+    // The file checked against another task fails clearly: Reach's observations are shorter, and
+    // PickAndPlace's dynamics differ (status 1).
+    let reach =
+        ssd(dir.path(), &["data", "verify", "data/fetch-push.hdf5", "--env", "fetch-reach"]);
+    assert_clear_failure(&reach, &["fetch-push.hdf5", "'o'", "[N, T, 10] for fetch-reach"]);
+    let pick = ssd(
+        dir.path(),
+        &["data", "verify", "data/fetch-push.hdf5", "--env", "fetch-pick-and-place"],
+    );
+    assert_eq!(pick.status.code(), Some(1), "{}", text(&pick));
+    assert!(text(&pick).contains("FAIL"));
+}
+
+#[test]
+fn verify_reports_a_changed_action() {
+    let dir = tempfile::tempdir().unwrap();
+    let out =
+        ssd(dir.path(), &["gen-data", "fetch-reach", "--episodes", "3", "--out", "reach.hdf5"]);
+    assert!(out.status.success(), "{}", text(&out));
+    let path = dir.path().join("reach.hdf5");
+    let mut data = FetchDataset::read(&path).unwrap();
+    // Episode 2, action 10: x changed, so the replay leaves the recording at observation 11.
+    data.u[(2 * 49 + 10) * 4] = if data.u[(2 * 49 + 10) * 4] > 0.0 { -0.9 } else { 0.9 };
+    let tampered = dir.path().join("fetch-reach-tampered.hdf5");
+    data.write(&tampered, &Attributes::new()).unwrap();
+    let verify = ssd(dir.path(), &["data", "verify", "fetch-reach-tampered.hdf5"]);
+    let t = text(&verify);
+    assert_eq!(verify.status.code(), Some(1), "{t}");
+    assert!(t.contains("(episode 2, observation ") && t.contains("FAIL: 1 of 3 episodes"), "{t}");
+}
+
+#[test]
+fn unknown_tasks_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = ssd(dir.path(), &["gen-data", "fetch-stack", "--episodes", "2"]);
+    assert_clear_failure(&out, &["fetch-stack", "fetch-push", "fetch-pick-and-place"]);
+    assert!(!dir.path().join("data").exists());
+
+    let out = ssd(dir.path(), &["gen-data", "fetch-push", "--samples", "10"]);
+    assert_clear_failure(&out, &["--samples is a Maze2D option"]);
+    let out =
+        ssd(dir.path(), &["gen-data", "fetch-push", "--episodes", "2", "--expert-fraction", "2"]);
+    assert_clear_failure(&out, &["--expert-fraction must be in [0, 1]"]);
+
+    let out = ssd(dir.path(), &["gen-data", "fetch-slide", "--episodes", "2", "--out", "s.hdf5"]);
+    assert!(out.status.success(), "{}", text(&out));
+    let verify = ssd(dir.path(), &["data", "verify", "s.hdf5", "--env", "fetch-stack"]);
+    assert_clear_failure(&verify, &["fetch-stack", "fetch-slide"]);
+    // Without the attribute or a telling name, the task must be given.
+    let data = FetchDataset::read(dir.path().join("s.hdf5")).unwrap();
+    data.write(dir.path().join("buffer.hdf5"), &Attributes::new()).unwrap();
+    let verify = ssd(dir.path(), &["data", "verify", "buffer.hdf5"]);
+    assert_clear_failure(&verify, &["cannot tell which Fetch task", "--env"]);
+}
+
+#[test]
+fn bad_fetch_files_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let write = |name: &str, keys: &[(&str, [usize; 3])], nan_in: Option<&str>| {
+        let path = dir.path().join(name);
+        let file = hdf5::File::create(&path).unwrap();
+        for &(key, shape) in keys {
+            let mut arr = ndarray::Array3::<f32>::zeros(shape);
+            if nan_in == Some(key) {
+                arr[[1, 2, 0]] = f32::NAN;
+            }
+            file.new_dataset_builder().with_data(&arr).create(key).unwrap();
+        }
+        file.close().unwrap();
+    };
+    let (o, ag, g, u) =
+        (("o", [2, 50, 25]), ("ag", [2, 50, 3]), ("g", [2, 49, 3]), ("u", [2, 49, 4]));
+    write("fetch-push-no-u.hdf5", &[o, ag, g], None);
+    write("fetch-push-nan.hdf5", &[o, ag, g, u], Some("o"));
+    write("fetch-push-short.hdf5", &[o, ag, g, ("u", [2, 48, 4])], None);
+
+    for command in ["verify", "inspect"] {
+        let out = ssd(dir.path(), &["data", command, "fetch-push-no-u.hdf5"]);
+        assert_clear_failure(&out, &["fetch-push-no-u.hdf5", "missing key 'u'"]);
+        let out = ssd(dir.path(), &["data", command, "fetch-push-nan.hdf5"]);
+        assert_clear_failure(&out, &["fetch-push-nan.hdf5", "'o'", "non-finite"]);
+        let out = ssd(dir.path(), &["data", command, "fetch-push-short.hdf5"]);
+        assert_clear_failure(&out, &["fetch-push-short.hdf5", "'u'", "[2, 49, 4]"]);
+    }
+}
+
+/// h5py reads what we write (`cargo xtask test` provides it through SSD_TEST_PYTHONPATH, as for
+/// the ssd-data tests; skipped without it).
+#[test]
+fn h5py_reads_a_generated_fetch_file() {
+    let Some(pythonpath) = std::env::var_os("SSD_TEST_PYTHONPATH") else {
+        eprintln!(
+            "SSD_TEST_PYTHONPATH is not set (run `cargo xtask test`): skipping the h5py check"
+        );
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let out = ssd(dir.path(), &["gen-data", "fetch-pick-and-place", "--episodes", "2"]);
+    assert!(out.status.success(), "{}", text(&out));
+    let script = r#"
+import sys, h5py
+with h5py.File(sys.argv[1], "r") as f:
+    shapes = {k: f[k].shape for k in ("o", "ag", "g", "u")}
+    assert shapes == {"o": (2, 50, 25), "ag": (2, 50, 3), "g": (2, 49, 3), "u": (2, 49, 4)}, shapes
+    assert all(f[k].dtype == "float32" for k in shapes)
+    assert abs(f["o"][1, 0, 3:6] - f["ag"][1, 0]).max() == 0
+    print(f.attrs["env"], f.attrs["expert"])
+"#;
+    let out =
+        std::process::Command::new(std::env::var("PYTHON").unwrap_or_else(|_| "python3".into()))
+            .env("PYTHONPATH", pythonpath)
+            .arg("-c")
+            .arg(script)
+            .arg(dir.path().join("data/fetch-pick-and-place.hdf5"))
+            .output()
+            .expect("python3 runs");
+    assert!(out.status.success(), "h5py failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("fetch-pick-and-place grasp-lift-carry"));
+}
