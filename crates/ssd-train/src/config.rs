@@ -9,7 +9,7 @@ use std::str::FromStr;
 use serde::{Deserialize, Serialize};
 use ssd_critic::CriticConfig;
 use ssd_data::{NormalizerKind, SamplerConfig, Segmentation, StaleObservations};
-use ssd_env::{Maze2dCollectConfig, MazeLayout};
+use ssd_env::{FetchCollectConfig, FetchTask, Maze2dCollectConfig, MazeLayout};
 use ssd_model::{DiffusionConfig, EmaConfig, PositionalEmbedding, UnetConfig, UnetPreset};
 
 use crate::error::TrainError;
@@ -122,15 +122,17 @@ pub struct EvalSection {
     pub target_v: f32,
     /// Evaluate when training ends.
     pub at_end: bool,
-    /// Waypoints followed before replanning; unset: h / 2 (the authors' code).
+    /// Waypoints (Maze2D) or actions (Fetch) followed before replanning; unset: h / 2 for Maze2D
+    /// (the authors' code), 1 for Fetch (the paper: a new plan every step).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub replan_every: Option<usize>,
     /// Also evaluate both protocols every this many iterations during training, with the EMA
     /// network, into `metrics.jsonl` (0 = never).
     #[serde(default)]
     pub every: usize,
-    /// How plans become actions: `waypoint` (the authors' PD controller) or `inverse-dynamics`
-    /// (the paper's `F(s_t, s_(t+1))`, fitted on the dataset before evaluating).
+    /// How plans become actions. Maze2D: `waypoint` (the authors' PD controller) or
+    /// `inverse-dynamics` (the paper's `F(s_t, s_(t+1))`, fitted on the dataset before
+    /// evaluating); Fetch: `plan-actions` (the plan's own actions, the paper's).
     #[serde(default)]
     pub follower: FollowerKind,
     /// How the inverse dynamics model is fitted (used by `follower = "inverse-dynamics"`).
@@ -147,13 +149,20 @@ pub enum FollowerKind {
     Waypoint,
     /// An inverse dynamics model fitted on the dataset (the paper).
     InverseDynamics,
+    /// The plan's own actions, from its first (Fetch; the paper executes the first action of a
+    /// plan made every step).
+    PlanActions,
 }
 
 impl EvalSection {
-    /// Waypoints followed before replanning with plans of horizon `horizon`: `replan_every`,
-    /// or `horizon / 2` when it is unset.
-    pub fn replan_every(&self, horizon: usize) -> usize {
-        self.replan_every.unwrap_or(horizon / 2).max(1)
+    /// Steps of a plan followed before replanning, with plans of horizon `horizon` in `env`:
+    /// `replan_every`, or when it is unset `horizon / 2` for Maze2D and 1 for Fetch.
+    pub fn replan_every(&self, env: EnvKind, horizon: usize) -> usize {
+        let default = match env {
+            EnvKind::Maze2d(_) => horizon / 2,
+            EnvKind::Fetch(_) => 1,
+        };
+        self.replan_every.unwrap_or(default).max(1)
     }
 }
 
@@ -202,24 +211,126 @@ impl Default for TrainConfig {
     }
 }
 
-/// Where the dataset lives and how to generate it when it is absent.
+/// Where the dataset lives and how to generate it when it is absent. Maze2D experiments set
+/// `samples`, `action_noise`, `segmentation` and `stale_observations`; Fetch experiments set
+/// `episodes` and `expert_fraction` (and optionally `keep_obs_dims`); the config check rejects the
+/// other environment's fields.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DatasetConfig {
     /// HDF5 file, relative to the project folder.
     pub path: PathBuf,
-    /// Steps to generate (D4RL/paper: umaze 1M, medium 2M, large 4M).
-    pub samples: usize,
     /// Generator seed.
     pub seed: u64,
-    /// Standard deviation of the generator's action noise (D4RL `-v1`: 0.5; 0 = none).
+    /// Normaliser of the diffusion model's inputs (paper: min-max to [-1, 1]).
+    pub normalizer: NormalizerKind,
+    /// Maze2D: steps to generate (D4RL/paper: umaze 1M, medium 2M, large 4M).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub samples: Option<usize>,
+    /// Maze2D: standard deviation of the generator's action noise (D4RL `-v1`: 0.5; 0 = none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub action_noise: Option<f64>,
+    /// Maze2D: how the stream is cut into episodes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub segmentation: Option<Segmentation>,
+    /// Maze2D: what to do with D4RL's stale rows after each timeout.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stale_observations: Option<StaleObservations>,
+    /// Fetch: episodes of 50 observations to generate (the paper: 20,000, 1M transitions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub episodes: Option<usize>,
+    /// Fetch: fraction of scripted-expert episodes (GoFAR: 0.1; Reach: 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub expert_fraction: Option<f64>,
+    /// Fetch: train on the first this many observation dims only (the SSD authors keep 11 for
+    /// the object tasks: gripper and object positions, their difference, the fingers); unset:
+    /// all of them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keep_obs_dims: Option<usize>,
+}
+
+/// The Maze2D fields of [`DatasetConfig`], all present.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Maze2dDatasetConfig {
+    /// Steps to generate.
+    pub samples: usize,
+    /// Standard deviation of the generator's action noise.
     pub action_noise: f64,
     /// How the stream is cut into episodes.
     pub segmentation: Segmentation,
-    /// What to do with D4RL's stale rows after each timeout.
+    /// What to do with D4RL's stale rows.
     pub stale_observations: StaleObservations,
-    /// Normaliser of the diffusion model's inputs (paper: min-max to [-1, 1]).
-    pub normalizer: NormalizerKind,
+}
+
+/// The environment an experiment names.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EnvKind {
+    /// A D4RL Maze2D maze.
+    Maze2d(MazeLayout),
+    /// A Fetch task.
+    Fetch(FetchTask),
+}
+
+impl EnvKind {
+    /// Every environment, Maze2D first.
+    pub fn all() -> Vec<EnvKind> {
+        MazeLayout::ALL
+            .into_iter()
+            .map(EnvKind::Maze2d)
+            .chain(FetchTask::ALL.into_iter().map(EnvKind::Fetch))
+            .collect()
+    }
+
+    /// The name configs use, e.g. `maze2d-umaze` or `fetch-push`.
+    pub fn name(self) -> &'static str {
+        match self {
+            EnvKind::Maze2d(layout) => layout.name(),
+            EnvKind::Fetch(task) => task.name(),
+        }
+    }
+
+    /// The paper's target value `v` (its table "Main hyperparameters"): umaze 0.2, medium 0.05,
+    /// large 0.1; Reach 1.0, PickAndPlace 0.2, Push 0.025, Slide 0.05.
+    pub fn paper_target_v(self) -> f32 {
+        match self {
+            EnvKind::Maze2d(MazeLayout::Umaze) => 0.2,
+            EnvKind::Maze2d(MazeLayout::Medium) => 0.05,
+            EnvKind::Maze2d(MazeLayout::Large) => 0.1,
+            EnvKind::Fetch(FetchTask::Reach) => 1.0,
+            EnvKind::Fetch(FetchTask::PickAndPlace) => 0.2,
+            EnvKind::Fetch(FetchTask::Push) => 0.025,
+            EnvKind::Fetch(FetchTask::Slide) => 0.05,
+        }
+    }
+
+    /// The range of the paper's target-value ablation (Maze2D 0.0125..0.8, Fetch 0.025..1.0).
+    pub fn target_v_range(self) -> std::ops::RangeInclusive<f32> {
+        match self {
+            EnvKind::Maze2d(_) => 0.0125..=0.8,
+            EnvKind::Fetch(_) => 0.025..=1.0,
+        }
+    }
+}
+
+impl std::fmt::Display for EnvKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for EnvKind {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if let Ok(layout) = s.parse::<MazeLayout>() {
+            return Ok(EnvKind::Maze2d(layout));
+        }
+        if let Ok(task) = s.parse::<FetchTask>() {
+            return Ok(EnvKind::Fetch(task));
+        }
+        let known: Vec<&str> = EnvKind::all().into_iter().map(EnvKind::name).collect();
+        Err(format!("unknown environment {s:?}; known environments: {}", known.join(", ")))
+    }
 }
 
 /// Merges `overrides` into `base`: tables recursively, anything else replaced.
@@ -311,10 +422,11 @@ impl ExperimentConfig {
         let config = self;
         let bad = |message: String| Err(TrainError::Config { path: path.into(), message });
         if let Err(e) = config.model.unet_config().and_then(|u| {
+            // Sizes only need to be positive here; the data fix them.
             let shape = ssd_model::TrajectoryShape {
-                obs_dim: 4,
-                action_dim: 2,
-                goal_dim: 2,
+                obs_dim: 1,
+                action_dim: 1,
+                goal_dim: 1,
                 horizon: config.sampler.horizon,
             };
             u.validate(&shape)
@@ -349,41 +461,143 @@ impl ExperimentConfig {
                 config.sampler.horizon
             ));
         }
-        config.layout(path)?;
-        if !(config.dataset.action_noise >= 0.0 && config.dataset.action_noise.is_finite()) {
-            return Err(TrainError::Config {
-                path: path.into(),
-                message: format!(
-                    "dataset.action_noise must be a finite number >= 0, got {}",
-                    config.dataset.action_noise
-                ),
-            });
+        let env = config.env_kind(path)?;
+        let d = &config.dataset;
+        type Given<'a> = &'a [(&'a str, bool)];
+        let (maze, fetch): (Given, Given) = (
+            &[
+                ("samples", d.samples.is_some()),
+                ("action_noise", d.action_noise.is_some()),
+                ("segmentation", d.segmentation.is_some()),
+                ("stale_observations", d.stale_observations.is_some()),
+            ],
+            &[
+                ("episodes", d.episodes.is_some()),
+                ("expert_fraction", d.expert_fraction.is_some()),
+                ("keep_obs_dims", d.keep_obs_dims.is_some()),
+            ],
+        );
+        let (own, other, optional) = match env {
+            EnvKind::Maze2d(_) => (maze, fetch, &[][..]),
+            EnvKind::Fetch(_) => (fetch, maze, &["keep_obs_dims"][..]),
+        };
+        if let Some((key, _)) = other.iter().find(|(_, given)| *given) {
+            return bad(format!("dataset.{key} is not a setting of {env} datasets"));
         }
-        if config.dataset.samples == 0 {
-            return Err(TrainError::Config {
-                path: path.into(),
-                message: "dataset.samples must be at least 1".into(),
-            });
+        if let Some((key, _)) = own.iter().find(|(k, given)| !given && !optional.contains(k)) {
+            return bad(format!("dataset.{key} is missing (needed for {env})"));
+        }
+        match env {
+            EnvKind::Maze2d(_) => {
+                let m = config.maze2d_dataset(path)?;
+                if !(m.action_noise >= 0.0 && m.action_noise.is_finite()) {
+                    return bad(format!(
+                        "dataset.action_noise must be a finite number >= 0, got {}",
+                        m.action_noise
+                    ));
+                }
+                if m.samples == 0 {
+                    return bad("dataset.samples must be at least 1".into());
+                }
+                if config.eval.follower == FollowerKind::PlanActions {
+                    return bad(format!(
+                        "eval.follower = \"plan-actions\" is for Fetch; {env} plans are followed by \
+                         \"waypoint\" or \"inverse-dynamics\""
+                    ));
+                }
+            }
+            EnvKind::Fetch(task) => {
+                let c = config.fetch_collect_config(task, path)?;
+                if let Err(e) = c.validate() {
+                    return bad(format!("dataset: {e}"));
+                }
+                let goal = crate::datasets::fetch_goal_map(task).dims;
+                let least = goal.iter().max().map_or(1, |d| d + 1);
+                if let Some(keep) = d.keep_obs_dims
+                    && !(least..=task.obs_dim()).contains(&keep)
+                {
+                    return bad(format!(
+                        "dataset.keep_obs_dims must be in {least}..={} for {task} (the goal's \
+                         dims {goal:?} must be kept), got {keep}",
+                        task.obs_dim(),
+                    ));
+                }
+                if config.eval.follower != FollowerKind::PlanActions {
+                    return bad(format!(
+                        "{env} executes the plans' own actions: set eval.follower = \
+                         \"plan-actions\""
+                    ));
+                }
+            }
         }
         Ok(())
     }
 
-    /// The Maze2D layout named by `env`.
-    pub fn layout(&self, path: &Path) -> Result<MazeLayout, TrainError> {
-        self.env.parse().map_err(|e: ssd_env::EnvError| TrainError::Config {
+    /// The environment named by `env`.
+    pub fn env_kind(&self, path: &Path) -> Result<EnvKind, TrainError> {
+        self.env.parse().map_err(|message: String| TrainError::Config {
             path: path.into(),
-            message: format!("env: {e}"),
+            message: format!("env: {message}"),
         })
     }
 
-    /// The generator settings for the dataset.
-    pub fn collect_config(&self, layout: MazeLayout) -> Maze2dCollectConfig {
-        Maze2dCollectConfig {
-            n_samples: self.dataset.samples,
-            seed: self.dataset.seed,
-            action_noise: self.dataset.action_noise,
-            ..Maze2dCollectConfig::d4rl(layout)
+    /// The Maze2D dataset settings (an error for a Fetch experiment).
+    pub fn maze2d_dataset(&self, path: &Path) -> Result<Maze2dDatasetConfig, TrainError> {
+        let d = &self.dataset;
+        let missing = |key: &str| TrainError::Config {
+            path: path.into(),
+            message: format!("dataset.{key} is missing (needed for {})", self.env),
+        };
+        Ok(Maze2dDatasetConfig {
+            samples: d.samples.ok_or_else(|| missing("samples"))?,
+            action_noise: d.action_noise.ok_or_else(|| missing("action_noise"))?,
+            segmentation: d.segmentation.clone().ok_or_else(|| missing("segmentation"))?,
+            stale_observations: d
+                .stale_observations
+                .ok_or_else(|| missing("stale_observations"))?,
+        })
+    }
+
+    /// The generator settings of a Fetch experiment's dataset (one thread; the data do not
+    /// depend on it).
+    pub fn fetch_collect_config(
+        &self,
+        task: FetchTask,
+        path: &Path,
+    ) -> Result<FetchCollectConfig, TrainError> {
+        let d = &self.dataset;
+        let missing = |key: &str| TrainError::Config {
+            path: path.into(),
+            message: format!("dataset.{key} is missing (needed for {})", self.env),
+        };
+        Ok(FetchCollectConfig {
+            n_episodes: d.episodes.ok_or_else(|| missing("episodes"))?,
+            seed: d.seed,
+            expert_fraction: d.expert_fraction.ok_or_else(|| missing("expert_fraction"))?,
+            ..FetchCollectConfig::gofar(task)
+        })
+    }
+
+    /// The Maze2D layout named by `env` (an error for a Fetch experiment).
+    pub fn layout(&self, path: &Path) -> Result<MazeLayout, TrainError> {
+        match self.env_kind(path)? {
+            EnvKind::Maze2d(layout) => Ok(layout),
+            EnvKind::Fetch(task) => Err(TrainError::Config {
+                path: path.into(),
+                message: format!("env: {task} is not a Maze2D environment"),
+            }),
         }
+    }
+
+    /// The generator settings for a Maze2D experiment's dataset.
+    pub fn collect_config(&self, layout: MazeLayout) -> Result<Maze2dCollectConfig, TrainError> {
+        let m = self.maze2d_dataset(Path::new("config"))?;
+        Ok(Maze2dCollectConfig {
+            n_samples: m.samples,
+            seed: self.dataset.seed,
+            action_noise: m.action_noise,
+            ..Maze2dCollectConfig::d4rl(layout)
+        })
     }
 }
 
@@ -414,8 +628,8 @@ seed = 0
     fn parses_the_good_config() {
         let c = ExperimentConfig::parse(GOOD, Path::new("x.toml")).unwrap();
         assert_eq!(c.layout(Path::new("x.toml")).unwrap(), MazeLayout::Umaze);
-        assert_eq!(c.collect_config(MazeLayout::Umaze).n_samples, 1000);
-        assert_eq!(c.dataset.segmentation, Segmentation::ssd_authors_maze2d(300));
+        assert_eq!(c.collect_config(MazeLayout::Umaze).unwrap().n_samples, 1000);
+        assert_eq!(c.dataset.segmentation, Some(Segmentation::ssd_authors_maze2d(300)));
         assert_eq!(c.sampler.horizon, 64);
     }
 
@@ -426,7 +640,7 @@ seed = 0
         for entry in std::fs::read_dir(&dir).unwrap() {
             let path = entry.unwrap().path();
             let c = ExperimentConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
-            let layout = c.layout(&path).unwrap();
+            let env = c.env_kind(&path).unwrap();
             for profile in ["quick", "paper"] {
                 c.resolve(Some(profile), &[], &path).unwrap_or_else(|e| panic!("{e}"));
             }
@@ -434,11 +648,11 @@ seed = 0
             // the paper's target-value ablation range.
             let paper = c.resolve(Some("paper"), &[], &path).unwrap();
             let name = path.display();
-            assert_eq!(paper.eval.target_v, crate::eval::paper_target_v(layout), "{name}");
-            assert!((0.0125..=0.8).contains(&c.eval.target_v), "{name}");
+            assert_eq!(paper.eval.target_v, env.paper_target_v(), "{name}");
+            assert!(env.target_v_range().contains(&c.eval.target_v), "{name}");
             n += 1;
         }
-        assert_eq!(n, 3);
+        assert_eq!(n, 7);
     }
 
     #[test]
@@ -463,6 +677,50 @@ seed = 0
         let bad = GOOD.replace("maze2d-umaze\"", "maze2d-tiny\"");
         let err = ExperimentConfig::parse(&bad, Path::new("x.toml")).unwrap_err().to_string();
         assert!(err.contains("maze2d-tiny") && err.contains("maze2d-large"), "{err}");
+    }
+
+    const FETCH: &str = r#"
+env = "fetch-push"
+[dataset]
+path = "data/fetch-push.hdf5"
+seed = 0
+normalizer = "min-max"
+episodes = 100
+expert_fraction = 0.1
+keep_obs_dims = 11
+[sampler]
+horizon = 16
+batch_size = 32
+in_window_prob = 0.5
+pad_after_goal = true
+windows = "inside"
+seed = 0
+[eval]
+episodes = 10
+target_v = 0.025
+at_end = true
+follower = "plan-actions"
+"#;
+
+    #[test]
+    fn fetch_configs_take_fetch_dataset_fields_only() {
+        let path = Path::new("f.toml");
+        let c = ExperimentConfig::parse(FETCH, path).unwrap();
+        assert_eq!(c.env_kind(path).unwrap(), EnvKind::Fetch(FetchTask::Push));
+        assert_eq!(c.fetch_collect_config(FetchTask::Push, path).unwrap().n_episodes, 100);
+        assert_eq!(c.eval.replan_every(c.env_kind(path).unwrap(), 16), 1);
+        assert!(c.layout(path).unwrap_err().to_string().contains("not a Maze2D"));
+        let err = |text: &str| ExperimentConfig::parse(text, path).unwrap_err().to_string();
+        let e = err(&FETCH.replace("seed = 0\nnormalizer", "seed = 0\nsamples = 5\nnormalizer"));
+        assert!(e.contains("dataset.samples is not a setting of fetch-push"), "{e}");
+        let e = err(&FETCH.replace("episodes = 100\n", ""));
+        assert!(e.contains("dataset.episodes is missing"), "{e}");
+        let e = err(&FETCH.replace("keep_obs_dims = 11", "keep_obs_dims = 5"));
+        assert!(e.contains("keep_obs_dims must be in 6..=25"), "{e}");
+        let e = err(&FETCH.replace("plan-actions", "waypoint"));
+        assert!(e.contains("plan-actions"), "{e}");
+        let e = err(&GOOD.replace("samples = 1000\n", "samples = 1000\nepisodes = 3\n"));
+        assert!(e.contains("dataset.episodes is not a setting of maze2d-umaze"), "{e}");
     }
 
     #[test]

@@ -6,13 +6,15 @@ use std::path::Path;
 
 use ndarray::{Array1, Array2};
 use ssd_data::{
-    Attributes, D4rlDataset, DataError, EpisodeStore, Normalizer, WindowSampler,
-    fix_stale_observations,
+    Attributes, D4rlDataset, DataError, EpisodeStore, FetchDataset, GoalMap, Normalizer,
+    WindowSampler, fix_stale_observations,
 };
 use ssd_env::maze2d::GENERATOR_VERSION;
-use ssd_env::{GoalEnv, Maze2dCollectConfig, Maze2dEnv, Maze2dStream, MazeLayout, MazeTask};
+use ssd_env::{
+    FetchTask, GoalEnv, Maze2dCollectConfig, Maze2dEnv, Maze2dStream, MazeLayout, MazeTask,
+};
 
-use crate::config::ExperimentConfig;
+use crate::config::{EnvKind, ExperimentConfig};
 use crate::error::TrainError;
 
 mod fetch;
@@ -245,27 +247,75 @@ pub struct PreparedData {
     pub n_windows: u64,
 }
 
-/// From a D4RL file's arrays to the training data of `config`: stale rows, segmentation,
-/// normalisers, and a check that the sampler has windows to draw.
+/// From a D4RL file's arrays to the training data of a Maze2D `config`: stale rows,
+/// segmentation, normalisers, and a check that the sampler has windows to draw.
 pub fn prepare_data(
     config: &ExperimentConfig,
     mut data: D4rlDataset,
     path: &Path,
 ) -> Result<PreparedData, TrainError> {
-    let repaired = fix_stale_observations(&mut data, config.dataset.stale_observations, path)?;
+    let maze = config.maze2d_dataset(path)?;
+    let repaired = fix_stale_observations(&mut data, maze.stale_observations, path)?;
     let store = EpisodeStore::from_d4rl(
         data,
-        &config.dataset.segmentation,
+        &maze.segmentation,
         ssd_data::StaleObservations::Keep, // already handled above
         path,
     )?;
+    finish_prepared(config, store, repaired, path, &format!("segmentation {:?}", maze.segmentation))
+}
+
+/// From a Fetch file's episodes to the training data of a Fetch `config`: each episode's 49
+/// (observation, action) steps, the first `dataset.keep_obs_dims` observation dims, goals by
+/// [`fetch_goal_map`], normalisers, and a check that the sampler has windows to draw.
+pub fn prepare_fetch_data(
+    config: &ExperimentConfig,
+    data: &FetchDataset,
+    task: FetchTask,
+    path: &Path,
+) -> Result<PreparedData, TrainError> {
+    if data.obs_dim != task.obs_dim() {
+        return Err(DataError::Shape {
+            path: path.into(),
+            key: "o".into(),
+            expected: format!("[N, T, {}] for {task}", task.obs_dim()),
+            found: vec![data.n_episodes, data.obs_per_episode, data.obs_dim],
+        }
+        .into());
+    }
+    let store =
+        EpisodeStore::from_fetch(data, config.dataset.keep_obs_dims, fetch_goal_map(task), path)?;
+    let what = format!("{} episodes of {} steps", data.n_episodes, data.obs_per_episode - 1);
+    finish_prepared(config, store, 0, path, &what)
+}
+
+/// Reads the dataset of `config` (D4RL layout for Maze2D, GoFAR's for Fetch) and prepares it.
+pub fn load_prepared(config: &ExperimentConfig, path: &Path) -> Result<PreparedData, TrainError> {
+    match config.env_kind(path)? {
+        EnvKind::Maze2d(_) => prepare_data(config, D4rlDataset::read(path)?, path),
+        EnvKind::Fetch(task) => prepare_fetch_data(config, &FetchDataset::read(path)?, task, path),
+    }
+}
+
+/// psi for Fetch: the object's position (observation dims 3..6), the gripper's for Reach (0..3).
+pub fn fetch_goal_map(task: FetchTask) -> GoalMap {
+    if task.has_object() { GoalMap::fetch_object() } else { GoalMap::fetch_gripper() }
+}
+
+fn finish_prepared(
+    config: &ExperimentConfig,
+    store: EpisodeStore,
+    repaired: usize,
+    path: &Path,
+    what: &str,
+) -> Result<PreparedData, TrainError> {
     let kind = config.dataset.normalizer;
     let obs_normalizer = Normalizer::fit(kind, store.observations(), store.obs_dim());
     let act_normalizer = Normalizer::fit(kind, store.actions(), store.act_dim());
     let n_windows = WindowSampler::new(&store, config.sampler.clone())
         .map_err(|e| TrainError::Config {
             path: path.into(),
-            message: format!("sampler: {e} (segmentation {:?})", config.dataset.segmentation),
+            message: format!("sampler: {e} ({what})"),
         })?
         .n_windows();
     let lengths = store.length_stats();

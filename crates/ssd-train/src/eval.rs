@@ -1,4 +1,5 @@
-//! Planning and batched evaluation on Maze2D (paper Section 4.1; the authors' controller).
+//! Planning and batched evaluation on Maze2D (paper Section 4.1; the authors' controller), and
+//! on Fetch in the [`fetch`] submodule.
 //!
 //! Every episode of an evaluation steps in lockstep with the others. An episode without a plan
 //! (at the start, or when it has followed `replan_every` waypoints) gets one from a single
@@ -18,11 +19,15 @@ use ssd_env::{GoalEnv, Maze2dEnv, MazeLayout, MazeTask, within_goal};
 use ssd_model::{ConditionPromptedUnet, Conditions, Diffusion};
 
 use crate::algorithm::Normalizers;
-use crate::config::{ExperimentConfig, FollowerKind};
+use crate::config::{EnvKind, ExperimentConfig, FollowerKind};
 use crate::datasets::PreparedData;
 use crate::error::TrainError;
 use crate::inverse::InverseDynamics;
 use crate::run::CheckpointState;
+
+pub mod fetch;
+
+pub use fetch::{FetchEvalConfig, FetchEvalReport, evaluate_fetch};
 
 /// How a plan's waypoints become actions.
 #[derive(Debug, Clone)]
@@ -43,6 +48,10 @@ impl Follower {
     ) -> Result<Self, TrainError> {
         match config.eval.follower {
             FollowerKind::Waypoint => Ok(Follower::Waypoint),
+            FollowerKind::PlanActions => Err(TrainError::Config {
+                path: config.dataset.path.clone(),
+                message: "Maze2D plans are followed by \"waypoint\" or \"inverse-dynamics\"".into(),
+            }),
             FollowerKind::InverseDynamics => {
                 let owned;
                 let prepared = match prepared {
@@ -90,15 +99,6 @@ pub fn waypoint_action(xy: [f64; 2], vel: [f64; 2], wp: [f64; 4]) -> [f64; 2] {
 /// The authors' goal hold: `10 (goal - xy) - vel`.
 pub fn goal_hold_action(xy: [f64; 2], vel: [f64; 2], goal: [f64; 2]) -> [f64; 2] {
     [10.0 * (goal[0] - xy[0]) - vel[0], 10.0 * (goal[1] - xy[1]) - vel[1]]
-}
-
-/// The paper's target value `v` per maze (its hyperparameter table).
-pub fn paper_target_v(layout: MazeLayout) -> f32 {
-    match layout {
-        MazeLayout::Umaze => 0.2,
-        MazeLayout::Medium => 0.05,
-        MazeLayout::Large => 0.1,
-    }
 }
 
 /// How to plan and how many episodes to run.
@@ -267,8 +267,7 @@ pub fn evaluate_maze2d(
         }
     }
     let scores: Vec<f64> = returns.iter().map(|&r| layout.normalized_score(r)).collect();
-    let mean = scores.iter().sum::<f64>() / n as f64;
-    let var = scores.iter().map(|s| (s - mean).powi(2)).sum::<f64>() / (n.max(2) - 1) as f64;
+    let (mean, stderr) = mean_and_stderr(&scores);
     let success = (0..n).filter(|&i| within_goal(envs[i].xy(), goals[i])).count();
     Ok(EvalReport {
         env: layout.name().to_string(),
@@ -283,12 +282,20 @@ pub fn evaluate_maze2d(
         seed: config.seed,
         scores,
         mean,
-        stderr: (var / n as f64).sqrt(),
+        stderr,
         success: success as f64 / n as f64,
         plans: planned,
         first_step: first_step / planned.max(1) as f64,
         seconds: started.elapsed().as_secs_f64(),
     })
+}
+
+/// Mean and standard error of the mean (`s / sqrt(n)`, `s` with `n - 1`).
+pub fn mean_and_stderr(values: &[f64]) -> (f64, f64) {
+    let n = values.len().max(1) as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+    (mean, (var / n).sqrt())
 }
 
 fn model_device(model: &ConditionPromptedUnet) -> burn::tensor::Device {
@@ -311,19 +318,17 @@ pub fn evaluate_checkpoint(
 ) -> Result<Vec<EvalReport>, TrainError> {
     let run_error = |path: std::path::PathBuf, message: String| TrainError::Run { path, message };
     let layout = config.layout(checkpoint)?;
-    let normalizers = CheckpointState::read(checkpoint)?.into_normalizers();
-    let backend: ssd_model::BackendKind = config.train.backend.parse()?;
-    let device = backend.device()?;
-    let (model, _) = ConditionPromptedUnet::load(&checkpoint.join("ema.safetensors"), &device)?;
+    let (model, diffusion, normalizers, device) = load_planner(checkpoint, config)?;
     let shape = model.shape();
-    let diffusion = Diffusion::new(config.diffusion.clone(), shape)?;
     let follower = Follower::from_config(config, None, &device)?;
     let mut reports = Vec::new();
     for &task in tasks {
         let eval = EvalConfig {
             episodes,
             target_v: target_v.unwrap_or(config.eval.target_v),
-            replan_every: replan_every.unwrap_or(config.eval.replan_every(shape.horizon)).max(1),
+            replan_every: replan_every
+                .unwrap_or(config.eval.replan_every(EnvKind::Maze2d(layout), shape.horizon))
+                .max(1),
             task,
             seed,
         };
@@ -333,6 +338,51 @@ pub fn evaluate_checkpoint(
     let json = serde_json::to_string_pretty(&reports).expect("plain data serialises");
     std::fs::write(&out, json).map_err(|e| run_error(out.clone(), e.to_string()))?;
     Ok(reports)
+}
+
+/// The planning network of the checkpoint folder `checkpoint` (its EMA weights), its diffusion
+/// process and normalisers, on the device of `config.train.backend`.
+pub fn load_planner(
+    checkpoint: &std::path::Path,
+    config: &ExperimentConfig,
+) -> Result<(ConditionPromptedUnet, Diffusion, Normalizers, burn::tensor::Device), TrainError> {
+    let normalizers = CheckpointState::read(checkpoint)?.into_normalizers();
+    let backend: ssd_model::BackendKind = config.train.backend.parse()?;
+    let device = backend.device()?;
+    let (model, _) = ConditionPromptedUnet::load(&checkpoint.join("ema.safetensors"), &device)?;
+    let diffusion = Diffusion::new(config.diffusion.clone(), model.shape())?;
+    Ok((model, diffusion, normalizers, device))
+}
+
+/// Evaluates the planning network of the checkpoint folder `checkpoint` of a Fetch run of
+/// `config` on `task`, with `episodes` episodes, the target value `target_v` (None: the
+/// config's) and `replan_every` (None: the config's, by default 1). Writes `eval.json` into the
+/// checkpoint folder.
+pub fn evaluate_fetch_checkpoint(
+    checkpoint: &std::path::Path,
+    config: &ExperimentConfig,
+    task: ssd_env::FetchTask,
+    episodes: usize,
+    target_v: Option<f32>,
+    replan_every: Option<usize>,
+    seed: u64,
+) -> Result<FetchEvalReport, TrainError> {
+    let (model, diffusion, normalizers, _) = load_planner(checkpoint, config)?;
+    let horizon = model.shape().horizon;
+    let eval = FetchEvalConfig {
+        episodes,
+        target_v: target_v.unwrap_or(config.eval.target_v),
+        replan_every: replan_every
+            .unwrap_or(config.eval.replan_every(EnvKind::Fetch(task), horizon))
+            .max(1),
+        seed,
+    };
+    let report = evaluate_fetch(&model, &diffusion, &normalizers, task, eval)?;
+    let out = checkpoint.join("eval.json");
+    let json = serde_json::to_string_pretty(&[&report]).expect("plain data serialises");
+    std::fs::write(&out, json)
+        .map_err(|e| TrainError::Run { path: out.clone(), message: e.to_string() })?;
+    Ok(report)
 }
 
 impl EvalReport {

@@ -132,15 +132,16 @@ pub fn train(
             })?;
         }
         if config.eval.every > 0 && m.step.is_multiple_of(config.eval.every) {
-            if follower.is_none() {
+            let env = config.env_kind(run.root())?;
+            if follower.is_none() && matches!(env, crate::config::EnvKind::Maze2d(_)) {
                 follower =
                     Some(crate::eval::Follower::from_config(config, Some(prepared), &device)?);
             }
-            let follower = follower.as_ref().expect("set above");
-            let reports = evaluate_during_training(&ssd, config, run, follower)?;
-            for r in &reports {
-                tracing::info!("iteration {}: {}", m.step, r.summary());
+            let reports = evaluate_during_training(&ssd, config, env, follower.as_ref())?;
+            for (summary, _) in &reports {
+                tracing::info!("iteration {}: {summary}", m.step);
             }
+            let reports: Vec<serde_json::Value> = reports.into_iter().map(|(_, r)| r).collect();
             let line = serde_json::json!({ "eval": { "step": m.step, "reports": reports } });
             writeln!(metrics, "{line}").map_err(|e| TrainError::Run {
                 path: metrics_path.clone(),
@@ -163,35 +164,63 @@ pub fn train(
     })
 }
 
-/// Both Maze2D protocols on the EMA network, as at the end of training.
+/// The evaluation of the end of training on the EMA network (Maze2D: both protocols; Fetch:
+/// the task), as (summary line, JSON report) pairs.
 fn evaluate_during_training(
     ssd: &Ssd,
     config: &ExperimentConfig,
-    run: &RunDir,
-    follower: &crate::eval::Follower,
-) -> Result<Vec<crate::eval::EvalReport>, TrainError> {
-    let layout = config.layout(run.root())?;
+    env: crate::config::EnvKind,
+    follower: Option<&crate::eval::Follower>,
+) -> Result<Vec<(String, serde_json::Value)>, TrainError> {
+    use crate::config::EnvKind;
     let shape = *ssd.diffusion.shape();
-    [ssd_env::MazeTask::SingleGoal, ssd_env::MazeTask::MultiGoal]
-        .into_iter()
-        .map(|task| {
-            let eval = crate::eval::EvalConfig {
+    let replan_every = config.eval.replan_every(env, shape.horizon);
+    match env {
+        EnvKind::Maze2d(layout) => {
+            let follower = follower.expect("a follower is fitted for Maze2D");
+            [ssd_env::MazeTask::SingleGoal, ssd_env::MazeTask::MultiGoal]
+                .into_iter()
+                .map(|task| {
+                    let eval = crate::eval::EvalConfig {
+                        episodes: config.eval.episodes,
+                        target_v: config.eval.target_v,
+                        replan_every,
+                        task,
+                        seed: config.train.seed,
+                    };
+                    let r = crate::eval::evaluate_maze2d(
+                        ssd.ema.model(),
+                        &ssd.diffusion,
+                        &ssd.normalizers,
+                        layout,
+                        eval,
+                        follower,
+                    )?;
+                    Ok((r.summary(), to_json(&r)))
+                })
+                .collect()
+        }
+        EnvKind::Fetch(task) => {
+            let eval = crate::eval::FetchEvalConfig {
                 episodes: config.eval.episodes,
                 target_v: config.eval.target_v,
-                replan_every: config.eval.replan_every(shape.horizon),
-                task,
+                replan_every,
                 seed: config.train.seed,
             };
-            crate::eval::evaluate_maze2d(
+            let r = crate::eval::evaluate_fetch(
                 ssd.ema.model(),
                 &ssd.diffusion,
                 &ssd.normalizers,
-                layout,
+                task,
                 eval,
-                follower,
-            )
-        })
-        .collect()
+            )?;
+            Ok(vec![(r.summary(), to_json(&r))])
+        }
+    }
+}
+
+fn to_json(report: &impl serde::Serialize) -> serde_json::Value {
+    serde_json::to_value(report).expect("plain data serialises")
 }
 
 /// Drops the metrics lines of iterations after `step` (logged after the checkpoint a run resumes

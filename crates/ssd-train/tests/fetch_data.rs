@@ -1,6 +1,7 @@
 //! Fetch data through the `ssd` program: `gen-data` of a tiny file, `data verify` (our own file
 //! replays to exactly 0) and `data inspect`, determinism across thread counts, and bad input that
-//! must give a clear message, a non-zero exit status and no panic.
+//! must give a clear message, a non-zero exit status and no panic; then SSD on Fetch: a tiny
+//! model trained, evaluated at the end and again by `ssd eval`.
 
 use std::path::Path;
 use std::process::{Command, Output};
@@ -192,4 +193,106 @@ with h5py.File(sys.argv[1], "r") as f:
             .expect("python3 runs");
     assert!(out.status.success(), "h5py failed: {}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("fetch-pick-and-place grasp-lift-carry"));
+}
+
+/// A tiny Fetch experiment: 40 episodes, a tiny model, 4 iterations.
+const FETCH_CONFIG: &str = r#"
+env = "fetch-push"
+[dataset]
+path = "data/tiny-push.hdf5"
+episodes = 40
+expert_fraction = 0.1
+seed = 3
+keep_obs_dims = 11
+normalizer = "min-max"
+[sampler]
+horizon = 16
+batch_size = 8
+in_window_prob = 0.5
+pad_after_goal = true
+windows = "inside"
+seed = 0
+[model]
+preset = "tiny"
+[diffusion]
+n_timesteps = 4
+action_weight = 10.0
+action_weight_steps = "first"
+mask_inpainted_loss = true
+init_noise_scale = 0.5
+step_noise_scale = 0.5
+clip_denoised = true
+[critic]
+hidden = [32, 32]
+learning_rate = 2e-4
+gamma = 0.98
+tau = 0.005
+target_every = 2
+target = "goal-chaining"
+next_action = "dataset"
+target_heads = "min"
+[train]
+steps = 4
+learning_rate = 2e-4
+seed = 0
+backend = "flex"
+log_every = 1
+checkpoint_every = 2
+[eval]
+episodes = 3
+target_v = 0.025
+at_end = true
+follower = "plan-actions"
+"#;
+
+#[test]
+fn ssd_trains_and_evaluates_on_fetch() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("push.toml"), FETCH_CONFIG).unwrap();
+    let out = ssd(dir.path(), &["train", "fetch-push", "--config", "push.toml"]);
+    let t = text(&out);
+    assert!(out.status.success(), "{t}");
+    assert!(t.contains("generating it by GoFAR's procedure"), "{t}");
+    // 40 episodes of 49 steps, 11 of 25 observation dims kept, windows of h + 1 = 17 steps.
+    assert!(t.contains("40 of 49..49 steps (mean 49.0, 11 observation dims)"), "{t}");
+    assert!(t.contains("windows of 17 steps") && t.contains("4 iterations"), "{t}");
+    // The end-of-training evaluation: a plan every step for every episode not at its goal.
+    let line = t.lines().find(|l| l.starts_with("fetch-push (3 episodes")).expect(&t);
+    assert!(line.contains("v = 0.025, replanning every 1): success"), "{line}");
+    let run = dir.path().join("runs/fetch-push/default");
+    let eval: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(run.join("checkpoints/step-00000004/eval.json")).unwrap(),
+    )
+    .unwrap();
+    let report = &eval[0];
+    let returns = report["returns"].as_array().unwrap();
+    assert_eq!(returns.len(), 3);
+    for r in returns {
+        // sum_t 0.98^t (r_t + 1) over 50 steps lies in [0, (1 - 0.98^50) / 0.02].
+        let r = r.as_f64().unwrap();
+        assert!((0.0..=31.8).contains(&r), "{r}");
+    }
+    let plans = report["plans"].as_u64().unwrap();
+    assert!(plans <= 150, "{plans}");
+    let success = report["success"].as_f64().unwrap();
+    let distances = report["final_distances"].as_array().unwrap();
+    let reached = distances.iter().filter(|d| d.as_f64().unwrap() < 0.05).count();
+    assert_eq!(success, reached as f64 / 3.0, "{report}");
+
+    // `ssd eval` re-evaluates it with other settings; the Maze2D protocol flags are refused.
+    let out = ssd(
+        dir.path(),
+        &["eval", "runs/fetch-push/default", "--episodes", "2", "--target-v", "0.5"],
+    );
+    let t = text(&out);
+    assert!(out.status.success(), "{t}");
+    assert!(t.contains("fetch-push (2 episodes, v = 0.5, replanning every 1)"), "{t}");
+    let out = ssd(dir.path(), &["eval", "runs/fetch-push/default", "--multi"]);
+    assert_clear_failure(&out, &["--single and --multi are the Maze2D protocols"]);
+
+    // A Maze2D dataset key in a Fetch config is named.
+    let bad = FETCH_CONFIG.replace("episodes = 40\n", "episodes = 40\nsamples = 100\n");
+    std::fs::write(dir.path().join("bad.toml"), bad).unwrap();
+    let out = ssd(dir.path(), &["train", "fetch-push", "--config", "bad.toml"]);
+    assert_clear_failure(&out, &["bad.toml", "dataset.samples is not a setting of fetch-push"]);
 }

@@ -459,6 +459,15 @@ impl FetchEnv {
         Ok(self.observation())
     }
 
+    /// One environment step's worth of bare MuJoCo steps ([`N_SUBSTEPS`] `mj_step`s) with the
+    /// current mocap target and controls: no action, no observation, no reward. The physics
+    /// bound that benchmarks compare [`GoalEnv::step`] with.
+    pub fn physics_step(&mut self) {
+        for _ in 0..N_SUBSTEPS {
+            self.data.step();
+        }
+    }
+
     /// `_set_action`: the mocap target and, with actuators, the finger controls.
     fn set_action(&mut self, action: [f64; 4]) {
         let pos = [action[0] * ACTION_SCALE, action[1] * ACTION_SCALE, action[2] * ACTION_SCALE];

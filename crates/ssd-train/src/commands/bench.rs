@@ -1,5 +1,5 @@
-//! `ssd bench`: throughput of the environment and of dataset generation, each beside the raw
-//! MuJoCo step rate measured in the same run.
+//! `ssd bench`: throughput of the environments (Maze2D, each Fetch task) and of dataset
+//! generation, each beside the raw MuJoCo step rate measured in the same run.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -7,7 +7,10 @@ use std::time::Instant;
 
 use anyhow::Context;
 use serde::Serialize;
-use ssd_env::{GoalEnv, Maze2dCollectConfig, Maze2dEnv, MazeLayout, MazeTask, collect_maze2d};
+use ssd_env::{
+    FetchEnv, FetchTask, GoalEnv, Maze2dCollectConfig, Maze2dEnv, MazeLayout, MazeTask,
+    collect_maze2d,
+};
 use ssd_train::datasets::{maze2d_attributes, maze2d_dataset, replay_maze2d};
 
 /// Flags of `ssd bench`.
@@ -19,6 +22,9 @@ pub struct Args {
     /// Repetitions of each measurement (the median is reported).
     #[arg(long, default_value_t = 3)]
     pub repeats: usize,
+    /// Environment steps per repetition of each Fetch measurement.
+    #[arg(long, default_value_t = 20_000)]
+    pub fetch_steps: usize,
     /// Train steps per repetition of the burn backend measurement.
     #[arg(long, default_value_t = 20)]
     pub train_steps: usize,
@@ -78,6 +84,20 @@ struct Report {
     /// Train steps/s of flex divided by those of ndarray, same run.
     flex_over_ndarray: f64,
     sampling: Vec<SamplingMeasurement>,
+    fetch: Vec<FetchEnvMeasurement>,
+}
+
+/// A Fetch task's environment step rate beside its physics bound, same run.
+#[derive(Debug, Serialize)]
+struct FetchEnvMeasurement {
+    task: &'static str,
+    steps: usize,
+    /// `GoalEnv::step` with uniform random actions, a reset every 50 steps: median, min, max.
+    env_steps_per_s: [f64; 3],
+    /// 20 bare `mj_step`s per environment step (`FetchEnv::physics_step`): median, min, max.
+    raw_steps_per_s: [f64; 3],
+    /// Median env rate / median raw rate.
+    ratio: f64,
 }
 
 #[derive(Debug, Serialize)]
@@ -216,6 +236,7 @@ fn run_env(args: &Args) -> anyhow::Result<()> {
     }
     std::fs::remove_dir(&dir).ok();
 
+    let fetch = fetch_rows(args)?;
     let backends = backend_rows(args)?;
     let sampling = sampling_rows(args, backends[0].ms_per_step)?;
 
@@ -236,10 +257,10 @@ fn run_env(args: &Args) -> anyhow::Result<()> {
         .collect();
     let flex_over_ndarray = backends[0].median / backends[1].median;
     let report = Report {
-        what: "Maze2D environment and dataset-generation throughput",
+        what: "Maze2D and Fetch environment and dataset-generation throughput",
         command: format!(
-            "cargo xtask bench -- --samples {} --repeats {}",
-            args.samples, args.repeats
+            "cargo xtask bench -- --samples {} --fetch-steps {} --repeats {}",
+            args.samples, args.fetch_steps, args.repeats
         ),
         threads: 1,
         samples: args.samples,
@@ -248,6 +269,7 @@ fn run_env(args: &Args) -> anyhow::Result<()> {
         burn_cpu_backends: backends,
         flex_over_ndarray,
         sampling,
+        fetch,
     };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
@@ -261,6 +283,21 @@ fn run_env(args: &Args) -> anyhow::Result<()> {
         md.push_str(&format!(
             "| {} | {:.0} | {:.0} | {:.0} | {:.2} |\n",
             m.name, m.median, m.min, m.max, m.ratio_to_raw_mj_step
+        ));
+    }
+    md.push_str(&format!(
+        "\n| Fetch ({} steps, median of {}) | env steps/s | min | max | raw 20 x mj_step /s | env / raw |\n|---|---:|---:|---:|---:|---:|\n",
+        args.fetch_steps, report.repeats
+    ));
+    for f in &report.fetch {
+        md.push_str(&format!(
+            "| {} | {:.0} | {:.0} | {:.0} | {:.0} | {:.2} |\n",
+            f.task,
+            f.env_steps_per_s[0],
+            f.env_steps_per_s[1],
+            f.env_steps_per_s[2],
+            f.raw_steps_per_s[0],
+            f.ratio
         ));
     }
     md.push_str(&format!(
@@ -291,6 +328,55 @@ fn run_env(args: &Args) -> anyhow::Result<()> {
     print!("{md}");
     tracing::info!("wrote {} and maze2d-env.md", json.display());
     Ok(())
+}
+
+/// Each Fetch task's `GoalEnv::step` rate (uniform random actions, a reset every 50 steps, as
+/// in the random half of the datasets) beside its bound, 20 bare `mj_step`s per env step on
+/// the same model, one thread. The first repetition of each is a discarded warm-up.
+fn fetch_rows(args: &Args) -> anyhow::Result<Vec<FetchEnvMeasurement>> {
+    use rand::{RngExt, SeedableRng};
+    let steps = args.fetch_steps.max(1);
+    let mut out = Vec::new();
+    for task in FetchTask::ALL {
+        let env_run = || -> anyhow::Result<(usize, f64)> {
+            let mut env = FetchEnv::new(task)?;
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+            let t = Instant::now();
+            for k in 0..steps {
+                if k.is_multiple_of(ssd_env::fetch::MAX_EPISODE_STEPS) {
+                    env.reset(k as u64);
+                }
+                let a: [f64; 4] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+                env.step(&a)?;
+            }
+            Ok((steps, t.elapsed().as_secs_f64()))
+        };
+        let raw_run = || -> anyhow::Result<(usize, f64)> {
+            let mut env = FetchEnv::new(task)?;
+            env.reset(0);
+            env.step(&[0.5, 0.2, -0.3, 0.0])?;
+            let t = Instant::now();
+            for _ in 0..steps {
+                env.physics_step();
+            }
+            Ok((steps, t.elapsed().as_secs_f64()))
+        };
+        env_run()?;
+        let env = rates(args.repeats, env_run)?;
+        raw_run()?;
+        let raw = rates(args.repeats, raw_run)?;
+        let triple = |r: &[f64]| [r[r.len() / 2], r[0], r[r.len() - 1]];
+        let (env, raw) = (triple(&env), triple(&raw));
+        tracing::info!("{task}: {:.0} env steps/s, bound {:.0}/s", env[0], raw[0]);
+        out.push(FetchEnvMeasurement {
+            task: task.name(),
+            steps,
+            env_steps_per_s: env,
+            raw_steps_per_s: raw,
+            ratio: env[0] / raw[0],
+        });
+    }
+    Ok(out)
 }
 
 /// A bang-bang action pattern that keeps the particle moving and hitting walls.

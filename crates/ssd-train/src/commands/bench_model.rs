@@ -247,7 +247,9 @@ fn ssd_iteration_rows(args: &ModelBenchArgs) -> anyhow::Result<Vec<Row>> {
     let eval = ssd_train::eval::EvalConfig {
         episodes,
         target_v: config.eval.target_v,
-        replan_every: config.eval.replan_every(shape.horizon),
+        replan_every: config
+            .eval
+            .replan_every(ssd_train::config::EnvKind::Maze2d(MazeLayout::Umaze), shape.horizon),
         task: ssd_env::MazeTask::SingleGoal,
         seed: 0,
     };

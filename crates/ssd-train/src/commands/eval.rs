@@ -1,12 +1,13 @@
-//! `ssd eval`: plan with a run's newest checkpoint and report D4RL's normalised score.
+//! `ssd eval`: plan with a run's newest checkpoint and report D4RL's normalised score (Maze2D)
+//! or success, discounted return and final distance (Fetch).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
 use ssd_env::MazeTask;
-use ssd_train::config::ExperimentConfig;
-use ssd_train::eval::evaluate_checkpoint;
+use ssd_train::config::{EnvKind, ExperimentConfig};
+use ssd_train::eval::{evaluate_checkpoint, evaluate_fetch_checkpoint};
 use ssd_train::run::RunDir;
 
 /// Flags of `ssd eval`.
@@ -18,8 +19,8 @@ pub struct Args {
     /// `eval.episodes`).
     #[arg(long)]
     pub episodes: Option<usize>,
-    /// Target value v of the plans (default: the config's `eval.target_v`, the paper's per
-    /// maze: umaze 0.2, medium 0.05, large 0.1).
+    /// Target value v of the plans (default: the config's `eval.target_v`; the paper's:
+    /// umaze 0.2, medium 0.05, large 0.1, Reach 1.0, PickAndPlace 0.2, Push 0.025, Slide 0.05).
     #[arg(long)]
     pub target_v: Option<f32>,
     /// Only the Multi2D protocol (a random goal per episode).
@@ -28,8 +29,8 @@ pub struct Args {
     /// Only the single-task protocol (the fixed goal).
     #[arg(long)]
     pub single: bool,
-    /// Waypoints followed before replanning (default: the config's `eval.replan_every`, h / 2
-    /// when unset, the authors')
+    /// Steps of a plan followed before replanning (default: the config's `eval.replan_every`;
+    /// when unset h / 2 for Maze2D, the authors', and 1 for Fetch, the paper's)
     #[arg(long)]
     pub replan_every: Option<usize>,
     /// Override fields of the run's config for this evaluation, e.g.
@@ -48,6 +49,25 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let checkpoint = run
         .latest_checkpoint()?
         .with_context(|| format!("{} has no complete checkpoint", args.run.display()))?;
+    println!("{}", checkpoint.display());
+    let episodes = args.episodes.unwrap_or(config.eval.episodes);
+    if let EnvKind::Fetch(task) = config.env_kind(&run.config_path())? {
+        if args.multi || args.single {
+            anyhow::bail!("--single and --multi are the Maze2D protocols; {task} has one");
+        }
+        let report = evaluate_fetch_checkpoint(
+            &checkpoint,
+            &config,
+            task,
+            episodes,
+            args.target_v,
+            args.replan_every,
+            args.seed,
+        )?;
+        println!("{}", report.summary());
+        tracing::info!("wrote {}", checkpoint.join("eval.json").display());
+        return Ok(ExitCode::SUCCESS);
+    }
     let tasks: &[MazeTask] = if args.multi {
         &[MazeTask::MultiGoal]
     } else if args.single {
@@ -55,12 +75,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     } else {
         &[MazeTask::SingleGoal, MazeTask::MultiGoal]
     };
-    println!("{}", checkpoint.display());
     let reports = evaluate_checkpoint(
         &checkpoint,
         &config,
         tasks,
-        args.episodes.unwrap_or(config.eval.episodes),
+        episodes,
         args.target_v,
         args.replan_every,
         args.seed,

@@ -179,6 +179,9 @@ pub fn generate(config: &Maze2dCollectConfig, out: &Path) -> anyhow::Result<()> 
 
 /// Generates and writes one Fetch dataset, with a progress bar and a closing log line.
 pub fn generate_fetch(config: &FetchCollectConfig, out: &Path) -> anyhow::Result<()> {
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
     let bar = progress_bar(config.n_episodes as u64, &format!("{} episodes", config.task));
     let start = Instant::now();
     let episodes = collect_fetch(config, |_| bar.inc(1))?;

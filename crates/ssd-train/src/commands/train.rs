@@ -4,17 +4,19 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use ssd_data::D4rlDataset;
-use ssd_train::config::ExperimentConfig;
-use ssd_train::datasets::prepare_data;
+use ssd_data::{D4rlDataset, FetchDataset};
+use ssd_env::FetchCollectConfig;
+use ssd_train::config::{EnvKind, ExperimentConfig};
+use ssd_train::datasets::{prepare_data, prepare_fetch_data};
 use ssd_train::run::RunDir;
 
-use super::gen_data::generate;
+use super::gen_data::{generate, generate_fetch};
 
 /// Flags of `ssd train`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Experiment name: a file `configs/<name>.toml` (e.g. maze2d-umaze).
+    /// Experiment name: a file `configs/<name>.toml` (maze2d-umaze, maze2d-medium,
+    /// maze2d-large, fetch-reach, fetch-push, fetch-pick-and-place, fetch-slide).
     pub experiment: String,
     /// Use this config file instead of `configs/<experiment>.toml`.
     #[arg(long)]
@@ -63,24 +65,55 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         &args.sets,
         &config_path,
     )?;
-    let layout = config.layout(&config_path)?;
+    let env = config.env_kind(&config_path)?;
     let path = &config.dataset.path;
     if !path.exists() {
-        tracing::info!("dataset {} is absent: generating it by the D4RL procedure", path.display());
-        generate(&config.collect_config(layout), path)?;
+        match env {
+            EnvKind::Maze2d(layout) => {
+                tracing::info!(
+                    "dataset {} is absent: generating it by the D4RL procedure",
+                    path.display()
+                );
+                generate(&config.collect_config(layout)?, path)?;
+            }
+            EnvKind::Fetch(task) => {
+                tracing::info!(
+                    "dataset {} is absent: generating it by GoFAR's procedure",
+                    path.display()
+                );
+                let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+                let collect = config.fetch_collect_config(task, &config_path)?;
+                generate_fetch(&FetchCollectConfig { threads, ..collect }, path)?;
+            }
+        }
     }
-    let data = D4rlDataset::read(path).with_context(|| {
+    let unusable = || {
         format!("the dataset of {} is unusable; delete it to regenerate it", config_path.display())
-    })?;
-    tracing::info!("dataset {} is present: {} rows", path.display(), data.len());
-    let prepared = prepare_data(&config, data, path)?;
+    };
+    let prepared = match env {
+        EnvKind::Maze2d(_) => {
+            let data = D4rlDataset::read(path).with_context(unusable)?;
+            tracing::info!("dataset {} is present: {} rows", path.display(), data.len());
+            prepare_data(&config, data, path)?
+        }
+        EnvKind::Fetch(task) => {
+            let data = FetchDataset::read(path).with_context(unusable)?;
+            tracing::info!("dataset {} is present: {} episodes", path.display(), data.n_episodes);
+            prepare_fetch_data(&config, &data, task, path)?
+        }
+    };
+    let cut = match &config.dataset.segmentation {
+        Some(segmentation) => format!("{segmentation:?}"),
+        None => "one per recorded episode".into(),
+    };
     tracing::info!(
-        "episodes ({:?}): {} of {}..{} steps (mean {:.1}); {} windows of {} steps; {} stale rows repaired",
-        config.dataset.segmentation,
+        "episodes ({cut}): {} of {}..{} steps (mean {:.1}, {} observation dims); {} windows of \
+         {} steps; {} stale rows repaired",
         prepared.store.episodes().len(),
         prepared.lengths.0,
         prepared.lengths.2,
         prepared.lengths.1,
+        prepared.store.obs_dim(),
         prepared.n_windows,
         config.sampler.horizon + 1,
         prepared.repaired,
@@ -122,18 +155,36 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if config.eval.at_end
         && let Some(checkpoint) = run.latest_checkpoint()?
     {
-        let tasks = [ssd_env::MazeTask::SingleGoal, ssd_env::MazeTask::MultiGoal];
-        let reports = ssd_train::eval::evaluate_checkpoint(
-            &checkpoint,
-            &config,
-            &tasks,
-            config.eval.episodes,
-            None,
-            None,
-            config.train.seed,
-        )?;
-        for r in &reports {
-            println!("{}", r.summary());
+        let seed = config.train.seed;
+        let episodes = config.eval.episodes;
+        match env {
+            EnvKind::Maze2d(_) => {
+                let tasks = [ssd_env::MazeTask::SingleGoal, ssd_env::MazeTask::MultiGoal];
+                let reports = ssd_train::eval::evaluate_checkpoint(
+                    &checkpoint,
+                    &config,
+                    &tasks,
+                    episodes,
+                    None,
+                    None,
+                    seed,
+                )?;
+                for r in &reports {
+                    println!("{}", r.summary());
+                }
+            }
+            EnvKind::Fetch(task) => {
+                let report = ssd_train::eval::evaluate_fetch_checkpoint(
+                    &checkpoint,
+                    &config,
+                    task,
+                    episodes,
+                    None,
+                    None,
+                    seed,
+                )?;
+                println!("{}", report.summary());
+            }
         }
         tracing::info!("wrote {}", checkpoint.join("eval.json").display());
     }
