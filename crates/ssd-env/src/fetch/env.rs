@@ -459,10 +459,12 @@ impl FetchEnv {
         Ok(self.observation())
     }
 
-    /// One environment step's worth of bare MuJoCo steps ([`N_SUBSTEPS`] `mj_step`s) with the
-    /// current mocap target and controls: no action, no observation, no reward. The physics
-    /// bound that benchmarks compare [`GoalEnv::step`] with.
-    pub fn physics_step(&mut self) {
+    /// The physics of one environment step alone: `action`'s mocap target and controls (clipped
+    /// to ±1), then [`N_SUBSTEPS`] bare `mj_step`s; no finger reset and forward for the blocked
+    /// grippers, no observation, no reward. The bound that benchmarks compare [`GoalEnv::step`]
+    /// with, on the same actions.
+    pub fn physics_step(&mut self, action: [f64; 4]) {
+        self.set_action(action.map(|a| a.clamp(-1.0, 1.0)));
         for _ in 0..N_SUBSTEPS {
             self.data.step();
         }

@@ -31,8 +31,9 @@ pub struct Args {
     /// Folder for the JSON and Markdown results.
     #[arg(long, default_value = "results/bench")]
     pub out: PathBuf,
-    /// Which measurements: `env` (MuJoCo, dataset generation, sampling, burn backends),
-    /// `model` (the diffusion model's train step and planning latency), or `all`.
+    /// Which measurements: `env` (MuJoCo: Maze2D and Fetch, dataset generation, sampling, burn
+    /// backends), `fetch` (only the Fetch environments), `model` (the diffusion model's train
+    /// step and planning latency), or `all` (env and model).
     #[arg(long, value_enum, default_value_t = Suite::All)]
     pub suite: Suite,
     /// Model presets for the model suite (comma-separated: tiny, small, paper).
@@ -56,6 +57,8 @@ pub enum Suite {
     Env,
     /// Diffusion model train step and planning latency per preset.
     Model,
+    /// Only the Fetch environments beside their physics bound (results/bench/fetch-env.*).
+    Fetch,
     /// Both.
     All,
 }
@@ -94,7 +97,8 @@ struct FetchEnvMeasurement {
     steps: usize,
     /// `GoalEnv::step` with uniform random actions, a reset every 50 steps: median, min, max.
     env_steps_per_s: [f64; 3],
-    /// 20 bare `mj_step`s per environment step (`FetchEnv::physics_step`): median, min, max.
+    /// The same steps' physics alone (`FetchEnv::physics_step`: the mocap target and 20 bare
+    /// `mj_step`s): median, min, max.
     raw_steps_per_s: [f64; 3],
     /// Median env rate / median raw rate.
     ratio: f64,
@@ -138,6 +142,21 @@ fn rates(
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if matches!(args.suite, Suite::Env | Suite::All) {
         run_env(&args)?;
+    }
+    if args.suite == Suite::Fetch {
+        let fetch = fetch_rows(&args)?;
+        let command = format!(
+            "cargo xtask bench -- --suite fetch --fetch-steps {} --repeats {}",
+            args.fetch_steps, args.repeats
+        );
+        let json = serde_json::json!({ "what": "Fetch environment throughput", "command": command, "threads": 1, "fetch": fetch });
+        std::fs::create_dir_all(&args.out)
+            .with_context(|| format!("creating {}", args.out.display()))?;
+        std::fs::write(args.out.join("fetch-env.json"), serde_json::to_string_pretty(&json)?)?;
+        let md = fetch_md(&fetch, args.fetch_steps, args.repeats);
+        std::fs::write(args.out.join("fetch-env.md"), &md)?;
+        print!("{md}");
+        tracing::info!("wrote {}", args.out.join("fetch-env.json").display());
     }
     if matches!(args.suite, Suite::Model | Suite::All) {
         let presets = args
@@ -285,21 +304,8 @@ fn run_env(args: &Args) -> anyhow::Result<()> {
             m.name, m.median, m.min, m.max, m.ratio_to_raw_mj_step
         ));
     }
-    md.push_str(&format!(
-        "\n| Fetch ({} steps, median of {}) | env steps/s | min | max | raw 20 x mj_step /s | env / raw |\n|---|---:|---:|---:|---:|---:|\n",
-        args.fetch_steps, report.repeats
-    ));
-    for f in &report.fetch {
-        md.push_str(&format!(
-            "| {} | {:.0} | {:.0} | {:.0} | {:.0} | {:.2} |\n",
-            f.task,
-            f.env_steps_per_s[0],
-            f.env_steps_per_s[1],
-            f.env_steps_per_s[2],
-            f.raw_steps_per_s[0],
-            f.ratio
-        ));
-    }
+    md.push('\n');
+    md.push_str(&fetch_md(&report.fetch, args.fetch_steps, report.repeats));
     md.push_str(&format!(
         "\n| burn backend: {} | train steps/s | min | max | ms/step |\n|---|---:|---:|---:|---:|\n",
         report.burn_cpu_backends[0].what
@@ -330,15 +336,36 @@ fn run_env(args: &Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The Markdown table of [`fetch_rows`].
+fn fetch_md(rows: &[FetchEnvMeasurement], steps: usize, repeats: usize) -> String {
+    let mut md = format!(
+        "| Fetch ({steps} steps, median of {repeats}, 1 thread) | env steps/s | min | max | physics only (20 x mj_step) /s | env / physics |\n|---|---:|---:|---:|---:|---:|\n"
+    );
+    for f in rows {
+        md.push_str(&format!(
+            "| {} | {:.0} | {:.0} | {:.0} | {:.0} | {:.2} |\n",
+            f.task,
+            f.env_steps_per_s[0],
+            f.env_steps_per_s[1],
+            f.env_steps_per_s[2],
+            f.raw_steps_per_s[0],
+            f.ratio
+        ));
+    }
+    md
+}
+
 /// Each Fetch task's `GoalEnv::step` rate (uniform random actions, a reset every 50 steps, as
-/// in the random half of the datasets) beside its bound, 20 bare `mj_step`s per env step on
-/// the same model, one thread. The first repetition of each is a discarded warm-up.
+/// in the random half of the datasets) beside its bound, `FetchEnv::physics_step` (the action's
+/// mocap target and 20 bare `mj_step`s) on the same resets and actions, one thread. The first
+/// repetition of each is a discarded warm-up.
 fn fetch_rows(args: &Args) -> anyhow::Result<Vec<FetchEnvMeasurement>> {
     use rand::{RngExt, SeedableRng};
     let steps = args.fetch_steps.max(1);
     let mut out = Vec::new();
     for task in FetchTask::ALL {
-        let env_run = || -> anyhow::Result<(usize, f64)> {
+        // The same resets and actions in both; `physics` picks the full step or its physics.
+        let run = |physics: bool| -> anyhow::Result<(usize, f64)> {
             let mut env = FetchEnv::new(task)?;
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
             let t = Instant::now();
@@ -347,20 +374,16 @@ fn fetch_rows(args: &Args) -> anyhow::Result<Vec<FetchEnvMeasurement>> {
                     env.reset(k as u64);
                 }
                 let a: [f64; 4] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
-                env.step(&a)?;
+                if physics {
+                    env.physics_step(a);
+                } else {
+                    env.step(&a)?;
+                }
             }
             Ok((steps, t.elapsed().as_secs_f64()))
         };
-        let raw_run = || -> anyhow::Result<(usize, f64)> {
-            let mut env = FetchEnv::new(task)?;
-            env.reset(0);
-            env.step(&[0.5, 0.2, -0.3, 0.0])?;
-            let t = Instant::now();
-            for _ in 0..steps {
-                env.physics_step();
-            }
-            Ok((steps, t.elapsed().as_secs_f64()))
-        };
+        let env_run = || run(false);
+        let raw_run = || run(true);
         env_run()?;
         let env = rates(args.repeats, env_run)?;
         raw_run()?;
