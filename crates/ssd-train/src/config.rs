@@ -135,6 +135,11 @@ pub struct EvalSection {
     /// evaluating); Fetch: `plan-actions` (the plan's own actions, the paper's).
     #[serde(default)]
     pub follower: FollowerKind,
+    /// Maze2D: plans sampled per replanning, the episode following the one whose last step the
+    /// critic values most toward the goal (ours, not in the paper; unset or 1: one plan, the
+    /// paper).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plan_candidates: Option<usize>,
     /// How the inverse dynamics model is fitted (used by `follower = "inverse-dynamics"`).
     #[serde(default)]
     pub inverse_dynamics: crate::inverse::InverseDynamicsConfig,
@@ -175,6 +180,7 @@ impl Default for EvalSection {
             replan_every: None,
             every: 0,
             follower: FollowerKind::Waypoint,
+            plan_candidates: None,
             inverse_dynamics: Default::default(),
         }
     }
@@ -499,6 +505,9 @@ impl ExperimentConfig {
                 if m.samples == 0 {
                     return bad("dataset.samples must be at least 1".into());
                 }
+                if config.eval.plan_candidates == Some(0) {
+                    return bad("eval.plan_candidates must be at least 1".into());
+                }
                 if config.eval.follower == FollowerKind::PlanActions {
                     return bad(format!(
                         "eval.follower = \"plan-actions\" is for Fetch; {env} plans are followed by \
@@ -507,6 +516,11 @@ impl ExperimentConfig {
                 }
             }
             EnvKind::Fetch(task) => {
+                if config.eval.plan_candidates.is_some() {
+                    return bad(format!(
+                        "eval.plan_candidates is a Maze2D option; {env} follows one plan"
+                    ));
+                }
                 let c = config.fetch_collect_config(task, path)?;
                 if let Err(e) = c.validate() {
                     return bad(format!("dataset: {e}"));

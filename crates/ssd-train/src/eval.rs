@@ -113,6 +113,9 @@ pub struct EvalConfig {
     pub replan_every: usize,
     /// Single-task (the fixed G goal) or Multi2D (a random goal per episode).
     pub task: MazeTask,
+    /// Plans sampled per replanning; with more than 1, the episode follows the one whose last
+    /// step the critic values most, `min(Q1, Q2)(s_h, a_h, g)` (ours; 1 = the paper).
+    pub candidates: usize,
     /// Seed of the episodes' starts and goals and of the sampling noise.
     pub seed: u64,
 }
@@ -132,6 +135,8 @@ pub struct EvalReport {
     pub replan_every: usize,
     /// How the waypoints were followed: `waypoint` or `inverse-dynamics`.
     pub follower: &'static str,
+    /// Plans sampled per replanning, the critic choosing among them (1: the paper).
+    pub candidates: usize,
     /// The evaluation seed.
     pub seed: u64,
     /// Normalised score of each episode.
@@ -153,6 +158,8 @@ pub struct EvalReport {
 }
 
 /// Evaluates the planning network `model` (on a device without autodiff) on `layout`.
+///
+/// `critic` ranks the candidate plans when `config.candidates > 1` (an error without one).
 pub fn evaluate_maze2d(
     model: &ConditionPromptedUnet,
     diffusion: &Diffusion,
@@ -160,7 +167,15 @@ pub fn evaluate_maze2d(
     layout: MazeLayout,
     config: EvalConfig,
     follower: &Follower,
+    critic: Option<&ssd_critic::Critic>,
 ) -> Result<EvalReport, TrainError> {
+    let k = config.candidates.max(1);
+    if k > 1 && critic.is_none() {
+        return Err(TrainError::Run {
+            path: layout.name().into(),
+            message: format!("{k} plan candidates need a critic to choose among them"),
+        });
+    }
     let started = std::time::Instant::now();
     let n = config.episodes;
     let shape = *diffusion.shape();
@@ -188,25 +203,34 @@ pub fn evaluate_maze2d(
             })
             .collect();
         if !need.is_empty() {
-            let mut states = Vec::with_capacity(need.len() * shape.obs_dim);
-            let mut goal_rows = Vec::with_capacity(need.len() * shape.goal_dim);
+            // `k` rows per episode that needs a plan: its candidates.
+            let mut states = Vec::with_capacity(need.len() * k * shape.obs_dim);
+            let mut goal_rows = Vec::with_capacity(need.len() * k * shape.goal_dim);
             for &i in &need {
                 let (xy, v) = (envs[i].xy(), envs[i].velocity());
-                states.extend([xy[0], xy[1], v[0], v[1]].map(|x| x as f32));
-                goal_rows.extend(goals[i].map(|x| x as f32));
+                for _ in 0..k {
+                    states.extend([xy[0], xy[1], v[0], v[1]].map(|x| x as f32));
+                    goal_rows.extend(goals[i].map(|x| x as f32));
+                }
             }
             normalizers.obs.normalize(&mut states);
             normalizers.goal.normalize(&mut goal_rows);
-            let values = vec![config.target_v; need.len()];
+            let values = vec![config.target_v; need.len() * k];
             let conditions = Conditions::from_rows(&states, &goal_rows, &values, &shape, &device)?;
             let x = diffusion.sample(model, &conditions, &mut rng)?;
             let x = x
                 .into_data()
                 .try_to_vec::<f32>()
                 .map_err(|e| TrainError::Run { path: "plan".into(), message: format!("{e:?}") })?;
+            let chosen = match critic {
+                Some(critic) if k > 1 => {
+                    choose_by_critic(&x, &need, k, &goals, normalizers, &shape, critic)?
+                }
+                _ => (0..need.len()).map(|row| row * k).collect(),
+            };
             planned += need.len();
             let (tokens, width) = (shape.tokens(), shape.token_dim());
-            for (row, &i) in need.iter().enumerate() {
+            for (&row, &i) in chosen.iter().zip(&need) {
                 let mut obs: Vec<f32> = (0..tokens)
                     .flat_map(|t| x[(row * tokens + t) * width..][..shape.obs_dim].to_vec())
                     .collect();
@@ -225,7 +249,7 @@ pub fn evaluate_maze2d(
                     plan = ?waypoints.iter().step_by(4).map(|w| [w[0], w[1]]).collect::<Vec<_>>(),
                     "plan"
                 );
-                if row == 0 {
+                if row == chosen[0] {
                     // `RUST_LOG=ssd_train=debug` shows every 8th waypoint of one plan per call.
                     let every_8th: Vec<[f64; 4]> = waypoints.iter().step_by(8).copied().collect();
                     tracing::debug!(from = ?envs[i].xy(), goal = ?goals[i], ?every_8th, "plan");
@@ -279,6 +303,7 @@ pub fn evaluate_maze2d(
         target_v: config.target_v,
         replan_every: config.replan_every,
         follower: follower.name(),
+        candidates: k,
         seed: config.seed,
         scores,
         mean,
@@ -296,6 +321,35 @@ pub fn mean_and_stderr(values: &[f64]) -> (f64, f64) {
     let mean = values.iter().sum::<f64>() / n;
     let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
     (mean, (var / n).sqrt())
+}
+
+/// For each episode of `need` (whose `k` candidate plans are consecutive rows of the sampled,
+/// normalised `x`), the row of the candidate whose last step `(s_h, a_h)` has the highest
+/// critic value toward the episode's goal.
+fn choose_by_critic(
+    x: &[f32],
+    need: &[usize],
+    k: usize,
+    goals: &[[f64; 2]],
+    normalizers: &Normalizers,
+    shape: &ssd_model::TrajectoryShape,
+    critic: &ssd_critic::Critic,
+) -> Result<Vec<usize>, TrainError> {
+    let (tokens, width, obs_dim) = (shape.tokens(), shape.token_dim(), shape.obs_dim);
+    let rows = need.len() * k;
+    let (mut s, mut a, mut g) = (Vec::new(), Vec::new(), Vec::new());
+    for row in 0..rows {
+        let last = &x[(row * tokens + tokens - 1) * width..][..width];
+        s.extend_from_slice(&last[..obs_dim]);
+        a.extend_from_slice(&last[obs_dim..]);
+        g.extend(goals[need[row / k]].map(|v| v as f32));
+    }
+    normalizers.obs.unnormalize(&mut s);
+    normalizers.act.unnormalize(&mut a);
+    let q = critic.value(&s, &a, &g)?;
+    Ok((0..need.len())
+        .map(|e| (e * k..(e + 1) * k).max_by(|&p, &r| q[p].total_cmp(&q[r])).expect("k >= 1"))
+        .collect())
 }
 
 fn model_device(model: &ConditionPromptedUnet) -> burn::tensor::Device {
@@ -321,6 +375,12 @@ pub fn evaluate_checkpoint(
     let (model, diffusion, normalizers, device) = load_planner(checkpoint, config)?;
     let shape = model.shape();
     let follower = Follower::from_config(config, None, &device)?;
+    let candidates = config.eval.plan_candidates.unwrap_or(1);
+    let critic = if candidates > 1 {
+        Some(crate::run::load_checkpoint(checkpoint, config, shape, &device)?.critic)
+    } else {
+        None
+    };
     let mut reports = Vec::new();
     for &task in tasks {
         let eval = EvalConfig {
@@ -331,8 +391,17 @@ pub fn evaluate_checkpoint(
                 .max(1),
             task,
             seed,
+            candidates,
         };
-        reports.push(evaluate_maze2d(&model, &diffusion, &normalizers, layout, eval, &follower)?);
+        reports.push(evaluate_maze2d(
+            &model,
+            &diffusion,
+            &normalizers,
+            layout,
+            eval,
+            &follower,
+            critic.as_ref(),
+        )?);
     }
     let out = checkpoint.join("eval.json");
     let json = serde_json::to_string_pretty(&reports).expect("plain data serialises");
@@ -388,9 +457,14 @@ pub fn evaluate_fetch_checkpoint(
 impl EvalReport {
     /// One line for people.
     pub fn summary(&self) -> String {
+        let chosen = if self.candidates > 1 {
+            format!(", the critic's best of {}", self.candidates)
+        } else {
+            String::new()
+        };
         format!(
-            "{} {} ({} episodes, v = {}, {} follower, replanning every {}): normalised score \
-             {:.1} ± {:.1} (s.e.), success {:.0}%, {} plans in {:.1} s (first step {:.3})",
+            "{} {} ({} episodes, v = {}, {} follower, replanning every {}{chosen}): normalised \
+             score {:.1} ± {:.1} (s.e.), success {:.0}%, {} plans in {:.1} s (first step {:.3})",
             self.env,
             self.protocol,
             self.episodes,

@@ -187,6 +187,7 @@ fn evaluate_during_training(
                         replan_every,
                         task,
                         seed: config.train.seed,
+                        candidates: config.eval.plan_candidates.unwrap_or(1),
                     };
                     let r = crate::eval::evaluate_maze2d(
                         ssd.ema.model(),
@@ -195,6 +196,7 @@ fn evaluate_during_training(
                         layout,
                         eval,
                         follower,
+                        Some(&ssd.critic),
                     )?;
                     Ok((r.summary(), to_json(&r)))
                 })

@@ -176,6 +176,31 @@ fn train_prepares_the_dataset_once() {
         "single-task (2 episodes, v = 0.2, inverse-dynamics follower, replanning every 5)";
     assert!(t.contains(expected), "{t}");
 
+    // Several candidate plans per replanning, the critic choosing (loaded from the checkpoint).
+    let out = ssd(
+        dir.path(),
+        &[
+            "eval",
+            "runs/maze2d-umaze/default",
+            "--episodes",
+            "2",
+            "--multi",
+            "--set",
+            "eval.plan_candidates=3",
+        ],
+    );
+    let t = text(&out);
+    assert!(out.status.success(), "{t}");
+    assert!(t.contains("replanning every 8, the critic's best of 3): normalised"), "{t}");
+    let plans: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(
+            dir.path().join("runs/maze2d-umaze/default/checkpoints/step-00000004/eval.json"),
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(plans[0]["candidates"], 3);
+
     // Evaluation during training goes to metrics.jsonl.
     let out = ssd(
         dir.path(),

@@ -252,6 +252,7 @@ fn ssd_iteration_rows(args: &ModelBenchArgs) -> anyhow::Result<Vec<Row>> {
             .replan_every(ssd_train::config::EnvKind::Maze2d(MazeLayout::Umaze), shape.horizon),
         task: ssd_env::MazeTask::SingleGoal,
         seed: 0,
+        candidates: 1,
     };
     let follower = ssd_train::eval::Follower::Waypoint;
     let ms = measure(args.repeats, || {
@@ -262,6 +263,7 @@ fn ssd_iteration_rows(args: &ModelBenchArgs) -> anyhow::Result<Vec<Row>> {
             MazeLayout::Umaze,
             eval,
             &follower,
+            None,
         )?;
         Ok(1e3 * report.seconds / episodes as f64)
     })?;
