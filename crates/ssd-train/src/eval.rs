@@ -179,7 +179,6 @@ pub fn evaluate_maze2d(
     let started = std::time::Instant::now();
     let n = config.episodes;
     let shape = *diffusion.shape();
-    let device = model_device(model);
     let mut envs = Vec::with_capacity(n);
     let mut goals = Vec::with_capacity(n);
     for i in 0..n {
@@ -213,15 +212,14 @@ pub fn evaluate_maze2d(
                     goal_rows.extend(goals[i].map(|x| x as f32));
                 }
             }
-            normalizers.obs.normalize(&mut states);
-            normalizers.goal.normalize(&mut goal_rows);
             let values = vec![config.target_v; need.len() * k];
-            let conditions = Conditions::from_rows(&states, &goal_rows, &values, &shape, &device)?;
-            let x = diffusion.sample(model, &conditions, &mut rng)?;
-            let x = x
-                .into_data()
-                .try_to_vec::<f32>()
-                .map_err(|e| TrainError::Run { path: "plan".into(), message: format!("{e:?}") })?;
+            let x = sample_plans(
+                model,
+                diffusion,
+                normalizers,
+                (&mut states, &mut goal_rows, &values),
+                &mut rng,
+            )?;
             let chosen = match critic {
                 Some(critic) if k > 1 => {
                     choose_by_critic(&x, &need, k, &goals, normalizers, &shape, critic)?
@@ -321,6 +319,25 @@ pub fn mean_and_stderr(values: &[f64]) -> (f64, f64) {
     let mean = values.iter().sum::<f64>() / n;
     let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
     (mean, (var / n).sqrt())
+}
+
+/// Plans `[B, h + 1, obs + act]` (normalised, row-major) for the raw `states` and `goals` rows
+/// (normalised in place) and target `values`, from one batched sampling call.
+pub(crate) fn sample_plans(
+    model: &ConditionPromptedUnet,
+    diffusion: &Diffusion,
+    normalizers: &Normalizers,
+    (states, goals, values): (&mut [f32], &mut [f32], &[f32]),
+    rng: &mut ChaCha8Rng,
+) -> Result<Vec<f32>, TrainError> {
+    normalizers.obs.normalize(states);
+    normalizers.goal.normalize(goals);
+    let device = model_device(model);
+    let conditions = Conditions::from_rows(states, goals, values, diffusion.shape(), &device)?;
+    let x = diffusion.sample(model, &conditions, rng)?;
+    x.into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| TrainError::Run { path: "plan".into(), message: format!("{e:?}") })
 }
 
 /// For each episode of `need` (whose `k` candidate plans are consecutive rows of the sampled,

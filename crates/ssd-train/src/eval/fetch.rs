@@ -16,9 +16,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use ssd_env::fetch::{MAX_EPISODE_STEPS, goal_distance};
 use ssd_env::{FetchEnv, FetchTask, GoalEnv};
-use ssd_model::{ConditionPromptedUnet, Conditions, Diffusion};
+use ssd_model::{ConditionPromptedUnet, Diffusion};
 
-use super::{mean_and_stderr, model_device};
+use super::{mean_and_stderr, sample_plans};
 use crate::algorithm::Normalizers;
 use crate::error::TrainError;
 
@@ -123,7 +123,6 @@ pub fn evaluate_fetch(
             ),
         });
     }
-    let device = model_device(model);
     let mut envs = Vec::with_capacity(n);
     for i in 0..n {
         let mut env = FetchEnv::new(task)?;
@@ -152,15 +151,9 @@ pub fn evaluate_fetch(
                 states.extend(obs[..obs_dim].iter().map(|&x| x as f32));
                 goals.extend(envs[i].target().map(|x| x as f32));
             }
-            normalizers.obs.normalize(&mut states);
-            normalizers.goal.normalize(&mut goals);
             let values = vec![config.target_v; need.len()];
-            let conditions = Conditions::from_rows(&states, &goals, &values, &shape, &device)?;
-            let x = diffusion.sample(model, &conditions, &mut rng)?;
-            let x = x
-                .into_data()
-                .try_to_vec::<f32>()
-                .map_err(|e| TrainError::Run { path: "plan".into(), message: format!("{e:?}") })?;
+            let inputs = (&mut states[..], &mut goals[..], &values[..]);
+            let x = sample_plans(model, diffusion, normalizers, inputs, &mut rng)?;
             planned += need.len();
             let (tokens, width) = (shape.tokens(), shape.token_dim());
             for (row, &i) in need.iter().enumerate() {
