@@ -497,3 +497,49 @@ impl EvalReport {
         )
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ssd_critic::{Critic, CriticConfig, CriticDims};
+    use ssd_data::Normalizer;
+
+    #[test]
+    fn the_critic_picks_the_best_last_step_of_each_episode() {
+        let device = ssd_model::BackendKind::Flex.device().unwrap();
+        let dims = CriticDims { state_dim: 4, action_dim: 2, goal_dim: 2 };
+        let config = CriticConfig { hidden: vec![16], ..CriticConfig::default() };
+        let critic = Critic::new(config, dims, 7, &device).unwrap();
+        let shape =
+            ssd_model::TrajectoryShape { obs_dim: 4, action_dim: 2, goal_dim: 2, horizon: 3 };
+        let minmax = |dim: usize| Normalizer::MinMax { min: vec![-2.0; dim], max: vec![2.0; dim] };
+        let n = Normalizers { obs: minmax(4), act: minmax(2), goal: minmax(2) };
+        // Two episodes (0 and 2 of three) with three candidates each, in normalised units.
+        let (need, k, tokens, width) = (vec![0, 2], 3, shape.tokens(), shape.token_dim());
+        let x: Vec<f32> = (0..need.len() * k * tokens * width)
+            .map(|i| ((i * 37 % 19) as f32 / 9.5) - 1.0)
+            .collect();
+        let goals = [[1.0, 0.5], [0.0, 0.0], [-1.0, 1.5]];
+        let chosen = choose_by_critic(&x, &need, k, &goals, &n, &shape, &critic).unwrap();
+        // The same values computed directly from the raw last steps.
+        let q: Vec<f32> = (0..need.len() * k)
+            .map(|row| {
+                let last = &x[(row * tokens + tokens - 1) * width..][..width];
+                let (mut s, mut a) = (last[..4].to_vec(), last[4..].to_vec());
+                n.obs.unnormalize(&mut s);
+                n.act.unnormalize(&mut a);
+                let g = goals[need[row / k]].map(|v| v as f32);
+                critic.value(&s, &a, &g).unwrap()[0]
+            })
+            .collect();
+        for (e, &row) in chosen.iter().enumerate() {
+            assert!((e * k..(e + 1) * k).contains(&row), "{chosen:?}");
+            assert!((e * k..(e + 1) * k).all(|r| q[r] <= q[row]), "{q:?} {chosen:?}");
+        }
+        // Each episode's choice is the argmax of its own candidates' values.
+        let best: Vec<usize> = (0..need.len())
+            .map(|e| (e * k..(e + 1) * k).max_by(|&p, &r| q[p].total_cmp(&q[r])).unwrap())
+            .collect();
+        assert_eq!(chosen, best);
+    }
+}
