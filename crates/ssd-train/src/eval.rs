@@ -57,9 +57,7 @@ impl Follower {
                 let prepared = match prepared {
                     Some(p) => p,
                     None => {
-                        let path = &config.dataset.path;
-                        let data = ssd_data::D4rlDataset::read(path)?;
-                        owned = crate::datasets::prepare_data(config, data, path)?;
+                        owned = crate::datasets::load_prepared(config, &config.dataset.path)?;
                         &owned
                     }
                 };
@@ -394,7 +392,7 @@ pub fn evaluate_checkpoint(
     let follower = Follower::from_config(config, None, &device)?;
     let candidates = config.eval.plan_candidates.unwrap_or(1);
     let critic = if candidates > 1 {
-        Some(crate::run::load_checkpoint(checkpoint, config, shape, &device)?.critic)
+        Some(crate::run::load_critic(checkpoint, config, shape, &device)?)
     } else {
         None
     };

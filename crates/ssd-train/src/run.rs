@@ -209,15 +209,9 @@ pub fn load_checkpoint(
     };
     ssd.model_optim = optim("model-optim.bpk")?;
 
-    let dims = CriticDims {
-        state_dim: shape.obs_dim,
-        action_dim: shape.action_dim,
-        goal_dim: shape.goal_dim,
-    };
-    let input = dims.state_dim + dims.action_dim + dims.goal_dim;
-    let mut online = TwinQ::new(input, &config.critic.hidden, 0, &device.clone().autodiff());
-    load_pack(&mut online, &dir.join("critic.bpk"))?;
-    let mut target = TwinQ::new(input, &config.critic.hidden, 0, device);
+    let dims = critic_dims(shape);
+    let online = load_online_heads(dir, config, dims, device)?;
+    let mut target = TwinQ::new(critic_input(dims), &config.critic.hidden, 0, device);
     load_pack(&mut target, &dir.join("critic-target.bpk"))?;
     ssd.critic = Critic::from_parts(
         config.critic.clone(),
@@ -230,6 +224,40 @@ pub fn load_checkpoint(
     );
     ssd.step = step;
     Ok(ssd)
+}
+
+/// The critic of the checkpoint folder `dir`, its online heads only (no target heads or
+/// optimiser state: for planning, e.g. choosing among candidate plans).
+pub fn load_critic(
+    dir: &Path,
+    config: &ExperimentConfig,
+    shape: ssd_model::TrajectoryShape,
+    device: &Device,
+) -> Result<Critic, TrainError> {
+    let dims = critic_dims(shape);
+    let online = load_online_heads(dir, config, dims, device)?;
+    Ok(Critic::from_parts(config.critic.clone(), dims, device, online, None, None, 0))
+}
+
+fn critic_dims(shape: ssd_model::TrajectoryShape) -> CriticDims {
+    CriticDims { state_dim: shape.obs_dim, action_dim: shape.action_dim, goal_dim: shape.goal_dim }
+}
+
+fn critic_input(d: CriticDims) -> usize {
+    d.state_dim + d.action_dim + d.goal_dim
+}
+
+/// `critic.bpk`, on the autodiff twin of `device` (where [`Critic::from_parts`] wants them).
+fn load_online_heads(
+    dir: &Path,
+    config: &ExperimentConfig,
+    dims: CriticDims,
+    device: &Device,
+) -> Result<TwinQ, TrainError> {
+    let mut online =
+        TwinQ::new(critic_input(dims), &config.critic.hidden, 0, &device.clone().autodiff());
+    load_pack(&mut online, &dir.join("critic.bpk"))?;
+    Ok(online)
 }
 
 fn save_pack<M: ModuleSnapshot>(module: &M, path: &Path) -> Result<(), TrainError> {
