@@ -32,7 +32,8 @@ enum Task {
     /// sha256-checked).
     Setup,
     /// The whole test suite: formatting, clippy -D warnings, a compile check of the wgpu feature,
-    /// and `cargo test --release` for the workspace (the command CI runs).
+    /// `cargo test --release` for the workspace, and (as root or with Slurm installed) the
+    /// Slurm launcher against a local slurmctld + slurmd: the command CI runs.
     Test {
         /// Extra arguments for `cargo test` (e.g. a test name filter).
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
@@ -56,6 +57,15 @@ enum Task {
     #[command(disable_help_flag = true)]
     Eval {
         /// Arguments for `ssd eval`.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+    /// Reproduce the paper's tables and figures into results/<profile>/, e.g.
+    /// `cargo xtask reproduce-tables --profile smoke` (minutes), `--profile quick --jobs 2`, or
+    /// `--profile paper --launcher slurm` on a cluster; see `cargo xtask reproduce-tables --help`.
+    #[command(disable_help_flag = true)]
+    ReproduceTables {
+        /// Arguments for `ssd reproduce-tables`.
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
     },
@@ -107,6 +117,7 @@ fn run(task: Task) -> anyhow::Result<ExitCode> {
         Task::Train { args } => ssd(&root, &tools, "train", &args),
         Task::Eval { args } => ssd(&root, &tools, "eval", &args),
         Task::GenData { args } => ssd(&root, &tools, "gen-data", &args),
+        Task::ReproduceTables { args } => ssd(&root, &tools, "reproduce-tables", &args),
         Task::Data { args } => ssd(&root, &tools, "data", &args),
         Task::Ssd { args } => match args.split_first() {
             Some((cmd, rest)) => ssd(&root, &tools, cmd, rest),
@@ -173,8 +184,46 @@ fn test(root: &Path, tools: &setup::Tools, extra: &[String]) -> anyhow::Result<E
             bail!("{what} failed");
         }
     }
+    if extra.is_empty() {
+        slurm_test(root, tools)?;
+    }
     eprintln!("all checks passed");
     Ok(ExitCode::SUCCESS)
+}
+
+/// `reproduce-tables --launcher slurm` against a real single-node Slurm (`tests/slurm/run.sh`):
+/// where Slurm is installed, or where we are root and can install it with apt (CI); skipped
+/// otherwise, with a message.
+fn slurm_test(root: &Path, tools: &setup::Tools) -> anyhow::Result<()> {
+    let has = |prog: &str| {
+        Command::new("sh")
+            .args(["-c", &format!("command -v {prog}")])
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    let is_root = Command::new("id")
+        .arg("-u")
+        .output()
+        .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0");
+    let installed = ["slurmctld", "slurmd", "munged", "sbatch"].iter().all(|p| has(p));
+    let installable = is_root && has("apt-get");
+    if !(installed || installable) {
+        eprintln!(
+            "==> Slurm test skipped: it needs slurmctld, slurmd, munged and sbatch, or root and \
+             apt-get to install them (run tests/slurm/run.sh target/release/ssd yourself)"
+        );
+        return Ok(());
+    }
+    eprintln!("==> Slurm test (reproduce-tables --launcher slurm on a local slurmctld + slurmd)");
+    let target =
+        std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root.join("target"), PathBuf::from);
+    let mut cmd = Command::new("bash");
+    cmd.current_dir(root).arg("tests/slurm/run.sh").arg(target.join("release").join("ssd"));
+    tools.apply_env(&mut cmd);
+    if !status(&mut cmd, "the Slurm test")? {
+        bail!("the Slurm test failed");
+    }
+    Ok(())
 }
 
 /// Builds the release `ssd` binary and runs `ssd <command> <args>` in the project folder.

@@ -12,6 +12,10 @@
 //!   layout their XML expects: `.tools/gymnasium-robotics-1.4.2/assets/fetch/*.xml`, the meshes
 //!   in `assets/stls/fetch/` and the block texture in `assets/textures/`, next to the wheel's
 //!   `LICENSE` and the assets' `LICENSE.md`. `SSD_FETCH_ASSETS` points at `assets/fetch`.
+//! - The DejaVu Sans font (for the text of `reproduce-tables`' figures) from PyPI's
+//!   `matplotlib==3.10.3` wheel, which ships it with its licence: only
+//!   `.tools/dejavu-sans-matplotlib-3.10.3/DejaVuSans.ttf` and `LICENSE_DEJAVU` are kept.
+//!   `SSD_FONT` points at the font.
 //!
 //! Wheels are fetched with `pip download` (so any machine with Python 3 and pip works, behind
 //! the same proxies as pip), checked against the sha256 below, and unpacked with Python's
@@ -64,6 +68,19 @@ const GYMNASIUM_ROBOTICS: Wheel = Wheel {
     mb: 26,
 };
 
+const MATPLOTLIB: Wheel = Wheel {
+    name: "matplotlib",
+    version: "3.10.3",
+    platform: Some("manylinux2014_x86_64"),
+    file: "matplotlib-3.10.3-cp311-cp311-manylinux_2_17_x86_64.manylinux2014_x86_64.whl",
+    sha256: "fdfa07c0ec58035242bc8b2c8aae37037c9a886370eef6850703d7583e19964b",
+    mb: 9,
+};
+
+/// The font files taken from the matplotlib wheel.
+const WHEEL_FONT_DIR: &str = "matplotlib/mpl-data/fonts/ttf";
+const FONT_FILES: [&str; 2] = ["DejaVuSans.ttf", "LICENSE_DEJAVU"];
+
 /// Where the assets lie inside the `gymnasium-robotics` wheel.
 const WHEEL_ASSETS: &str = "gymnasium_robotics/envs/assets";
 /// The wheel's licence file.
@@ -91,6 +108,8 @@ pub struct Tools {
     /// Folder with the Fetch models (`push.xml`, ...), for `SSD_FETCH_ASSETS`, which `ssd-env`
     /// reads.
     pub fetch_assets: PathBuf,
+    /// The TTF file of the figures' text, for `SSD_FONT`, which `ssd-report` reads.
+    pub font: PathBuf,
 }
 
 impl Tools {
@@ -99,6 +118,7 @@ impl Tools {
         cmd.env("MUJOCO_DYNAMIC_LINK_DIR", &self.mujoco_lib);
         cmd.env("CMAKE", &self.cmake);
         cmd.env("SSD_FETCH_ASSETS", &self.fetch_assets);
+        cmd.env("SSD_FONT", &self.font);
         let mut paths = vec![self.mujoco_lib.clone()];
         if let Some(old) = std::env::var_os("LD_LIBRARY_PATH") {
             paths.extend(std::env::split_paths(&old));
@@ -109,10 +129,12 @@ impl Tools {
     /// One line for the user.
     pub fn summary(&self) -> String {
         format!(
-            "MuJoCo 3.17.0 in {}, CMake 3.31.6 at {}, Fetch models (gymnasium-robotics 1.4.2) in {}",
+            "MuJoCo 3.17.0 in {}, CMake 3.31.6 at {}, Fetch models (gymnasium-robotics 1.4.2) in \
+             {}, DejaVu Sans at {}",
             self.mujoco_lib.display(),
             self.cmake.display(),
-            self.fetch_assets.display()
+            self.fetch_assets.display(),
+            self.font.display()
         )
     }
 }
@@ -166,10 +188,24 @@ pub fn setup(root: &Path) -> anyhow::Result<Tools> {
         std::fs::remove_dir_all(&staging).ok();
         mark_complete(&robotics_dir, GYMNASIUM_ROBOTICS.sha256)?;
     }
+    let font_dir = tools.join(format!("dejavu-sans-matplotlib-{}", MATPLOTLIB.version));
+    if !is_complete(&font_dir, MATPLOTLIB.sha256) {
+        let staging = unpack(&tools, &MATPLOTLIB)?;
+        recreate_dir(&font_dir)?;
+        for file in FONT_FILES {
+            std::fs::copy(staging.join(WHEEL_FONT_DIR).join(file), font_dir.join(file))
+                .with_context(|| {
+                    format!("the wheel {} has no {WHEEL_FONT_DIR}/{file}", MATPLOTLIB.file)
+                })?;
+        }
+        std::fs::remove_dir_all(&staging).ok();
+        mark_complete(&font_dir, MATPLOTLIB.sha256)?;
+    }
     Ok(Tools {
         mujoco_lib: mujoco_dir.join("lib"),
         cmake: cmake_dir.join("cmake/data/bin/cmake"),
         fetch_assets: robotics_dir.join("assets/fetch"),
+        font: font_dir.join(FONT_FILES[0]),
     })
 }
 

@@ -42,6 +42,9 @@ pub struct ExperimentConfig {
     /// Planning and evaluation.
     #[serde(default)]
     pub eval: EvalSection,
+    /// What one run asks a cluster scheduler for (`reproduce-tables --launcher slurm`).
+    #[serde(default)]
+    pub resources: ResourcesConfig,
     /// Named sets of overrides (`[profiles.paper]`, ...), applied by [`ExperimentConfig::resolve`];
     /// not part of a resolved config.
     #[serde(default, skip_serializing)]
@@ -183,6 +186,27 @@ impl Default for EvalSection {
             plan_candidates: None,
             inverse_dynamics: Default::default(),
         }
+    }
+}
+
+/// What one run (training, then its evaluations) asks a cluster scheduler for: the resources
+/// of its Slurm array task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ResourcesConfig {
+    /// CPU cores (`--cpus-per-task`; also the run's thread count).
+    pub cpus: usize,
+    /// Memory in GiB (`--mem`).
+    pub memory_gb: usize,
+    /// Wall-clock limit in minutes (`--time`).
+    pub time_minutes: usize,
+    /// GPUs (`--gres=gpu:N`; 0: none).
+    pub gpus: usize,
+}
+
+impl Default for ResourcesConfig {
+    fn default() -> Self {
+        ResourcesConfig { cpus: 2, memory_gb: 8, time_minutes: 240, gpus: 0 }
     }
 }
 

@@ -311,6 +311,66 @@ pub fn evaluate_maze2d(
     })
 }
 
+/// One plan sampled from an episode's start toward its goal, in world xy: for drawing.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct SampledPlan {
+    /// The episode's start.
+    pub start: [f64; 2],
+    /// Its goal.
+    pub goal: [f64; 2],
+    /// The plan's xy, from the inpainted start to its last step.
+    pub xy: Vec<[f64; 2]>,
+}
+
+/// The first plan of each of `episodes` episodes of `task` (the starts and goals of
+/// [`evaluate_maze2d`] with the same seed), sampled in one batched call at target value
+/// `target_v`.
+pub fn sample_first_plans(
+    model: &ConditionPromptedUnet,
+    diffusion: &Diffusion,
+    normalizers: &Normalizers,
+    (layout, task): (MazeLayout, MazeTask),
+    episodes: usize,
+    target_v: f32,
+    seed: u64,
+) -> Result<Vec<SampledPlan>, TrainError> {
+    let shape = *diffusion.shape();
+    let (mut states, mut goal_rows, mut starts, mut goals) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for i in 0..episodes {
+        let mut env = Maze2dEnv::new(layout, task)?;
+        env.reset(seed.wrapping_mul(1_000_003).wrapping_add(i as u64));
+        let (xy, v, goal) = (env.xy(), env.velocity(), env.target());
+        states.extend([xy[0], xy[1], v[0], v[1]].map(|x| x as f32));
+        goal_rows.extend(goal.map(|x| x as f32));
+        starts.push(xy);
+        goals.push(goal);
+    }
+    let values = vec![target_v; episodes];
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let x = sample_plans(
+        model,
+        diffusion,
+        normalizers,
+        (&mut states, &mut goal_rows, &values),
+        &mut rng,
+    )?;
+    let (tokens, width) = (shape.tokens(), shape.token_dim());
+    Ok((0..episodes)
+        .map(|e| {
+            let mut obs: Vec<f32> = (0..tokens)
+                .flat_map(|t| x[(e * tokens + t) * width..][..shape.obs_dim].to_vec())
+                .collect();
+            normalizers.obs.unnormalize(&mut obs);
+            SampledPlan {
+                start: starts[e],
+                goal: goals[e],
+                xy: obs.chunks_exact(shape.obs_dim).map(|o| [o[0] as f64, o[1] as f64]).collect(),
+            }
+        })
+        .collect())
+}
+
 /// Mean and standard error of the mean (`s / sqrt(n)`, `s` with `n - 1`).
 pub fn mean_and_stderr(values: &[f64]) -> (f64, f64) {
     let n = values.len().max(1) as f64;
@@ -372,10 +432,109 @@ fn model_device(model: &ConditionPromptedUnet) -> burn::tensor::Device {
     model.devices().into_iter().next().expect("a model lives on a device")
 }
 
+/// A Maze2D checkpoint ready to plan: its planning network (EMA weights), diffusion process,
+/// normalisers, plan follower and, for plan candidates, its critic. Loading it once serves any
+/// number of evaluations (e.g. a target-value sweep).
+pub struct MazePlanner {
+    model: ConditionPromptedUnet,
+    diffusion: Diffusion,
+    normalizers: Normalizers,
+    follower: Follower,
+    critic: Option<ssd_critic::Critic>,
+    layout: MazeLayout,
+    candidates: usize,
+    /// The config's waypoints per plan (`eval.replan_every`, by default h / 2).
+    pub replan_every: usize,
+}
+
+impl MazePlanner {
+    /// Loads the checkpoint folder `checkpoint` of a run of `config` and fits the config's
+    /// follower.
+    pub fn load(
+        checkpoint: &std::path::Path,
+        config: &ExperimentConfig,
+    ) -> Result<Self, TrainError> {
+        let layout = config.layout(checkpoint)?;
+        let (model, diffusion, normalizers, device) = load_planner(checkpoint, config)?;
+        let shape = model.shape();
+        let follower = Follower::from_config(config, None, &device)?;
+        let candidates = config.eval.plan_candidates.unwrap_or(1).max(1);
+        let critic = if candidates > 1 {
+            Some(crate::run::load_critic(checkpoint, config, shape, &device)?)
+        } else {
+            None
+        };
+        let replan_every = config.eval.replan_every(EnvKind::Maze2d(layout), shape.horizon);
+        Ok(MazePlanner {
+            model,
+            diffusion,
+            normalizers,
+            follower,
+            critic,
+            layout,
+            candidates,
+            replan_every,
+        })
+    }
+
+    /// Evaluates under each of `tasks` with `episodes` episodes at target value `target_v`,
+    /// following `replan_every` waypoints per plan.
+    pub fn evaluate(
+        &self,
+        tasks: &[MazeTask],
+        episodes: usize,
+        target_v: f32,
+        replan_every: usize,
+        seed: u64,
+    ) -> Result<Vec<EvalReport>, TrainError> {
+        tasks
+            .iter()
+            .map(|&task| {
+                let eval = EvalConfig {
+                    episodes,
+                    target_v,
+                    replan_every: replan_every.max(1),
+                    task,
+                    seed,
+                    candidates: self.candidates,
+                };
+                evaluate_maze2d(
+                    &self.model,
+                    &self.diffusion,
+                    &self.normalizers,
+                    self.layout,
+                    eval,
+                    &self.follower,
+                    self.critic.as_ref(),
+                )
+            })
+            .collect()
+    }
+
+    /// The first plan of each of `episodes` episodes of `task` ([`sample_first_plans`]).
+    pub fn first_plans(
+        &self,
+        task: MazeTask,
+        episodes: usize,
+        target_v: f32,
+        seed: u64,
+    ) -> Result<Vec<SampledPlan>, TrainError> {
+        sample_first_plans(
+            &self.model,
+            &self.diffusion,
+            &self.normalizers,
+            (self.layout, task),
+            episodes,
+            target_v,
+            seed,
+        )
+    }
+}
+
 /// Evaluates the planning network of the checkpoint folder `checkpoint` of a run of `config`
 /// under each of `tasks`, with `episodes` episodes, the target value `target_v` (None: the
 /// config's) and `replan_every` (None: the config's `eval.replan_every`, by default h / 2).
-/// Writes `eval.json` into the checkpoint folder.
+/// [`write_reports`] saves the reports.
 pub fn evaluate_checkpoint(
     checkpoint: &std::path::Path,
     config: &ExperimentConfig,
@@ -385,43 +544,27 @@ pub fn evaluate_checkpoint(
     replan_every: Option<usize>,
     seed: u64,
 ) -> Result<Vec<EvalReport>, TrainError> {
-    let run_error = |path: std::path::PathBuf, message: String| TrainError::Run { path, message };
-    let layout = config.layout(checkpoint)?;
-    let (model, diffusion, normalizers, device) = load_planner(checkpoint, config)?;
-    let shape = model.shape();
-    let follower = Follower::from_config(config, None, &device)?;
-    let candidates = config.eval.plan_candidates.unwrap_or(1);
-    let critic = if candidates > 1 {
-        Some(crate::run::load_critic(checkpoint, config, shape, &device)?)
-    } else {
-        None
-    };
-    let mut reports = Vec::new();
-    for &task in tasks {
-        let eval = EvalConfig {
-            episodes,
-            target_v: target_v.unwrap_or(config.eval.target_v),
-            replan_every: replan_every
-                .unwrap_or(config.eval.replan_every(EnvKind::Maze2d(layout), shape.horizon))
-                .max(1),
-            task,
-            seed,
-            candidates,
-        };
-        reports.push(evaluate_maze2d(
-            &model,
-            &diffusion,
-            &normalizers,
-            layout,
-            eval,
-            &follower,
-            critic.as_ref(),
-        )?);
+    let planner = MazePlanner::load(checkpoint, config)?;
+    planner.evaluate(
+        tasks,
+        episodes,
+        target_v.unwrap_or(config.eval.target_v),
+        replan_every.unwrap_or(planner.replan_every),
+        seed,
+    )
+}
+
+/// Writes evaluation reports as pretty JSON to `path` atomically (a temporary file renamed into
+/// place), creating its folder.
+pub fn write_reports(path: &std::path::Path, reports: &impl Serialize) -> Result<(), TrainError> {
+    let error = |e: std::io::Error| TrainError::Run { path: path.into(), message: e.to_string() };
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(error)?;
     }
-    let out = checkpoint.join("eval.json");
-    let json = serde_json::to_string_pretty(&reports).expect("plain data serialises");
-    std::fs::write(&out, json).map_err(|e| run_error(out.clone(), e.to_string()))?;
-    Ok(reports)
+    let json = serde_json::to_string_pretty(reports).expect("plain data serialises");
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, json).map_err(error)?;
+    std::fs::rename(&tmp, path).map_err(error)
 }
 
 /// The planning network of the checkpoint folder `checkpoint` (its EMA weights), its diffusion
@@ -440,8 +583,8 @@ pub fn load_planner(
 
 /// Evaluates the planning network of the checkpoint folder `checkpoint` of a Fetch run of
 /// `config` on `task`, with `episodes` episodes, the target value `target_v` (None: the
-/// config's) and `replan_every` (None: the config's, by default 1). Writes `eval.json` into the
-/// checkpoint folder.
+/// config's) and `replan_every` (None: the config's, by default 1). [`write_reports`] saves the
+/// report.
 pub fn evaluate_fetch_checkpoint(
     checkpoint: &std::path::Path,
     config: &ExperimentConfig,
@@ -461,12 +604,7 @@ pub fn evaluate_fetch_checkpoint(
             .max(1),
         seed,
     };
-    let report = evaluate_fetch(&model, &diffusion, &normalizers, task, eval)?;
-    let out = checkpoint.join("eval.json");
-    let json = serde_json::to_string_pretty(&[&report]).expect("plain data serialises");
-    std::fs::write(&out, json)
-        .map_err(|e| TrainError::Run { path: out.clone(), message: e.to_string() })?;
-    Ok(report)
+    evaluate_fetch(&model, &diffusion, &normalizers, task, eval)
 }
 
 impl EvalReport {

@@ -36,6 +36,7 @@ pub mod datasets;
 mod error;
 pub mod eval;
 pub mod inverse;
+pub mod reproduce;
 pub mod run;
 pub mod trainer;
 

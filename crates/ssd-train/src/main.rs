@@ -33,6 +33,11 @@ enum Command {
     /// Inspect or verify dataset files.
     #[command(subcommand)]
     Data(DataCommand),
+    /// Reproduce the paper's tables and figures: train every experiment x seed (locally or as
+    /// Slurm job arrays; complete runs are skipped), evaluate each at the config's target value
+    /// and over the paper's target values, and write tables (Markdown, LaTeX) and figures (PNG,
+    /// SVG) under results/<profile>/.
+    ReproduceTables(commands::reproduce::Args),
     /// Measure throughput (env steps, dataset generation) next to the raw MuJoCo bound.
     Bench(commands::bench::Args),
 }
@@ -65,6 +70,7 @@ fn main() -> ExitCode {
         Command::Data(DataCommand::Verify(args)) => commands::data::verify(args),
         Command::Bench(args) => commands::bench::run(args),
         Command::Eval(args) => commands::eval::run(args),
+        Command::ReproduceTables(args) => commands::reproduce::run(args),
     };
     match result {
         Ok(code) => code,

@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use ssd_env::MazeTask;
 use ssd_train::config::{EnvKind, ExperimentConfig};
-use ssd_train::eval::{evaluate_checkpoint, evaluate_fetch_checkpoint};
+use ssd_train::eval::{evaluate_checkpoint, evaluate_fetch_checkpoint, write_reports};
 use ssd_train::run::RunDir;
 
 /// Flags of `ssd eval`.
@@ -40,6 +40,10 @@ pub struct Args {
     /// Seed of the episodes and of the sampling noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Where to write the reports as JSON (default: `eval.json` in the checkpoint folder, which
+    /// replaces the one written when training ended).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -51,6 +55,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         .with_context(|| format!("{} has no complete checkpoint", args.run.display()))?;
     println!("{}", checkpoint.display());
     let episodes = args.episodes.unwrap_or(config.eval.episodes);
+    let out = args.out.clone().unwrap_or_else(|| checkpoint.join("eval.json"));
     if let EnvKind::Fetch(task) = config.env_kind(&run.config_path())? {
         if args.multi || args.single {
             anyhow::bail!("--single and --multi are the Maze2D protocols; {task} has one");
@@ -65,7 +70,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             args.seed,
         )?;
         println!("{}", report.summary());
-        tracing::info!("wrote {}", checkpoint.join("eval.json").display());
+        write_reports(&out, &[report])?;
+        tracing::info!("wrote {}", out.display());
         return Ok(ExitCode::SUCCESS);
     }
     let tasks: &[MazeTask] = if args.multi {
@@ -87,6 +93,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     for r in &reports {
         println!("{}", r.summary());
     }
-    tracing::info!("wrote {}", checkpoint.join("eval.json").display());
+    write_reports(&out, &reports)?;
+    tracing::info!("wrote {}", out.display());
     Ok(ExitCode::SUCCESS)
 }

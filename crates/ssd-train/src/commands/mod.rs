@@ -5,6 +5,7 @@ mod bench_model;
 pub mod data;
 pub mod eval;
 pub mod gen_data;
+pub mod reproduce;
 pub mod train;
 
 use indicatif::{ProgressBar, ProgressStyle};

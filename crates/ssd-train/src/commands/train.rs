@@ -172,6 +172,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 for r in &reports {
                     println!("{}", r.summary());
                 }
+                ssd_train::eval::write_reports(&checkpoint.join("eval.json"), &reports)?;
             }
             EnvKind::Fetch(task) => {
                 let report = ssd_train::eval::evaluate_fetch_checkpoint(
@@ -184,6 +185,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                     seed,
                 )?;
                 println!("{}", report.summary());
+                ssd_train::eval::write_reports(&checkpoint.join("eval.json"), &[report])?;
             }
         }
         tracing::info!("wrote {}", checkpoint.join("eval.json").display());

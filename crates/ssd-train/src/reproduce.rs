@@ -1,0 +1,363 @@
+//! The reproduction grid of `ssd reproduce-tables`: which training runs the paper's tables need
+//! (experiment x training seed), where each one lives, what it records when it is done, and how
+//! those records become the observations that [`ssd_report`] turns into tables and figures.
+//!
+//! A run of the grid is the same training as `ssd train` (the experiment's config with a
+//! profile, and `train.seed` / `sampler.seed` set to the run's seed), followed by the main
+//! evaluation at the config's target value and a sweep over the paper's target values that
+//! reuses the trained checkpoint. Its folder is `<runs>/<env>/<profile>-seed<k>/`; the
+//! evaluations go to `eval/` inside it and [`RunRecord`] (`reproduce.json`) marks it complete,
+//! so a finished run is skipped when the grid runs again.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use ssd_report::{Curve, CurvePoint, Metric, Observation};
+
+use crate::config::{EnvKind, ExperimentConfig};
+use crate::error::TrainError;
+use crate::eval::{EvalReport, FetchEvalReport};
+
+/// The experiments of the paper's tables, in table order.
+pub const EXPERIMENTS: [&str; 7] = [
+    "maze2d-umaze",
+    "maze2d-medium",
+    "maze2d-large",
+    "fetch-reach",
+    "fetch-pick-and-place",
+    "fetch-push",
+    "fetch-slide",
+];
+
+/// The target values of the paper's sweep tables for an environment (Maze2D: 0.0125 .. 0.8,
+/// Fetch: 0.025 .. 1.0).
+pub fn sweep_values(env: EnvKind) -> Vec<f32> {
+    let values: &[f64] = match env {
+        EnvKind::Maze2d(_) => &ssd_report::MAZE_TARGET_VALUES,
+        EnvKind::Fetch(_) => &ssd_report::FETCH_TARGET_VALUES,
+    };
+    values.iter().map(|&v| v as f32).collect()
+}
+
+/// A grid of runs: the experiments, the training seeds, the profile, and where the configs and
+/// the run folders are.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Grid {
+    /// The configs' profile: `smoke`, `quick` or `paper`.
+    pub profile: String,
+    /// Experiment names (`configs/<name>.toml`).
+    pub experiments: Vec<String>,
+    /// Training seeds.
+    pub seeds: Vec<u64>,
+    /// Folder of the config files.
+    pub configs: PathBuf,
+    /// Folder of the run folders.
+    pub runs: PathBuf,
+}
+
+/// One run of a grid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunSpec {
+    /// Its position in the grid (a Slurm array task index).
+    pub index: usize,
+    /// The experiment.
+    pub experiment: String,
+    /// The training seed.
+    pub seed: u64,
+    /// Its config file.
+    pub config_path: PathBuf,
+    /// Its run name, `<profile>-seed<k>`.
+    pub name: String,
+    /// The `--set` overrides that make it this seed's run (and leave the evaluations to the
+    /// grid's task).
+    pub sets: Vec<String>,
+    /// The run folder.
+    pub dir: PathBuf,
+}
+
+impl Grid {
+    /// The runs, experiments outer and seeds inner. An unknown experiment is an error that
+    /// names the known ones.
+    pub fn runs(&self) -> Result<Vec<RunSpec>, TrainError> {
+        let mut runs = Vec::new();
+        for experiment in &self.experiments {
+            let config_path = self.configs.join(format!("{experiment}.toml"));
+            if !config_path.is_file() {
+                return Err(TrainError::Config {
+                    path: config_path,
+                    message: format!(
+                        "no config for experiment {experiment:?}; the paper's are: {}",
+                        EXPERIMENTS.join(", ")
+                    ),
+                });
+            }
+            for &seed in &self.seeds {
+                let name = format!("{}-seed{seed}", self.profile);
+                runs.push(RunSpec {
+                    index: runs.len(),
+                    experiment: experiment.clone(),
+                    seed,
+                    dir: self.runs.join(experiment).join(&name),
+                    name,
+                    // The evaluations are the task's own (main, then the sweep).
+                    sets: vec![
+                        format!("train.seed={seed}"),
+                        format!("sampler.seed={seed}"),
+                        "eval.at_end=false".into(),
+                    ],
+                    config_path: config_path.clone(),
+                });
+            }
+        }
+        Ok(runs)
+    }
+
+    /// The resolved config of `run`: its file, the grid's profile, the run's seed.
+    pub fn config(&self, run: &RunSpec) -> Result<ExperimentConfig, TrainError> {
+        ExperimentConfig::load(&run.config_path)?.resolve(
+            Some(&self.profile),
+            &run.sets,
+            &run.config_path,
+        )
+    }
+}
+
+impl RunSpec {
+    /// Where the run's record is written once it is complete.
+    pub fn record_path(&self) -> PathBuf {
+        self.dir.join("reproduce.json")
+    }
+
+    /// Where an evaluation of the run at target value `v` is written (`main` for the main one).
+    pub fn eval_path(&self, v: Option<f32>) -> PathBuf {
+        match v {
+            None => self.dir.join("eval").join("main.json"),
+            Some(v) => self.dir.join("eval").join(format!("v{v}.json")),
+        }
+    }
+
+    /// The record, when the run is complete (a record that does not parse is an error).
+    pub fn record(&self) -> Result<Option<RunRecord>, TrainError> {
+        let path = self.record_path();
+        if !path.exists() {
+            return Ok(None);
+        }
+        let text = std::fs::read_to_string(&path)
+            .map_err(|e| TrainError::Run { path: path.clone(), message: e.to_string() })?;
+        serde_json::from_str(&text).map(Some).map_err(|e| TrainError::Run {
+            path,
+            message: format!("not a run record ({e}); delete it to redo the run's evaluations"),
+        })
+    }
+}
+
+/// One metric of one evaluation, averaged over its episodes.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MetricValue {
+    /// What was measured.
+    pub metric: Metric,
+    /// The mean over episodes.
+    pub value: f64,
+    /// Its standard error over episodes.
+    pub stderr: f64,
+}
+
+/// The metrics of one evaluation at one target value.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SweepPoint {
+    /// The target value `v` of the plans.
+    pub target_v: f32,
+    /// What was measured.
+    pub values: Vec<MetricValue>,
+}
+
+/// What a complete run of the grid recorded (`reproduce.json` in its folder).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunRecord {
+    /// The experiment.
+    pub experiment: String,
+    /// The training seed.
+    pub seed: u64,
+    /// The profile.
+    pub profile: String,
+    /// Training iterations.
+    pub steps: usize,
+    /// The main evaluation (at the config's target value).
+    pub main: SweepPoint,
+    /// Evaluation episodes per protocol.
+    pub episodes: usize,
+    /// The target-value sweep.
+    pub sweep: Vec<SweepPoint>,
+    /// Seconds spent training (this invocation) and evaluating.
+    pub train_seconds: f64,
+    /// Seconds spent evaluating.
+    pub eval_seconds: f64,
+}
+
+impl RunRecord {
+    /// The run's observations for the tables: the main evaluation and each sweep point.
+    pub fn observations(&self) -> Vec<Observation> {
+        let point = |p: &SweepPoint, main: bool| -> Vec<Observation> {
+            p.values
+                .iter()
+                .map(|m| Observation {
+                    experiment: self.experiment.clone(),
+                    seed: self.seed,
+                    target_v: decimal(p.target_v),
+                    main,
+                    metric: m.metric,
+                    value: m.value,
+                })
+                .collect()
+        };
+        let mut obs = point(&self.main, true);
+        for p in &self.sweep {
+            obs.extend(point(p, false));
+        }
+        obs
+    }
+}
+
+/// `v` as the f64 of its shortest decimal form (0.2f32 becomes 0.2, not 0.20000000298...).
+fn decimal(v: f32) -> f64 {
+    v.to_string().parse().unwrap_or(v as f64)
+}
+
+/// The metrics of a Maze2D evaluation (one report per protocol).
+pub fn maze_point(target_v: f32, reports: &[EvalReport]) -> SweepPoint {
+    let values = reports
+        .iter()
+        .map(|r| MetricValue {
+            metric: if r.protocol == "single-task" {
+                Metric::MazeSingle
+            } else {
+                Metric::MazeMulti
+            },
+            value: r.mean,
+            stderr: r.stderr,
+        })
+        .collect();
+    SweepPoint { target_v, values }
+}
+
+/// The metrics of a Fetch evaluation.
+pub fn fetch_point(target_v: f32, r: &FetchEvalReport) -> SweepPoint {
+    let m = |metric, value, stderr| MetricValue { metric, value, stderr };
+    SweepPoint {
+        target_v,
+        values: vec![
+            m(Metric::FetchSuccess, r.success, r.success_stderr),
+            m(Metric::FetchReturn, r.discounted_return, r.return_stderr),
+            m(Metric::FetchFinalDistance, r.final_distance, r.distance_stderr),
+        ],
+    }
+}
+
+/// The learning curve of a run: its `metrics.jsonl` lines' diffusion and critic losses.
+pub fn learning_curve(run_dir: &Path, experiment: &str, seed: u64) -> Result<Curve, TrainError> {
+    let path = run_dir.join("metrics.jsonl");
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| TrainError::Run { path: path.clone(), message: e.to_string() })?;
+    let mut points = Vec::new();
+    for (n, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let bad = |what: &str| TrainError::Run {
+            path: path.clone(),
+            message: format!("line {}: {what}", n + 1),
+        };
+        let value: serde_json::Value =
+            serde_json::from_str(line).map_err(|e| bad(&format!("not JSON ({e})")))?;
+        // Evaluation lines carry no training metrics.
+        let Some(m) = value.get("metrics") else { continue };
+        let get = |key: &str| m.get(key).and_then(serde_json::Value::as_f64);
+        let (Some(step), Some(diffusion_loss), Some(critic_loss)) =
+            (get("step"), get("diffusion_loss"), get("critic_loss"))
+        else {
+            return Err(bad("a metrics line without step, diffusion_loss and critic_loss"));
+        };
+        points.push(CurvePoint { step: step as u64, diffusion_loss, critic_loss });
+    }
+    Ok(Curve { experiment: experiment.to_string(), seed, points })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grid(dir: &Path) -> Grid {
+        Grid {
+            profile: "smoke".into(),
+            experiments: vec!["maze2d-umaze".into(), "fetch-push".into()],
+            seeds: vec![0, 3],
+            configs: dir.to_path_buf(),
+            runs: dir.join("runs"),
+        }
+    }
+
+    #[test]
+    fn a_grid_names_one_run_per_experiment_and_seed() {
+        let dir = tempfile::tempdir().unwrap();
+        let g = grid(dir.path());
+        assert!(matches!(g.runs(), Err(TrainError::Config { .. })), "configs are missing");
+        for e in &g.experiments {
+            std::fs::write(dir.path().join(format!("{e}.toml")), "").unwrap();
+        }
+        let runs = g.runs().unwrap();
+        let names: Vec<(usize, &str, u64)> =
+            runs.iter().map(|r| (r.index, r.experiment.as_str(), r.seed)).collect();
+        assert_eq!(
+            names,
+            [
+                (0, "maze2d-umaze", 0),
+                (1, "maze2d-umaze", 3),
+                (2, "fetch-push", 0),
+                (3, "fetch-push", 3)
+            ]
+        );
+        assert_eq!(runs[1].dir, dir.path().join("runs/maze2d-umaze/smoke-seed3"));
+        assert_eq!(runs[1].sets, ["train.seed=3", "sampler.seed=3", "eval.at_end=false"]);
+        assert_eq!(runs[3].eval_path(Some(0.025)), runs[3].dir.join("eval/v0.025.json"));
+    }
+
+    #[test]
+    fn a_record_gives_main_and_sweep_observations() {
+        let point = |v: f32, value: f64| SweepPoint {
+            target_v: v,
+            values: vec![MetricValue { metric: Metric::MazeSingle, value, stderr: 1.0 }],
+        };
+        let record = RunRecord {
+            experiment: "maze2d-umaze".into(),
+            seed: 2,
+            profile: "smoke".into(),
+            steps: 20,
+            main: point(0.8, 110.0),
+            episodes: 4,
+            sweep: vec![point(0.1, 90.0), point(0.2, 95.0)],
+            train_seconds: 1.0,
+            eval_seconds: 1.0,
+        };
+        let obs = record.observations();
+        assert_eq!(obs.len(), 3);
+        assert!(obs[0].main && obs[0].target_v == 0.8 && obs[0].value == 110.0);
+        assert!(!obs[2].main && obs[2].seed == 2 && obs[2].value == 95.0);
+        let text = serde_json::to_string(&record).unwrap();
+        assert_eq!(serde_json::from_str::<RunRecord>(&text).unwrap(), record);
+    }
+
+    #[test]
+    fn a_learning_curve_reads_the_metrics_lines() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(
+            dir.path().join("metrics.jsonl"),
+            "{\"metrics\":{\"step\":5,\"diffusion_loss\":0.5,\"critic_loss\":0.25}}\n\
+             {\"eval\":{\"mean\":1.0}}\n\
+             {\"metrics\":{\"step\":10,\"diffusion_loss\":0.4,\"critic_loss\":0.2}}\n",
+        )
+        .unwrap();
+        let curve = learning_curve(dir.path(), "maze2d-umaze", 0).unwrap();
+        assert_eq!(curve.points.len(), 2);
+        assert_eq!((curve.points[1].step, curve.points[1].critic_loss), (10, 0.2));
+        std::fs::write(dir.path().join("metrics.jsonl"), "{\"metrics\":{\"step\":5}}\n").unwrap();
+        let err = learning_curve(dir.path(), "maze2d-umaze", 0).unwrap_err().to_string();
+        assert!(err.contains("line 1"), "{err}");
+    }
+}

@@ -1,0 +1,124 @@
+//! `ssd reproduce-tables --profile smoke` end to end: every experiment of the paper's tables
+//! trains (tiny), evaluates over the target values, and every table and figure renders from
+//! those real runs; a second invocation skips the complete runs.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn ssd(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ssd"))
+        .current_dir(dir)
+        .args(args)
+        .env("RUST_LOG", "info")
+        .output()
+        .expect("the ssd binary runs")
+}
+
+fn text(out: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr))
+}
+
+fn configs() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs").canonicalize().unwrap()
+}
+
+#[test]
+fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let configs = configs();
+    let configs = configs.to_str().unwrap();
+    let flags = ["reproduce-tables", "--profile", "smoke", "--configs", configs, "--jobs", "2"];
+    let out = ssd(dir.path(), &flags);
+    let t = text(&out);
+    assert!(out.status.success(), "{t}");
+    assert!(t.contains("14 runs, 0 complete, 14 to do"), "{t}");
+
+    let results = dir.path().join("results/smoke");
+    let md = std::fs::read_to_string(results.join("tables.md")).unwrap();
+    // The main tables and the target-value tables, with the paper's numbers beside ours.
+    for needle in [
+        "Maze2D",
+        "Multi2D",
+        "FetchPush",
+        "144.6", // Table 1, umaze
+        "0.97",  // Table 2, Push
+        "19.84", // Table 3, Push
+        "0.375", // final distance, Slide
+        "0.0125",
+        "Ours against the paper",
+    ] {
+        assert!(md.contains(needle), "tables.md lacks {needle:?}:\n{md}");
+    }
+    let tex = std::fs::read_to_string(results.join("tables.tex")).unwrap();
+    assert!(tex.matches("\\begin{tabular}").count() >= 8, "{tex}");
+    // Every run's record went into the observations: 7 experiments x 2 seeds, main + 7 values.
+    let obs: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(results.join("observations.json")).unwrap())
+            .unwrap();
+    let obs = obs.as_array().unwrap();
+    let maze = obs.iter().filter(|o| o["experiment"].as_str().unwrap().starts_with("maze")).count();
+    let fetch = obs.len() - maze;
+    assert_eq!(maze, 3 * 2 * 8 * 2, "3 mazes x 2 seeds x 8 evaluations x 2 protocols");
+    assert_eq!(fetch, 4 * 2 * 8 * 3, "4 tasks x 2 seeds x 8 evaluations x 3 metrics");
+    for stem in [
+        "maze2d-target-value",
+        "fetch-target-value",
+        "learning-curves",
+        "maze2d-umaze-plans",
+        "maze2d-medium-plans",
+        "maze2d-large-plans",
+    ] {
+        let png = std::fs::read(results.join("figures").join(format!("{stem}.png"))).unwrap();
+        assert!(png.starts_with(b"\x89PNG"), "{stem}.png");
+        let svg = std::fs::read_to_string(results.join("figures").join(format!("{stem}.svg")));
+        assert!(svg.unwrap().contains("<svg"), "{stem}.svg");
+    }
+    assert!(results.join("configs/maze2d-umaze-smoke-seed1.toml").is_file());
+
+    // Again: nothing to do, the same tables.
+    let again = ssd(dir.path(), &flags);
+    assert!(again.status.success(), "{}", text(&again));
+    assert!(text(&again).contains("14 complete, 0 to do"), "{}", text(&again));
+    assert_eq!(std::fs::read_to_string(results.join("tables.tex")).unwrap(), tex);
+
+    // A run whose record is gone is done again: its evaluations are reused from disk, so its
+    // numbers and the tables stay the same.
+    let run = dir.path().join("runs/fetch-push/smoke-seed1");
+    std::fs::remove_file(run.join("reproduce.json")).unwrap();
+    let redo = ssd(dir.path(), &flags);
+    assert!(redo.status.success(), "{}", text(&redo));
+    assert!(text(&redo).contains("13 complete, 1 to do"), "{}", text(&redo));
+    assert!(run.join("reproduce.json").is_file());
+    assert_eq!(std::fs::read_to_string(results.join("tables.tex")).unwrap(), tex);
+}
+
+#[test]
+fn bad_grids_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let configs = configs();
+    let configs = configs.to_str().unwrap();
+    let base = ["reproduce-tables", "--profile", "smoke", "--configs", configs];
+
+    let unknown = ssd(dir.path(), &[&base[..], &["--envs", "maze2d-huge"]].concat());
+    assert!(!unknown.status.success());
+    let t = text(&unknown);
+    assert!(t.contains("maze2d-huge") && t.contains("fetch-slide"), "{t}");
+    assert!(!t.contains("panicked"), "{t}");
+
+    let profile = ssd(dir.path(), &["reproduce-tables", "--profile", "fast", "--configs", configs]);
+    assert!(!profile.status.success());
+    assert!(text(&profile).contains("expected smoke, quick or paper"), "{}", text(&profile));
+
+    let seeds = ssd(dir.path(), &[&base[..], &["--seeds", "two"]].concat());
+    assert!(!seeds.status.success());
+    assert!(text(&seeds).contains("--seeds \"two\""), "{}", text(&seeds));
+
+    let task = ssd(dir.path(), &[&base[..], &["--envs", "fetch-push", "--task", "2"]].concat());
+    assert!(!task.status.success());
+    assert!(text(&task).contains("outside the grid of 2 runs"), "{}", text(&task));
+
+    // Collecting before any run is complete says so.
+    let collect = ssd(dir.path(), &[&base[..], &["--collect"]].concat());
+    assert!(!collect.status.success());
+    assert!(text(&collect).contains("nothing to tabulate"), "{}", text(&collect));
+}
