@@ -58,11 +58,16 @@ EOF
 export SLURM_CONF="$conf"
 
 cleanup() {
-    [ -f "$work/run/slurmd.pid" ] && kill "$(cat "$work/run/slurmd.pid")" 2>/dev/null || true
-    [ -f "$work/run/slurmctld.pid" ] && kill "$(cat "$work/run/slurmctld.pid")" 2>/dev/null || true
-    [ -f "$work/run/munged.pid" ] && kill "$(cat "$work/run/munged.pid")" 2>/dev/null || true
+    for daemon in slurmd slurmctld munged; do
+        [ -f "$work/run/$daemon.pid" ] && kill "$(cat "$work/run/$daemon.pid")" 2>/dev/null || true
+    done
+    # Whatever is left of this cluster (e.g. slurmctld's slurmscriptd).
+    pkill -f "$work" 2>/dev/null || true
     sleep 1
+    [ -n "${keep:-}" ] || rm -rf "$work"
 }
+# The work folder (logs, configs) stays for inspection unless the test passes.
+keep=1
 trap cleanup EXIT
 
 log "starting munged, slurmctld and slurmd in $work"
@@ -96,4 +101,4 @@ logs=$(ls results/smoke/slurm/logs | wc -l)
 [ "$logs" -eq 4 ] || fail "expected 4 array task logs, found $logs"
 grep -q "FetchPush" results/smoke/tables.md || fail "the tables were not collected"
 log "PASS: 2 job arrays, 4 array tasks, tables collected"
-rm -rf "$work"
+keep=

@@ -679,15 +679,15 @@ seed = 0
             let path = entry.unwrap().path();
             let c = ExperimentConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
             let env = c.env_kind(&path).unwrap();
-            for profile in ["quick", "paper"] {
+            for profile in ["quick", "paper", "smoke"] {
                 c.resolve(Some(profile), &[], &path).unwrap_or_else(|e| panic!("{e}"));
             }
-            // The paper profile plans with the paper's v; a quick profile may pick another from
-            // the paper's target-value ablation range.
+            // The paper profile plans with the paper's v; a quick profile may pick another in
+            // (0, 1], the widest of the paper's target-value ablations (Fetch's).
             let paper = c.resolve(Some("paper"), &[], &path).unwrap();
             let name = path.display();
             assert_eq!(paper.eval.target_v, env.paper_target_v(), "{name}");
-            assert!(env.target_v_range().contains(&c.eval.target_v), "{name}");
+            assert!(c.eval.target_v > 0.0 && c.eval.target_v <= 1.0, "{name}");
             n += 1;
         }
         assert_eq!(n, 7);

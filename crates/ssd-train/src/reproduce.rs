@@ -53,6 +53,9 @@ pub struct Grid {
     pub configs: PathBuf,
     /// Folder of the run folders.
     pub runs: PathBuf,
+    /// `section.key=value` overrides for every run, after the profile (e.g.
+    /// `train.backend=wgpu`).
+    pub sets: Vec<String>,
 }
 
 /// One run of a grid.
@@ -100,11 +103,16 @@ impl Grid {
                     dir: self.runs.join(experiment).join(&name),
                     name,
                     // The evaluations are the task's own (main, then the sweep).
-                    sets: vec![
-                        format!("train.seed={seed}"),
-                        format!("sampler.seed={seed}"),
-                        "eval.at_end=false".into(),
-                    ],
+                    sets: self
+                        .sets
+                        .iter()
+                        .cloned()
+                        .chain([
+                            format!("train.seed={seed}"),
+                            format!("sampler.seed={seed}"),
+                            "eval.at_end=false".into(),
+                        ])
+                        .collect(),
                     config_path: config_path.clone(),
                 });
             }
@@ -290,6 +298,7 @@ mod tests {
             seeds: vec![0, 3],
             configs: dir.to_path_buf(),
             runs: dir.join("runs"),
+            sets: vec!["train.backend=ndarray".into()],
         }
     }
 
@@ -314,7 +323,10 @@ mod tests {
             ]
         );
         assert_eq!(runs[1].dir, dir.path().join("runs/maze2d-umaze/smoke-seed3"));
-        assert_eq!(runs[1].sets, ["train.seed=3", "sampler.seed=3", "eval.at_end=false"]);
+        assert_eq!(
+            runs[1].sets,
+            ["train.backend=ndarray", "train.seed=3", "sampler.seed=3", "eval.at_end=false"]
+        );
         assert_eq!(runs[3].eval_path(Some(0.025)), runs[3].dir.join("eval/v0.025.json"));
     }
 

@@ -127,6 +127,26 @@ model.preset = "paper"
 "#;
 
 #[test]
+fn a_backend_this_build_cannot_run_is_a_clear_error_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();
+    let train = |backend: &str| {
+        ssd(dir.path(), &["train", "maze2d-umaze", "--config", "tiny.toml", "--backend", backend])
+    };
+    let unknown = train("tpu");
+    assert!(!unknown.status.success());
+    let t = text(&unknown);
+    assert!(t.contains("tpu") && t.contains("flex"), "{t}");
+    if !cfg!(feature = "wgpu") {
+        let wgpu = train("wgpu");
+        assert!(!wgpu.status.success());
+        assert!(text(&wgpu).contains("--features wgpu"), "{}", text(&wgpu));
+    }
+    assert!(!text(&unknown).contains("panicked"));
+    assert!(!dir.path().join("data/tiny.hdf5").exists(), "no dataset was generated");
+}
+
+#[test]
 fn train_prepares_the_dataset_once() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();

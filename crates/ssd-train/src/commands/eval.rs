@@ -37,6 +37,10 @@ pub struct Args {
     /// `--set diffusion.step_noise_scale=0.5` (repeatable).
     #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
     pub sets: Vec<String>,
+    /// The burn backend to plan on, short for `--set train.backend=NAME` (`flex`, `ndarray`,
+    /// `wgpu`).
+    #[arg(long, value_name = "NAME")]
+    pub backend: Option<String>,
     /// Seed of the episodes and of the sampling noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -48,8 +52,10 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let run = RunDir::create(&args.run)?;
+    let mut sets = args.sets.clone();
+    sets.extend(args.backend.iter().map(|b| format!("train.backend={b}")));
     let config =
-        ExperimentConfig::load(run.config_path())?.resolve(None, &args.sets, &run.config_path())?;
+        ExperimentConfig::load(run.config_path())?.resolve(None, &sets, &run.config_path())?;
     let checkpoint = run
         .latest_checkpoint()?
         .with_context(|| format!("{} has no complete checkpoint", args.run.display()))?;

@@ -62,6 +62,10 @@ pub struct Args {
     /// Leave out the target-value sweep (only the main tables then).
     #[arg(long)]
     pub no_sweep: bool,
+    /// Override a config field of every run after the profile, e.g. `--set train.backend=wgpu`
+    /// (repeatable; part of the grid: the runs' saved configs must match on resume).
+    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
+    pub sets: Vec<String>,
     /// Folder of the run folders.
     #[arg(long, default_value = "runs")]
     pub runs: PathBuf,
@@ -172,6 +176,7 @@ fn grid(args: &Args) -> anyhow::Result<Grid> {
         seeds,
         configs: args.configs.clone(),
         runs: args.runs.clone(),
+        sets: args.sets.clone(),
     })
 }
 
@@ -197,6 +202,9 @@ fn grid_flags(grid: &Grid, args: &Args) -> anyhow::Result<Vec<String>> {
         "--configs".into(),
         abs(&grid.configs)?.display().to_string(),
     ];
+    for set in &grid.sets {
+        flags.extend(["--set".into(), set.clone()]);
+    }
     if let Some(n) = args.sweep_episodes {
         flags.extend(["--sweep-episodes".into(), n.to_string()]);
     }
@@ -230,6 +238,7 @@ fn train_args(grid: &Grid, spec: &RunSpec, prepare_only: bool) -> super::train::
         config: Some(spec.config_path.clone()),
         profile: Some(grid.profile.clone()),
         sets: spec.sets.clone(),
+        backend: None,
         name: spec.name.clone(),
         runs: grid.runs.clone(),
         resume: true,
@@ -669,6 +678,9 @@ fn provenance(grid: &Grid, records: &[RunRecord], args: &Args) -> String {
     flags.push(format!("--envs {}", grid.experiments.join(",")));
     let seeds: Vec<String> = grid.seeds.iter().map(u64::to_string).collect();
     flags.push(format!("--seeds {}", seeds.join(",")));
+    for set in &grid.sets {
+        flags.push(format!("--set {set}"));
+    }
     if let Some(n) = args.sweep_episodes {
         flags.push(format!("--sweep-episodes {n}"));
     }

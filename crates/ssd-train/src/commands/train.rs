@@ -29,6 +29,11 @@ pub struct Args {
     /// the profile; repeatable).
     #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
     pub sets: Vec<String>,
+    /// The burn backend, short for `--set train.backend=NAME`: `flex` (CPU, the default),
+    /// `ndarray` (CPU) or `wgpu` (GPU; build with `cargo build --release -p ssd-train
+    /// --features wgpu`).
+    #[arg(long, value_name = "NAME")]
+    pub backend: Option<String>,
     /// Run name: the run folder is `<runs>/<env>/<name>/`.
     #[arg(long, default_value = "default")]
     pub name: String,
@@ -60,11 +65,15 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             }
         );
     }
+    let mut sets = args.sets.clone();
+    sets.extend(args.backend.iter().map(|b| format!("train.backend={b}")));
     let config = ExperimentConfig::load(&config_path)?.resolve(
         args.profile.as_deref(),
-        &args.sets,
+        &sets,
         &config_path,
     )?;
+    // A backend this build cannot run is an error before any dataset work.
+    config.train.backend.parse::<ssd_model::BackendKind>()?.device()?;
     let env = config.env_kind(&config_path)?;
     let path = &config.dataset.path;
     if !path.exists() {
