@@ -225,12 +225,8 @@ pub fn evaluate_maze2d(
                 _ => (0..need.len()).map(|row| row * k).collect(),
             };
             planned += need.len();
-            let (tokens, width) = (shape.tokens(), shape.token_dim());
             for (&row, &i) in chosen.iter().zip(&need) {
-                let mut obs: Vec<f32> = (0..tokens)
-                    .flat_map(|t| x[(row * tokens + t) * width..][..shape.obs_dim].to_vec())
-                    .collect();
-                normalizers.obs.unnormalize(&mut obs);
+                let obs = plan_observations(&x, row, &shape, normalizers);
                 first_step += ((obs[shape.obs_dim] - obs[0]) as f64)
                     .hypot((obs[shape.obs_dim + 1] - obs[1]) as f64);
                 let waypoints: Vec<[f64; 4]> = obs
@@ -355,13 +351,9 @@ pub fn sample_first_plans(
         (&mut states, &mut goal_rows, &values),
         &mut rng,
     )?;
-    let (tokens, width) = (shape.tokens(), shape.token_dim());
     Ok((0..episodes)
         .map(|e| {
-            let mut obs: Vec<f32> = (0..tokens)
-                .flat_map(|t| x[(e * tokens + t) * width..][..shape.obs_dim].to_vec())
-                .collect();
-            normalizers.obs.unnormalize(&mut obs);
+            let obs = plan_observations(&x, e, &shape, normalizers);
             SampledPlan {
                 start: starts[e],
                 goal: goals[e],
@@ -369,6 +361,22 @@ pub fn sample_first_plans(
             }
         })
         .collect())
+}
+
+/// The observations of plan `row` of the sampled, normalised `x`, unnormalised: `h + 1` rows of
+/// `obs_dim`, the first the inpainted current state.
+fn plan_observations(
+    x: &[f32],
+    row: usize,
+    shape: &ssd_model::TrajectoryShape,
+    normalizers: &Normalizers,
+) -> Vec<f32> {
+    let (tokens, width) = (shape.tokens(), shape.token_dim());
+    let mut obs: Vec<f32> = (0..tokens)
+        .flat_map(|t| x[(row * tokens + t) * width..][..shape.obs_dim].to_vec())
+        .collect();
+    normalizers.obs.unnormalize(&mut obs);
+    obs
 }
 
 /// Mean and standard error of the mean (`s / sqrt(n)`, `s` with `n - 1`).
