@@ -152,21 +152,8 @@ fn grid(args: &Args) -> anyhow::Result<Grid> {
     let default_seeds = if args.profile == "smoke" { 2 } else { 5 };
     let seeds = match &args.seeds {
         None => (0..default_seeds).collect(),
-        Some(s) if !s.contains(',') => {
-            let n: u64 = s.trim().parse().with_context(|| {
-                format!("--seeds {s:?}: expected a count such as 5 or a list such as 0,3")
-            })?;
-            (0..n).collect()
-        }
-        Some(s) => s
-            .split(',')
-            .map(|x| x.trim().parse::<u64>())
-            .collect::<Result<Vec<_>, _>>()
-            .with_context(|| format!("--seeds {s:?}: expected a list of seeds such as 0,3"))?,
+        Some(s) => parse_seeds(s)?,
     };
-    if seeds.is_empty() {
-        bail!("--seeds: no seeds");
-    }
     if !["smoke", "quick", "paper"].contains(&args.profile.as_str()) {
         bail!("--profile {:?}: expected smoke, quick or paper", args.profile);
     }
@@ -178,6 +165,28 @@ fn grid(args: &Args) -> anyhow::Result<Grid> {
         runs: args.runs.clone(),
         sets: args.sets.clone(),
     })
+}
+
+/// `--seeds`: a count `N` (seeds 0 to N-1) or a comma-separated list (`0,3`, or `4,` for the
+/// one seed 4).
+fn parse_seeds(s: &str) -> anyhow::Result<Vec<u64>> {
+    let seeds: Vec<u64> = if !s.contains(',') {
+        let n: u64 = s.trim().parse().with_context(|| {
+            format!("--seeds {s:?}: expected a count such as 5 or a list such as 0,3")
+        })?;
+        (0..n).collect()
+    } else {
+        s.split(',')
+            .map(str::trim)
+            .filter(|x| !x.is_empty())
+            .map(str::parse::<u64>)
+            .collect::<Result<_, _>>()
+            .with_context(|| format!("--seeds {s:?}: expected a list of seeds such as 0,3"))?
+    };
+    if seeds.is_empty() {
+        bail!("--seeds {s:?}: no seeds");
+    }
+    Ok(seeds)
 }
 
 fn describe(grid: &Grid) -> String {
@@ -698,4 +707,20 @@ fn provenance(grid: &Grid, records: &[RunRecord], args: &Args) -> String {
         train,
         eval,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_seeds;
+
+    #[test]
+    fn seeds_are_a_count_or_a_list() {
+        assert_eq!(parse_seeds("3").unwrap(), [0, 1, 2]);
+        assert_eq!(parse_seeds("0,3").unwrap(), [0, 3]);
+        // One seed as a list, as the grid passes it on to its tasks.
+        assert_eq!(parse_seeds("4,").unwrap(), [4]);
+        assert!(parse_seeds("0").unwrap_err().to_string().contains("no seeds"));
+        assert!(parse_seeds("two").unwrap_err().to_string().contains("expected a count"));
+        assert!(parse_seeds("1,x").unwrap_err().to_string().contains("a list"));
+    }
 }
