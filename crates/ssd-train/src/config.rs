@@ -332,14 +332,6 @@ impl EnvKind {
             EnvKind::Fetch(FetchTask::Slide) => 0.05,
         }
     }
-
-    /// The range of the paper's target-value ablation (Maze2D 0.0125..0.8, Fetch 0.025..1.0).
-    pub fn target_v_range(self) -> std::ops::RangeInclusive<f32> {
-        match self {
-            EnvKind::Maze2d(_) => 0.0125..=0.8,
-            EnvKind::Fetch(_) => 0.025..=1.0,
-        }
-    }
 }
 
 impl std::fmt::Display for EnvKind {
