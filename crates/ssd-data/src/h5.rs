@@ -228,6 +228,11 @@ pub(crate) fn write_atomic(path: &Path, write: impl FnOnce(&Path) -> Result<()>)
 pub(crate) fn create(path: &Path) -> Result<hdf5::File> {
     hdf5::File::with_options()
         .with_fcpl(|p| p.obj_track_times(false))
+        // Closing the file closes whatever still refers to it, so its lock is gone when the
+        // writer returns. With HDF5's default (weak) degree the file stayed open, and locked,
+        // until its last object was freed: a read right after a write then failed once in a
+        // while with "unable to lock file, errno = 11".
+        .with_fapl(|p| p.fclose_degree(hdf5::file::FileCloseDegree::Strong))
         .create(path)
         .map_err(|e| hdf5_err(path, "/", e))
 }
