@@ -320,17 +320,9 @@ impl EnvKind {
     }
 
     /// The paper's target value `v` (its table "Main hyperparameters"): umaze 0.2, medium 0.05,
-    /// large 0.1; Reach 1.0, PickAndPlace 0.2, Push 0.025, Slide 0.05.
+    /// large 0.1; Reach 1.0, PickAndPlace 0.2, Push 0.025, Slide 0.05 ([`ssd_report::paper_target_v`]).
     pub fn paper_target_v(self) -> f32 {
-        match self {
-            EnvKind::Maze2d(MazeLayout::Umaze) => 0.2,
-            EnvKind::Maze2d(MazeLayout::Medium) => 0.05,
-            EnvKind::Maze2d(MazeLayout::Large) => 0.1,
-            EnvKind::Fetch(FetchTask::Reach) => 1.0,
-            EnvKind::Fetch(FetchTask::PickAndPlace) => 0.2,
-            EnvKind::Fetch(FetchTask::Push) => 0.025,
-            EnvKind::Fetch(FetchTask::Slide) => 0.05,
-        }
+        ssd_report::paper_target_v(self.name()).expect("ssd-report knows every experiment") as f32
     }
 }
 

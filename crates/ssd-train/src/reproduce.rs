@@ -196,7 +196,7 @@ pub struct RunRecord {
     pub episodes: usize,
     /// The target-value sweep.
     pub sweep: Vec<SweepPoint>,
-    /// Seconds spent training (this invocation) and evaluating.
+    /// Seconds the run's last invocation spent in training (with its dataset loading).
     pub train_seconds: f64,
     /// Seconds spent evaluating.
     pub eval_seconds: f64,

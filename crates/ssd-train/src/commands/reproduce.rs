@@ -610,8 +610,8 @@ fn collect(grid: &Grid, runs: &[RunSpec], results: &Path, args: &Args) -> anyhow
     }
     let main = ssd_report::main_tables(&observations);
     let swept = ssd_report::target_value_tables(&observations);
-    let all: Vec<&ssd_report::Table> = main.iter().chain(&swept).collect();
-    let comparisons = ssd_report::compare(&all.iter().map(|t| (*t).clone()).collect::<Vec<_>>());
+    let all: Vec<ssd_report::Table> = main.into_iter().chain(swept).collect();
+    let comparisons = ssd_report::compare(&all);
     let summary = ssd_report::summary_markdown(&comparisons);
 
     let mut md = format!(
