@@ -113,7 +113,7 @@ fn run(task: Task) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Task::Test { args } => test(&root, &tools, &args),
-        Task::Bench { args } => ssd(&root, &tools, "bench", &args),
+        Task::Bench { args } => bench(&root, &tools, &args),
         Task::Train { args } => ssd(&root, &tools, "train", &args),
         Task::Eval { args } => ssd(&root, &tools, "eval", &args),
         Task::GenData { args } => ssd(&root, &tools, "gen-data", &args),
@@ -186,9 +186,25 @@ fn test(root: &Path, tools: &setup::Tools, extra: &[String]) -> anyhow::Result<E
     }
     if extra.is_empty() {
         slurm_test(root, tools)?;
+        eprintln!("==> cargo xtask bench --smoke (every benchmark for a moment, PyTorch beside)");
+        let code = bench(root, tools, &["--smoke".to_string()])?;
+        if code != ExitCode::SUCCESS {
+            bail!("the benchmark smoke run failed");
+        }
     }
     eprintln!("all checks passed");
     Ok(ExitCode::SUCCESS)
+}
+
+/// `ssd bench` with the PyTorch reference's Python (`SSD_BENCH_PYTHON`), made first when missing
+/// (unless `--no-torch` is among the flags).
+fn bench(root: &Path, tools: &setup::Tools, args: &[String]) -> anyhow::Result<ExitCode> {
+    let mut args = args.to_vec();
+    if !args.iter().any(|a| a == "--no-torch" || a == "--help" || a == "-h") {
+        let python = setup::setup_bench_python(root)?;
+        args.insert(0, format!("--python={}", python.display()));
+    }
+    ssd(root, tools, "bench", &args)
 }
 
 /// `reproduce-tables --launcher slurm` against a real single-node Slurm (`tests/slurm/run.sh`):

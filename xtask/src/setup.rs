@@ -272,6 +272,49 @@ pub fn setup_test_python(root: &Path) -> anyhow::Result<PathBuf> {
     Ok(dir)
 }
 
+/// PyTorch for the reference side of `ssd bench --suite compare` (`benches/torch_ssd.py`):
+/// PyPI's Linux wheel, which is the CUDA build (its NVIDIA libraries come along, ~5 GB; the
+/// benchmark runs it on the CPU).
+pub const BENCH_TORCH: &str = "torch==2.15.0";
+
+/// Creates the virtual environment `.tools/bench-venv` with [`BENCH_TORCH`] (only for
+/// `cargo xtask bench` and `cargo xtask test`) and returns its Python.
+pub fn setup_bench_python(root: &Path) -> anyhow::Result<PathBuf> {
+    let dir = root.join(".tools").join("bench-venv");
+    let venv_python = dir.join("bin").join("python");
+    if is_complete(&dir, BENCH_TORCH) {
+        return Ok(venv_python);
+    }
+    let python = python()?;
+    eprintln!(
+        "setup: creating {} with {BENCH_TORCH} for the PyTorch reference benchmark (a ~540 MB \
+         wheel and its NVIDIA libraries, ~5 GB installed; the benchmark runs on the CPU)",
+        dir.display()
+    );
+    recreate_dir(&dir)?;
+    let st = Command::new(&python)
+        .args(["-m", "venv"])
+        .arg(&dir)
+        .status()
+        .with_context(|| format!("could not run {python}"))?;
+    if !st.success() {
+        bail!(
+            "`{python} -m venv` failed; install Python's venv module (Debian/Ubuntu: \
+             `sudo apt-get install python3-venv`)"
+        );
+    }
+    let st = Command::new(&venv_python)
+        .args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check"])
+        .args(["--only-binary=:all:", BENCH_TORCH])
+        .status()
+        .with_context(|| format!("could not run {}", venv_python.display()))?;
+    if !st.success() {
+        bail!("pip could not install {BENCH_TORCH}; check that pypi.org is reachable");
+    }
+    mark_complete(&dir, BENCH_TORCH)?;
+    Ok(venv_python)
+}
+
 /// The bundled HDF5 is built from C sources with CMake's Makefile generator: it needs a C
 /// compiler and make on the PATH.
 fn check_build_tools() -> anyhow::Result<()> {

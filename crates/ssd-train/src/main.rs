@@ -11,6 +11,15 @@ use clap::{Parser, Subcommand};
 
 mod commands;
 
+/// mimalloc keeps freed tensor buffers for reuse (with purging off, see `main`); glibc's malloc
+/// unmaps large ones on free, so every op's output paid page faults and the kernel's zeroing
+/// again (16% of a CPU train step, by `perf`).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+/// `mi_option_purge_delay` of mimalloc 2's `mi_option_e` (not among the sys crate's constants).
+pub(crate) const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
+
 /// SSD (Sub-trajectory Stitching with Diffusion) in Rust: datasets, training and evaluation.
 #[derive(Debug, Parser)]
 #[command(name = "ssd", version, about, long_about = None)]
@@ -53,6 +62,10 @@ enum DataCommand {
 }
 
 fn main() -> ExitCode {
+    // Never hand freed memory back to the kernel: a training step frees and reallocates the
+    // same tensor sizes thousands of times (purging cost ~45k page faults per benchmark run).
+    // SAFETY: sets a plain integer option of the allocator; valid at any time.
+    unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) };
     let cli = Cli::parse();
     tracing_subscriber::fmt()
         .with_env_filter(

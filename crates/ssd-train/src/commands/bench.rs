@@ -1,7 +1,7 @@
 //! `ssd bench`: throughput of the environments (Maze2D, each Fetch task) and of dataset
 //! generation, each beside the raw MuJoCo step rate measured in the same run.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -33,7 +33,8 @@ pub struct Args {
     pub out: PathBuf,
     /// Which measurements: `env` (MuJoCo: Maze2D and Fetch, dataset generation, sampling, burn
     /// backends), `fetch` (only the Fetch environments), `model` (the diffusion model's train
-    /// step and planning latency), or `all` (env and model).
+    /// step and planning latency, burn only), `compare` (burn against PyTorch, and batched
+    /// against sequential evaluation), or `all` (env and compare).
     #[arg(long, value_enum, default_value_t = Suite::All)]
     pub suite: Suite,
     /// Model presets for the model suite (comma-separated: tiny, small, paper).
@@ -48,6 +49,60 @@ pub struct Args {
     /// Diffusion steps per plan (paper: 50).
     #[arg(long, default_value_t = 50)]
     pub n_timesteps: usize,
+    /// Profiles of `configs/maze2d-umaze.toml` whose Algorithm 1 iteration the compare suite
+    /// times (comma-separated: quick, paper, smoke).
+    #[arg(long, value_delimiter = ',', default_value = "quick,paper")]
+    pub ssd_profiles: Vec<String>,
+    /// Episodes of the compare suite's batched-against-sequential evaluation (0: skip it).
+    #[arg(long, default_value_t = 16)]
+    pub eval_episodes: usize,
+    /// Steps of the window sampler's dataset (maze2d-large, the SSD authors' cut).
+    #[arg(long, default_value_t = 4_000_000)]
+    pub sampling_samples: usize,
+    /// Python with torch for the PyTorch reference (`cargo xtask bench` passes the one it
+    /// installed in .tools/bench-venv; else `$SSD_BENCH_PYTHON`); required by the compare suite
+    /// unless --no-torch.
+    #[arg(long)]
+    pub python: Option<PathBuf>,
+    /// Time burn only, without the PyTorch reference.
+    #[arg(long)]
+    pub no_torch: bool,
+    /// The PyTorch reference script.
+    #[arg(long, default_value = "benches/torch_ssd.py")]
+    pub torch_script: PathBuf,
+    /// How the PyTorch reference runs the temporal convolutions: `im2col` (a Linear over the k
+    /// neighbouring tokens, as ours; the faster of the two in PyTorch on 2 cores) or `conv1d`
+    /// (nn.Conv1d).
+    #[arg(long, default_value = "im2col", value_parser = ["im2col", "conv1d"])]
+    pub torch_conv: String,
+    /// Every measurement for a moment (the tiny network, 5 diffusion steps, small datasets,
+    /// one repetition), into results/bench/smoke unless --out is given: CI runs it so that the
+    /// benchmarks cannot rot. Its numbers mean nothing.
+    #[arg(long)]
+    pub smoke: bool,
+}
+
+impl Args {
+    /// The smoke sizes where `--smoke` is set.
+    fn resolved(mut self) -> Self {
+        if self.smoke {
+            self.samples = 2_000;
+            self.repeats = 1;
+            self.fetch_steps = 100;
+            self.train_steps = 1;
+            self.presets = vec!["tiny".into()];
+            self.train_batch = 8;
+            self.plan_batches = vec![1, 4];
+            self.n_timesteps = 5;
+            self.ssd_profiles = vec!["smoke".into()];
+            self.eval_episodes = 2;
+            self.sampling_samples = 50_000;
+            if self.out == Path::new("results/bench") {
+                self.out = PathBuf::from("results/bench/smoke");
+            }
+        }
+        self
+    }
 }
 
 /// Groups of measurements.
@@ -59,7 +114,10 @@ pub enum Suite {
     Model,
     /// Only the Fetch environments beside their physics bound (results/bench/fetch-env.*).
     Fetch,
-    /// Both.
+    /// burn against the PyTorch reference (train step, Algorithm 1 iteration, plan latency,
+    /// peak memory) and batched against sequential evaluation (results/bench/compare.*).
+    Compare,
+    /// Env and compare.
     All,
 }
 
@@ -140,6 +198,17 @@ fn rates(
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let args = args.resolved();
+    let from_env = std::env::var_os("SSD_BENCH_PYTHON").map(PathBuf::from);
+    let python = match (args.python.clone().or(from_env), args.no_torch) {
+        (_, true) => None,
+        (Some(p), false) => Some(p),
+        (None, false) if matches!(args.suite, Suite::Compare | Suite::All) => anyhow::bail!(
+            "the compare suite needs a Python with torch: run it as `cargo xtask bench` (which \
+             installs one in .tools/bench-venv), pass --python PATH, or --no-torch for burn only"
+        ),
+        (None, false) => None,
+    };
     if matches!(args.suite, Suite::Env | Suite::All) {
         run_env(&args)?;
     }
@@ -158,7 +227,46 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         print!("{md}");
         tracing::info!("wrote {}", args.out.join("fetch-env.json").display());
     }
-    if matches!(args.suite, Suite::Model | Suite::All) {
+    if matches!(args.suite, Suite::Compare | Suite::All) {
+        let presets = args
+            .presets
+            .iter()
+            .map(|p| p.parse::<ssd_model::UnetPreset>())
+            .collect::<Result<Vec<_>, _>>()?;
+        let compare = super::bench_compare::CompareArgs {
+            presets,
+            repeats: args.repeats,
+            train_steps: args.train_steps,
+            train_batch: args.train_batch,
+            plan_batches: args.plan_batches.clone(),
+            n_timesteps: args.n_timesteps,
+            ssd_profiles: args.ssd_profiles.clone(),
+            ssd_samples: if args.smoke { 20_000 } else { 200_000 },
+            eval_episodes: args.eval_episodes,
+            python,
+            script: args.torch_script.clone(),
+            torch_conv: args.torch_conv.clone(),
+        };
+        let command = if args.smoke {
+            "cargo xtask bench --smoke".to_string()
+        } else {
+            format!(
+                "cargo xtask bench -- --suite compare --presets {} --repeats {} --train-steps {} \
+                 --train-batch {} --plan-batches {} --ssd-profiles {} --eval-episodes {}",
+                args.presets.join(","),
+                args.repeats,
+                args.train_steps,
+                args.train_batch,
+                args.plan_batches.iter().map(|b| b.to_string()).collect::<Vec<_>>().join(","),
+                args.ssd_profiles.join(","),
+                args.eval_episodes
+            )
+        };
+        let md = super::bench_compare::run(&compare, command, &args.out)?;
+        print!("\n{md}");
+        tracing::info!("wrote {}", args.out.join("compare.json").display());
+    }
+    if args.suite == Suite::Model {
         let presets = args
             .presets
             .iter()
@@ -487,7 +595,10 @@ fn sampling_rows(args: &Args, mlp_ms: f64) -> anyhow::Result<Vec<SamplingMeasure
         EpisodeStore, SamplerConfig, Segmentation, StaleObservations, WindowMode, WindowSampler,
     };
     let layout = MazeLayout::Large;
-    let config = Maze2dCollectConfig { n_samples: 4_000_000, ..Maze2dCollectConfig::d4rl(layout) };
+    let config = Maze2dCollectConfig {
+        n_samples: args.sampling_samples,
+        ..Maze2dCollectConfig::d4rl(layout)
+    };
     let data = maze2d_dataset(collect_maze2d(&config, usize::MAX, |_| {})?);
     let segmentation = Segmentation::ssd_authors_maze2d(layout.max_episode_steps());
     let store =
@@ -514,7 +625,7 @@ fn sampling_rows(args: &Args, mlp_ms: f64) -> anyhow::Result<Vec<SamplingMeasure
         }
         let per_s = n as f64 / t.elapsed().as_secs_f64();
         out.push(SamplingMeasurement {
-            what: "batch 256, h = 64, maze2d-large 4M steps".into(),
+            what: format!("batch 256, h = 64, maze2d-large {} steps", args.sampling_samples),
             threads,
             batches_per_s: per_s,
             us_per_batch: 1e6 / per_s,

@@ -50,7 +50,7 @@ struct Report {
     rows: Vec<Row>,
 }
 
-fn median_ms(mut ms: Vec<f64>) -> (f64, f64, f64) {
+pub(super) fn median_ms(mut ms: Vec<f64>) -> (f64, f64, f64) {
     ms.sort_by(f64::total_cmp);
     (ms[ms.len() / 2], ms[0], ms[ms.len() - 1])
 }
@@ -58,9 +58,18 @@ fn median_ms(mut ms: Vec<f64>) -> (f64, f64, f64) {
 /// A measurement whose warm-up alone takes longer than this is reported from that one run.
 const LONG_MS: f64 = 10_000.0;
 
+/// Items per repetition: `wanted`, or 1 where the first item (started at `first`) took over a
+/// second (a large preset on a slow machine).
+pub(super) fn items_per_run(wanted: usize, first: Instant) -> usize {
+    if first.elapsed().as_secs_f64() > 1.0 { 1 } else { wanted.max(1) }
+}
+
 /// Runs `f` once to warm up, then `repeats` times; returns the milliseconds of the measured runs
 /// (only the warm-up's when it was longer than [`LONG_MS`]: a slow preset on a slow machine).
-fn measure(repeats: usize, mut f: impl FnMut() -> anyhow::Result<f64>) -> anyhow::Result<Vec<f64>> {
+pub(super) fn measure(
+    repeats: usize,
+    mut f: impl FnMut() -> anyhow::Result<f64>,
+) -> anyhow::Result<Vec<f64>> {
     let warm_up = f()?;
     if warm_up > LONG_MS {
         return Ok(vec![warm_up]);
@@ -80,43 +89,17 @@ pub fn run(args: &ModelBenchArgs, command: String, out: &Path) -> anyhow::Result
     let mut rows = Vec::new();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     for &preset in &args.presets {
-        let train_device = device.clone().autodiff();
-        let model = preset.config().init(&shape, &train_device)?;
-        let parameters = model.num_params();
         let b = args.train_batch;
-        let x0 = Tensor::<3>::random(
-            [b, shape.tokens(), shape.token_dim()],
-            Distribution::Uniform(-1.0, 1.0),
-            &train_device,
-        );
-        let conditions = Conditions {
-            state: x0.clone().narrow(1, 0, 1).narrow(2, 0, shape.obs_dim).squeeze_dim::<2>(1),
-            goal: Tensor::random(
-                [b, shape.goal_dim],
-                Distribution::Uniform(-1.0, 1.0),
-                &train_device,
-            ),
-            value: Tensor::random([b, 1], Distribution::Uniform(0.0, 1.0), &train_device),
-        };
-        let mut optim = AdamConfig::new().init();
-        let mut step =
-            |model: ssd_model::ConditionPromptedUnet, rng: &mut ChaCha8Rng| -> anyhow::Result<_> {
-                let loss = diffusion.loss(&model, x0.clone(), &conditions, rng)?;
-                let grads = GradientsParams::from_grads(loss.backward(), &model);
-                Ok(optim.step(2e-4, model, grads))
-            };
-        let mut slot = Some(model);
-        let ms = measure(args.repeats, || {
-            let mut model = slot.take().expect("the model is put back after each run");
-            let t = Instant::now();
-            for _ in 0..args.train_steps.max(1) {
-                model = step(model, &mut rng)?;
-            }
-            // flex computes eagerly: the steps are done when `step` returns.
-            slot = Some(model);
-            Ok(1e3 * t.elapsed().as_secs_f64() / args.train_steps.max(1) as f64)
-        })?;
-        let model = slot.take().expect("the model is put back after each run");
+        let (model, parameters, ms) = train_steps(
+            &preset.config(),
+            &shape,
+            &diffusion,
+            b,
+            args.train_steps,
+            args.repeats,
+            &mut rng,
+            &device,
+        )?;
         let (ms_median, ms_min, ms_max) = median_ms(ms);
         tracing::info!("{} train step batch {b}: {ms_median:.1} ms", preset.name());
         rows.push(Row {
@@ -131,26 +114,7 @@ pub fn run(args: &ModelBenchArgs, command: String, out: &Path) -> anyhow::Result
 
         let planner = model.valid();
         for &pb in &args.plan_batches {
-            let conditions = Conditions {
-                state: Tensor::random(
-                    [pb, shape.obs_dim],
-                    Distribution::Uniform(-1.0, 1.0),
-                    &device,
-                ),
-                goal: Tensor::random(
-                    [pb, shape.goal_dim],
-                    Distribution::Uniform(-1.0, 1.0),
-                    &device,
-                ),
-                value: Tensor::ones([pb, 1], &device).mul_scalar(0.2),
-            };
-            let plan = |rng: &mut ChaCha8Rng| -> anyhow::Result<f64> {
-                let t = Instant::now();
-                let x = diffusion.sample(&planner, &conditions, rng)?;
-                let _ = x.into_data(); // wait for the result
-                Ok(1e3 * t.elapsed().as_secs_f64())
-            };
-            let ms = measure(args.repeats, || plan(&mut rng))?;
+            let ms = plan_ms(&planner, &diffusion, pb, args.repeats, &mut rng, &device)?;
             let (ms_median, ms_min, ms_max) = median_ms(ms);
             tracing::info!("{} plan batch {pb}: {ms_median:.1} ms", preset.name());
             rows.push(Row {
@@ -195,10 +159,95 @@ pub fn run(args: &ModelBenchArgs, command: String, out: &Path) -> anyhow::Result
     Ok(md)
 }
 
-/// Milliseconds per iteration of Algorithm 1 (critic step + diffusion step + EMA) with the
-/// quick profile of `configs/maze2d-umaze.toml`, on a 200k-step umaze stream generated here, and
-/// milliseconds per evaluation episode of the same network.
-fn ssd_iteration_rows(args: &ModelBenchArgs) -> anyhow::Result<Vec<Row>> {
+/// Times diffusion train steps (loss + backward + Adam) of a fresh `unet` on a fixed random batch
+/// of `batch` trajectories; returns the trained network, its parameter count and the
+/// milliseconds per step of each repetition (see [`measure`]).
+#[allow(clippy::too_many_arguments)]
+pub(super) fn train_steps(
+    unet: &ssd_model::UnetConfig,
+    shape: &TrajectoryShape,
+    diffusion: &Diffusion,
+    batch: usize,
+    steps: usize,
+    repeats: usize,
+    rng: &mut ChaCha8Rng,
+    device: &burn::tensor::Device,
+) -> anyhow::Result<(ssd_model::ConditionPromptedUnet, usize, Vec<f64>)> {
+    let train_device = device.clone().autodiff();
+    let model = unet.init(shape, &train_device)?;
+    let parameters = model.num_params();
+    let b = batch;
+    let x0 = Tensor::<3>::random(
+        [b, shape.tokens(), shape.token_dim()],
+        Distribution::Uniform(-1.0, 1.0),
+        &train_device,
+    );
+    let conditions = Conditions {
+        state: x0.clone().narrow(1, 0, 1).narrow(2, 0, shape.obs_dim).squeeze_dim::<2>(1),
+        goal: Tensor::random([b, shape.goal_dim], Distribution::Uniform(-1.0, 1.0), &train_device),
+        value: Tensor::random([b, 1], Distribution::Uniform(0.0, 1.0), &train_device),
+    };
+    let mut optim = AdamConfig::new().init();
+    let mut step =
+        |model: ssd_model::ConditionPromptedUnet, rng: &mut ChaCha8Rng| -> anyhow::Result<_> {
+            let loss = diffusion.loss(&model, x0.clone(), &conditions, rng)?;
+            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            Ok(optim.step(2e-4, model, grads))
+        };
+    let t = Instant::now();
+    let model = step(model, rng)?;
+    let steps = items_per_run(steps, t);
+    let mut slot = Some(model);
+    let ms = measure(repeats, || {
+        let mut model = slot.take().expect("the model is put back after each run");
+        let t = Instant::now();
+        for _ in 0..steps {
+            model = step(model, rng)?;
+        }
+        // flex computes eagerly: the steps are done when `step` returns.
+        slot = Some(model);
+        Ok(1e3 * t.elapsed().as_secs_f64() / steps as f64)
+    })?;
+    let model = slot.take().expect("the model is put back after each run");
+    Ok((model, parameters, ms))
+}
+
+/// Times one plan (the full sampling chain) of `planner` for `batch` random conditions at
+/// target value 0.2; milliseconds of each repetition (see [`measure`]).
+pub(super) fn plan_ms(
+    planner: &ssd_model::ConditionPromptedUnet,
+    diffusion: &Diffusion,
+    batch: usize,
+    repeats: usize,
+    rng: &mut ChaCha8Rng,
+    device: &burn::tensor::Device,
+) -> anyhow::Result<Vec<f64>> {
+    let shape = diffusion.shape();
+    let pb = batch;
+    let conditions = Conditions {
+        state: Tensor::random([pb, shape.obs_dim], Distribution::Uniform(-1.0, 1.0), device),
+        goal: Tensor::random([pb, shape.goal_dim], Distribution::Uniform(-1.0, 1.0), device),
+        value: Tensor::ones([pb, 1], device).mul_scalar(0.2),
+    };
+    measure(repeats, || {
+        let t = Instant::now();
+        let x = diffusion.sample(planner, &conditions, rng)?;
+        let _ = x.into_data(); // wait for the result
+        Ok(1e3 * t.elapsed().as_secs_f64())
+    })
+}
+
+/// Algorithm 1 for `configs/maze2d-umaze.toml` under `profile` (none: quick) on a `samples`-step
+/// umaze stream generated here, with the EMA averaging from the first step (the steady state of
+/// training): the config, the learner and its data.
+pub(super) fn bench_ssd(
+    profile: Option<&str>,
+    samples: usize,
+) -> anyhow::Result<(
+    ssd_train::config::ExperimentConfig,
+    ssd_train::algorithm::Ssd,
+    ssd_train::datasets::PreparedData,
+)> {
     use ssd_env::{Maze2dCollectConfig, MazeLayout, collect_maze2d};
     use ssd_train::algorithm::{Normalizers, Ssd};
     use ssd_train::config::ExperimentConfig;
@@ -206,15 +255,27 @@ fn ssd_iteration_rows(args: &ModelBenchArgs) -> anyhow::Result<Vec<Row>> {
     use ssd_train::trainer::trajectory_shape;
 
     let path = Path::new("configs/maze2d-umaze.toml");
-    let config = ExperimentConfig::load(path)?.resolve(None, &[], path)?;
+    let mut config = ExperimentConfig::load(path)?.resolve(profile, &[], path)?;
+    config.ema.start_step = 0;
     let collect =
-        Maze2dCollectConfig { n_samples: 200_000, ..Maze2dCollectConfig::d4rl(MazeLayout::Umaze) };
+        Maze2dCollectConfig { n_samples: samples, ..Maze2dCollectConfig::d4rl(MazeLayout::Umaze) };
     let data = maze2d_dataset(collect_maze2d(&collect, usize::MAX, |_| {})?);
     let prepared = prepare_data(&config, data, "memory".as_ref())?;
     let normalizers = Normalizers::from_prepared(&prepared);
     let shape = trajectory_shape(&config, &prepared);
     let device = BackendKind::Flex.device()?;
-    let mut ssd = Ssd::new(&config, shape, normalizers, &device)?;
+    let ssd = Ssd::new(&config, shape, normalizers, &device)?;
+    Ok((config, ssd, prepared))
+}
+
+/// Milliseconds per iteration of Algorithm 1 (critic step + diffusion step + EMA) with the
+/// quick profile of `configs/maze2d-umaze.toml`, on a 200k-step umaze stream generated here, and
+/// milliseconds per evaluation episode of the same network.
+fn ssd_iteration_rows(args: &ModelBenchArgs) -> anyhow::Result<Vec<Row>> {
+    use ssd_env::MazeLayout;
+
+    let (config, mut ssd, prepared) = bench_ssd(None, 200_000)?;
+    let shape = *ssd.diffusion.shape();
     let sampler = ssd_data::WindowSampler::new(&prepared.store, config.sampler.clone())?;
     let parameters = ssd.model.num_params();
     let steps = args.train_steps.max(1);

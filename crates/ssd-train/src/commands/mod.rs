@@ -1,6 +1,7 @@
 //! One file per subcommand, plus the progress-bar helper they share.
 
 pub mod bench;
+mod bench_compare;
 mod bench_model;
 pub mod data;
 pub mod eval;

@@ -1,0 +1,505 @@
+//! `ssd bench --suite compare`: our burn networks against the PyTorch reference
+//! (`benches/torch_ssd.py`), the same architecture, batch and step, timed in the same invocation;
+//! and batched evaluation against the sequential batch-1 protocol of the reference code.
+//!
+//! Every case runs here first (one item, a repetition as warm-up, then the repetitions of
+//! `train_steps` items, or of one item where the first took over a second; only the warm-up
+//! where it alone took longer than 10 s), then the Python script gets the cases' specifications (network
+//! widths, shapes, batch, learning rates, EMA; the parameter count it must reproduce) and times
+//! its own network the same way. Each side's peak resident memory per case is read from the
+//! kernel's high-water mark, reset before the case is built (`/proc/self/clear_refs`).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use burn::module::Module;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use ssd_model::{BackendKind, Diffusion, DiffusionConfig, TrajectoryShape, UnetPreset};
+
+use super::bench_model::{bench_ssd, items_per_run, measure, median_ms, plan_ms, train_steps};
+
+/// What to compare.
+#[derive(Debug, Clone)]
+pub struct CompareArgs {
+    /// Presets of the train-step and planning cases.
+    pub presets: Vec<UnetPreset>,
+    /// Repetitions of each measurement (median reported).
+    pub repeats: usize,
+    /// Items (train steps) per repetition.
+    pub train_steps: usize,
+    /// Batch of the bare diffusion train step.
+    pub train_batch: usize,
+    /// Plan batch sizes.
+    pub plan_batches: Vec<usize>,
+    /// Diffusion steps per plan.
+    pub n_timesteps: usize,
+    /// Algorithm 1 iterations of these profiles of `configs/maze2d-umaze.toml` (`quick`,
+    /// `paper`, `smoke`).
+    pub ssd_profiles: Vec<String>,
+    /// Steps of the umaze stream those iterations sample from.
+    pub ssd_samples: usize,
+    /// Episodes of the batched-against-sequential evaluation (0: none).
+    pub eval_episodes: usize,
+    /// The Python with torch (none: burn only).
+    pub python: Option<PathBuf>,
+    /// The reference script.
+    pub script: PathBuf,
+    /// How the reference runs its temporal convolutions (`im2col` or `conv1d`).
+    pub torch_conv: String,
+}
+
+/// Peak resident memory, per case.
+mod rss {
+    /// Resets the kernel's high-water mark of this process; false where it is refused.
+    pub fn reset() -> bool {
+        std::fs::write("/proc/self/clear_refs", "5").is_ok()
+    }
+
+    /// `VmHWM` in KiB.
+    pub fn peak_kb() -> Option<u64> {
+        let status = std::fs::read_to_string("/proc/self/status").ok()?;
+        let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+        line.split_whitespace().nth(1)?.parse().ok()
+    }
+
+    /// Hands the memory that the allocator keeps for reuse back to the kernel, so that what an
+    /// earlier case freed does not count towards the next one's peak.
+    fn release_free_memory() {
+        // SAFETY: plain allocator calls, valid at any time; purging is switched off again after.
+        unsafe {
+            libmimalloc_sys::mi_option_set(crate::MI_OPTION_PURGE_DELAY, 0);
+            libmimalloc_sys::mi_collect(true);
+            libmimalloc_sys::mi_option_set(crate::MI_OPTION_PURGE_DELAY, -1);
+        }
+    }
+
+    /// Runs `f` with the mark reset first (and the allocator's free memory released); its
+    /// result and the peak in KiB (none where the kernel does not allow the reset).
+    pub fn during<T>(f: impl FnOnce() -> anyhow::Result<T>) -> anyhow::Result<(T, Option<u64>)> {
+        release_free_memory();
+        let ok = reset();
+        let out = f()?;
+        Ok((out, if ok { peak_kb() } else { None }))
+    }
+}
+
+/// A measurement on both sides.
+#[derive(Debug, Serialize)]
+pub struct CompareRow {
+    /// The case, e.g. `train step (loss + backward + Adam), small, batch 128`.
+    pub name: String,
+    /// Parameters of the diffusion network (the same on both sides; checked).
+    pub parameters: usize,
+    /// burn (flex backend): milliseconds per item, median, min, max.
+    pub burn_ms: [f64; 3],
+    /// burn's peak resident memory during the case, MiB.
+    pub burn_peak_rss_mb: Option<f64>,
+    /// PyTorch: milliseconds per item, median, min, max.
+    pub torch_ms: Option<[f64; 3]>,
+    /// PyTorch's peak resident memory during the case, MiB (the process, torch loaded).
+    pub torch_peak_rss_mb: Option<f64>,
+    /// PyTorch's resident memory at the start of the case, MiB (mostly torch's libraries).
+    pub torch_start_rss_mb: Option<f64>,
+    /// PyTorch's median time / ours: above 1, we are faster.
+    pub speedup: Option<f64>,
+    /// Repetitions measured on our side (1: a single long run).
+    pub runs: usize,
+}
+
+/// Batched evaluation beside the sequential protocol.
+#[derive(Debug, Serialize)]
+pub struct EvalRow {
+    /// What was evaluated.
+    pub what: String,
+    /// Episodes.
+    pub episodes: usize,
+    /// All episodes in one lockstep batch: episodes per second.
+    pub batched_episodes_per_s: f64,
+    /// One episode after another, batch-1 plans: episodes per second.
+    pub sequential_episodes_per_s: f64,
+    /// batched / sequential.
+    pub speedup: f64,
+    /// Peak resident memory of the batched run, MiB.
+    pub batched_peak_rss_mb: Option<f64>,
+}
+
+/// The comparison's results.
+#[derive(Debug, Serialize)]
+pub struct CompareReport {
+    what: &'static str,
+    command: String,
+    backend: &'static str,
+    threads: usize,
+    /// The reference: torch version, threads, Python; none without it.
+    torch: Option<serde_json::Value>,
+    rows: Vec<CompareRow>,
+    evaluation: Option<EvalRow>,
+}
+
+/// One result of the Python script.
+#[derive(Debug, Deserialize)]
+struct TorchResult {
+    name: String,
+    parameters: usize,
+    ms: Vec<f64>,
+    peak_rss_kb: Option<u64>,
+    /// Resident memory when the case started (torch imported, earlier cases freed).
+    start_rss_kb: Option<u64>,
+}
+
+#[derive(Debug, Deserialize)]
+struct TorchOutput {
+    torch: String,
+    threads: usize,
+    python: String,
+    results: Vec<TorchResult>,
+}
+
+fn mb(kb: Option<u64>) -> Option<f64> {
+    kb.map(|k| k as f64 / 1024.0)
+}
+
+/// Runs the comparison and writes `compare.json` and `compare.md` under `out`; returns the
+/// Markdown.
+pub fn run(args: &CompareArgs, command: String, out: &Path) -> anyhow::Result<String> {
+    if let Some(python) = &args.python {
+        // Fail before the long part if the reference cannot run at all.
+        check_python(python, &args.script)?;
+    }
+    let shape = TrajectoryShape { obs_dim: 4, action_dim: 2, goal_dim: 2, horizon: 64 };
+    let device = BackendKind::Flex.device()?;
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let mut specs = Vec::new();
+    let mut ours: Vec<(String, usize, Vec<f64>, Option<u64>)> = Vec::new();
+
+    // The bare diffusion model: a train step, and plans.
+    let diffusion = Diffusion::new(
+        DiffusionConfig { n_timesteps: args.n_timesteps, ..Default::default() },
+        shape,
+    )?;
+    let model_spec = |kind: &str, name: &str, preset: UnetPreset, batch: usize, steps: usize| {
+        json!({
+            "name": name, "kind": kind, "unet": preset.config(), "shape": shape,
+            "n_timesteps": args.n_timesteps, "prediction": diffusion.config().prediction,
+            "batch": batch, "steps": steps, "repeats": args.repeats,
+        })
+    };
+    for &preset in &args.presets {
+        let b = args.train_batch;
+        let name = format!("train step (loss + backward + Adam), {}, batch {b}", preset.name());
+        let ((model, parameters, ms), peak) = rss::during(|| {
+            train_steps(
+                &preset.config(),
+                &shape,
+                &diffusion,
+                b,
+                args.train_steps,
+                args.repeats,
+                &mut rng,
+                &device,
+            )
+        })?;
+        tracing::info!("{name}: {:.1} ms", median_ms(ms.clone()).0);
+        specs.push(model_spec("train", &name, preset, b, args.train_steps));
+        ours.push((name, parameters, ms, peak));
+        let planner = model.valid();
+        drop(model);
+        for &pb in &args.plan_batches {
+            let name =
+                format!("plan: {}-step sampling, {}, batch {pb}", args.n_timesteps, preset.name());
+            let (ms, peak) =
+                rss::during(|| plan_ms(&planner, &diffusion, pb, args.repeats, &mut rng, &device))?;
+            tracing::info!("{name}: {:.1} ms", median_ms(ms.clone()).0);
+            specs.push(model_spec("plan", &name, preset, pb, 1));
+            ours.push((name, parameters, ms, peak));
+        }
+    }
+
+    // Iterations of Algorithm 1: critic update, diffusion update conditioned on the critic's
+    // value, EMA.
+    let mut eval_learner = None;
+    for profile in args.ssd_profiles.iter().filter(|p| !p.is_empty()) {
+        let named = (profile != "quick").then_some(profile.as_str());
+        let ((config, parameters, ms, ssd), peak) = rss::during(|| {
+            let (config, mut ssd, prepared) = bench_ssd(named, args.ssd_samples)?;
+            let sampler = ssd_data::WindowSampler::new(&prepared.store, config.sampler.clone())?;
+            let t = Instant::now();
+            ssd.train_step(&sampler)?;
+            let steps = items_per_run(args.train_steps, t);
+            let ms = measure(args.repeats, || {
+                let t = Instant::now();
+                for _ in 0..steps {
+                    ssd.train_step(&sampler)?;
+                }
+                Ok(1e3 * t.elapsed().as_secs_f64() / steps as f64)
+            })?;
+            Ok((config, ssd.model.num_params(), ms, ssd))
+        })?;
+        let name = format!(
+            "SSD iteration (critic + diffusion + EMA), {profile} profile ({}, batch {})",
+            config.model.preset.name(),
+            config.sampler.batch_size
+        );
+        tracing::info!("{name}: {:.1} ms", median_ms(ms.clone()).0);
+        let c = &config.critic;
+        specs.push(json!({
+            "name": name, "kind": "ssd", "unet": config.model.unet_config()?,
+            "shape": ssd.diffusion.shape(), "n_timesteps": config.diffusion.n_timesteps,
+            "prediction": config.diffusion.prediction, "batch": config.sampler.batch_size,
+            "steps": args.train_steps, "repeats": args.repeats,
+            "learning_rate": config.train.learning_rate,
+            "critic": { "hidden": c.hidden, "learning_rate": c.learning_rate, "gamma": c.gamma,
+                        "tau": c.tau, "target_every": c.target_every },
+            "ema": { "decay": config.ema.decay, "every": config.ema.every },
+        }));
+        ours.push((name, parameters, ms, peak));
+        if eval_learner.is_none() {
+            eval_learner = Some((profile.clone(), config, ssd));
+        }
+    }
+
+    let evaluation = match (&eval_learner, args.eval_episodes) {
+        (Some((profile, config, ssd)), n) if n > 0 => Some(evaluation(profile, config, ssd, n)?),
+        _ => None,
+    };
+    drop(eval_learner);
+
+    let (torch, mut theirs) = match &args.python {
+        Some(python) => {
+            for (spec, (_, parameters, _, _)) in specs.iter_mut().zip(&ours) {
+                spec["expected_parameters"] = json!(parameters);
+            }
+            let output = run_torch(python, &args.script, &args.torch_conv, &specs, out)?;
+            let info = json!({
+                "version": output.torch, "threads": output.threads, "python": output.python,
+                "conv": args.torch_conv,
+            });
+            (Some(info), output.results)
+        }
+        None => (None, Vec::new()),
+    };
+
+    let rows = ours
+        .into_iter()
+        .map(|(name, parameters, ms, peak)| {
+            let runs = ms.len();
+            let (m, lo, hi) = median_ms(ms);
+            let torch = theirs.iter().position(|r| r.name == name).map(|i| theirs.remove(i));
+            if let Some(t) = &torch
+                && t.parameters != parameters
+            {
+                bail!("{name}: PyTorch has {} parameters, burn {parameters}", t.parameters);
+            }
+            let torch_ms = torch.as_ref().map(|t| {
+                let (m, lo, hi) = median_ms(t.ms.clone());
+                [m, lo, hi]
+            });
+            Ok(CompareRow {
+                speedup: torch_ms.map(|t| t[0] / m),
+                torch_peak_rss_mb: mb(torch.as_ref().and_then(|t| t.peak_rss_kb)),
+                torch_start_rss_mb: mb(torch.as_ref().and_then(|t| t.start_rss_kb)),
+                torch_ms,
+                name,
+                parameters,
+                burn_ms: [m, lo, hi],
+                burn_peak_rss_mb: mb(peak),
+                runs,
+            })
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+
+    let report = CompareReport {
+        what: "burn (flex, CPU) against PyTorch (CPU): the same networks, batches and steps, \
+               one invocation",
+        command,
+        backend: BackendKind::Flex.name(),
+        threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        torch,
+        rows,
+        evaluation,
+    };
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    std::fs::write(out.join("compare.json"), serde_json::to_string_pretty(&report)?)?;
+    let md = markdown(&report, args.repeats);
+    std::fs::write(out.join("compare.md"), &md)?;
+    Ok(md)
+}
+
+/// The comparison as Markdown tables.
+fn markdown(report: &CompareReport, repeats: usize) -> String {
+    let torch = report.torch.as_ref().map_or_else(
+        || "PyTorch not run (--no-torch)".to_string(),
+        |t| {
+            format!(
+                "PyTorch {} ({} threads, Python {}, convolutions as {})",
+                t["version"].as_str().unwrap_or("?"),
+                t["threads"],
+                t["python"].as_str().unwrap_or("?"),
+                t["conv"].as_str().unwrap_or("?")
+            )
+        },
+    );
+    let mut md = format!(
+        "burn {} backend ({} threads) against {torch}; median of {repeats} after a warm-up \
+         (1 run where the warm-up alone took over 10 s).\n\n\
+         | measurement | parameters | burn ms | min–max | PyTorch ms | min–max | PyTorch / burn | \
+         burn peak RSS | PyTorch peak RSS (at the case's start: torch's libraries) |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+        report.backend, report.threads
+    );
+    let fmt_mb = |m: Option<f64>| m.map_or_else(|| "–".into(), |m| format!("{m:.0} MiB"));
+    for r in &report.rows {
+        let (t, t_range) = r.torch_ms.map_or_else(
+            || ("–".to_string(), "–".to_string()),
+            |t| (format!("{:.1}", t[0]), format!("{:.1}–{:.1}", t[1], t[2])),
+        );
+        md.push_str(&format!(
+            "| {} | {:.2}M | {:.1} | {} | {t} | {t_range} | {} | {} | {} |\n",
+            r.name,
+            r.parameters as f64 / 1e6,
+            r.burn_ms[0],
+            if r.runs > 1 {
+                format!("{:.1}–{:.1}", r.burn_ms[1], r.burn_ms[2])
+            } else {
+                "(1 run)".into()
+            },
+            r.speedup.map_or_else(|| "–".into(), |s| format!("{s:.2}x")),
+            fmt_mb(r.burn_peak_rss_mb),
+            match (r.torch_peak_rss_mb, r.torch_start_rss_mb) {
+                (Some(p), Some(s)) => format!("{p:.0} MiB ({s:.0} at start)"),
+                (p, _) => fmt_mb(p),
+            },
+        ));
+    }
+    if let Some(e) = &report.evaluation {
+        md.push_str(&format!(
+            "\n| evaluation | episodes | batched episodes/s | sequential episodes/s | batched / \
+             sequential | batched peak RSS |\n|---|---:|---:|---:|---:|---:|\n| {} | {} | {:.2} | \
+             {:.2} | {:.2}x | {} |\n",
+            e.what,
+            e.episodes,
+            e.batched_episodes_per_s,
+            e.sequential_episodes_per_s,
+            e.speedup,
+            fmt_mb(e.batched_peak_rss_mb)
+        ));
+    }
+    md
+}
+
+/// Episodes per second of umaze single-task evaluation with `ssd`'s EMA network: all `n`
+/// episodes in one lockstep batch (ours), and one after another with batch-1 plans (the
+/// reference protocol). The network is barely trained, so every episode runs its 300 steps and
+/// replans every `replan_every` steps: the most planning an episode can need.
+fn evaluation(
+    profile: &str,
+    config: &ssd_train::config::ExperimentConfig,
+    ssd: &ssd_train::algorithm::Ssd,
+    n: usize,
+) -> anyhow::Result<EvalRow> {
+    use ssd_env::{MazeLayout, MazeTask};
+    use ssd_train::eval::{EvalConfig, Follower, evaluate_maze2d};
+    let shape = *ssd.diffusion.shape();
+    let eval = EvalConfig {
+        episodes: n,
+        target_v: config.eval.target_v,
+        replan_every: config
+            .eval
+            .replan_every(ssd_train::config::EnvKind::Maze2d(MazeLayout::Umaze), shape.horizon),
+        task: MazeTask::SingleGoal,
+        seed: 0,
+        candidates: 1,
+    };
+    let run = |config: EvalConfig| {
+        evaluate_maze2d(
+            ssd.ema.model(),
+            &ssd.diffusion,
+            &ssd.normalizers,
+            MazeLayout::Umaze,
+            config,
+            &Follower::Waypoint,
+            None,
+        )
+    };
+    let (batched, peak) = rss::during(|| Ok(run(eval)?))?;
+    let mut sequential = 0.0;
+    for i in 0..n {
+        sequential += run(EvalConfig { episodes: 1, seed: i as u64, ..eval })?.seconds;
+    }
+    let (b, s) = (n as f64 / batched.seconds, n as f64 / sequential);
+    tracing::info!("evaluation: batched {b:.2} episodes/s, sequential {s:.2} episodes/s");
+    Ok(EvalRow {
+        what: format!(
+            "umaze single-task, {profile} profile's network ({}, {}-step sampling), replanning \
+             every {}",
+            config.model.preset.name(),
+            config.diffusion.n_timesteps,
+            eval.replan_every
+        ),
+        episodes: n,
+        batched_episodes_per_s: b,
+        sequential_episodes_per_s: s,
+        speedup: b / s,
+        batched_peak_rss_mb: mb(peak),
+    })
+}
+
+/// Fails with a clear message when the reference's Python cannot import torch.
+fn check_python(python: &Path, script: &Path) -> anyhow::Result<()> {
+    if !script.is_file() {
+        bail!(
+            "the PyTorch reference {} is missing (run from the project folder)",
+            script.display()
+        );
+    }
+    let ok = Command::new(python)
+        .args(["-c", "import torch"])
+        .output()
+        .with_context(|| format!("could not run {}", python.display()))?;
+    if !ok.status.success() {
+        bail!(
+            "{} cannot import torch ({}); `cargo xtask bench` creates .tools/bench-venv, or pass \
+             --no-torch for burn only",
+            python.display(),
+            String::from_utf8_lossy(&ok.stderr).lines().last().unwrap_or("")
+        );
+    }
+    Ok(())
+}
+
+/// Runs the reference on `specs`; its results.
+fn run_torch(
+    python: &Path,
+    script: &Path,
+    conv: &str,
+    specs: &[serde_json::Value],
+    out: &Path,
+) -> anyhow::Result<TorchOutput> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let spec_file = out.join("torch-spec.json");
+    let result_file = out.join("torch.json");
+    std::fs::write(&spec_file, serde_json::to_string_pretty(specs)?)?;
+    tracing::info!("PyTorch reference: {} cases ({})", specs.len(), python.display());
+    let t = Instant::now();
+    let st = Command::new(python)
+        .arg(script)
+        .arg("--spec")
+        .arg(&spec_file)
+        .arg("--out")
+        .arg(&result_file)
+        .arg("--conv")
+        .arg(conv)
+        .status()
+        .with_context(|| format!("could not run {}", python.display()))?;
+    if !st.success() {
+        bail!("the PyTorch reference {} failed ({st})", script.display());
+    }
+    tracing::info!("PyTorch reference done in {:.1} s", t.elapsed().as_secs_f64());
+    let text = std::fs::read_to_string(&result_file)
+        .with_context(|| format!("reading {}", result_file.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("parsing {}", result_file.display()))
+}
