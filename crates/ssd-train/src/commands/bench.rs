@@ -131,6 +131,8 @@ struct Measurement {
     max: f64,
     /// median / the raw MuJoCo step rate of the same run.
     ratio_to_raw_mj_step: f64,
+    /// Peak resident memory of the process during the repetitions, MiB.
+    peak_rss_mb: Option<f64>,
 }
 
 #[derive(Debug, Serialize)]
@@ -160,6 +162,8 @@ struct FetchEnvMeasurement {
     raw_steps_per_s: [f64; 3],
     /// Median env rate / median raw rate.
     ratio: f64,
+    /// Peak resident memory during the env repetitions, MiB.
+    peak_rss_mb: Option<f64>,
 }
 
 #[derive(Debug, Serialize)]
@@ -170,6 +174,8 @@ struct SamplingMeasurement {
     us_per_batch: f64,
     /// Time of one batch as a share of the flex MLP train step of the same run.
     share_of_mlp_step: f64,
+    /// Peak resident memory during the batches (the dataset held), MiB.
+    peak_rss_mb: Option<f64>,
 }
 
 #[derive(Debug, Serialize)]
@@ -181,20 +187,71 @@ struct BackendMeasurement {
     min: f64,
     max: f64,
     ms_per_step: f64,
+    /// Peak resident memory during the repetitions, MiB.
+    peak_rss_mb: Option<f64>,
+}
+
+/// Peak resident memory per measurement, from the kernel's high-water mark.
+pub(super) mod rss {
+    /// Resets the kernel's high-water mark of this process; false where it is refused.
+    pub fn reset() -> bool {
+        std::fs::write("/proc/self/clear_refs", "5").is_ok()
+    }
+
+    /// KiB to MiB.
+    pub fn mb(kb: Option<u64>) -> Option<f64> {
+        kb.map(|k| k as f64 / 1024.0)
+    }
+
+    /// `VmHWM` in KiB.
+    pub fn peak_kb() -> Option<u64> {
+        let status = std::fs::read_to_string("/proc/self/status").ok()?;
+        let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+        line.split_whitespace().nth(1)?.parse().ok()
+    }
+
+    /// Hands the memory that the allocator keeps for reuse back to the kernel, so that what an
+    /// earlier case freed does not count towards the next one's peak.
+    fn release_free_memory() {
+        // SAFETY: plain allocator calls, valid at any time; purging is switched off again after.
+        unsafe {
+            libmimalloc_sys::mi_option_set(crate::MI_OPTION_PURGE_DELAY, 0);
+            libmimalloc_sys::mi_collect(true);
+            libmimalloc_sys::mi_option_set(crate::MI_OPTION_PURGE_DELAY, -1);
+        }
+    }
+
+    /// Runs `f` with the mark reset first (and the allocator's free memory released); its
+    /// result and the peak in KiB (none where the kernel does not allow the reset).
+    pub fn during<T>(f: impl FnOnce() -> anyhow::Result<T>) -> anyhow::Result<(T, Option<u64>)> {
+        release_free_memory();
+        let ok = reset();
+        let out = f()?;
+        Ok((out, if ok { peak_kb() } else { None }))
+    }
+}
+
+/// Sorted rates of the repetitions and the peak resident memory while they ran (MiB).
+struct Rates {
+    sorted: Vec<f64>,
+    peak_rss_mb: Option<f64>,
 }
 
 /// Runs `f` `repeats` times; each run returns (items, seconds); gives sorted rates.
 fn rates(
     repeats: usize,
     mut f: impl FnMut() -> anyhow::Result<(usize, f64)>,
-) -> anyhow::Result<Vec<f64>> {
-    let mut out = Vec::with_capacity(repeats);
-    for _ in 0..repeats.max(1) {
-        let (items, secs) = f()?;
-        out.push(items as f64 / secs);
-    }
-    out.sort_by(f64::total_cmp);
-    Ok(out)
+) -> anyhow::Result<Rates> {
+    let (mut sorted, peak) = rss::during(|| {
+        let mut out = Vec::with_capacity(repeats);
+        for _ in 0..repeats.max(1) {
+            let (items, secs) = f()?;
+            out.push(items as f64 / secs);
+        }
+        Ok(out)
+    })?;
+    sorted.sort_by(f64::total_cmp);
+    Ok(Rates { sorted, peak_rss_mb: rss::mb(peak) })
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -297,7 +354,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
 fn run_env(args: &Args) -> anyhow::Result<()> {
     let steps = args.samples;
-    let mut rows: Vec<(String, Vec<f64>)> = Vec::new();
+    let mut rows: Vec<(String, Rates)> = Vec::new();
 
     // The bound: bare mj_step on the U-maze model under the same bang-bang controls as the env
     // measurement below (set through `step_xy` every 50th step, bare `mj_step` otherwise). The
@@ -317,7 +374,8 @@ fn run_env(args: &Args) -> anyhow::Result<()> {
     };
     raw_run()?;
     let raw = rates(args.repeats, raw_run)?;
-    rows.push(("raw mj_step (umaze model)".into(), raw.clone()));
+    let raw_median = raw.sorted[raw.sorted.len() / 2];
+    rows.push(("raw mj_step (umaze model)".into(), raw));
 
     for layout in MazeLayout::ALL {
         let env_rates = rates(args.repeats, || {
@@ -367,10 +425,9 @@ fn run_env(args: &Args) -> anyhow::Result<()> {
     let backends = backend_rows(args)?;
     let sampling = sampling_rows(args, backends[0].ms_per_step)?;
 
-    let raw_median = raw[raw.len() / 2];
     let measurements: Vec<Measurement> = rows
         .into_iter()
-        .map(|(name, r)| {
+        .map(|(name, Rates { sorted: r, peak_rss_mb })| {
             let median = r[r.len() / 2];
             Measurement {
                 name,
@@ -379,6 +436,7 @@ fn run_env(args: &Args) -> anyhow::Result<()> {
                 min: r[0],
                 max: r[r.len() - 1],
                 ratio_to_raw_mj_step: median / raw_median,
+                peak_rss_mb,
             }
         })
         .collect();
@@ -403,39 +461,50 @@ fn run_env(args: &Args) -> anyhow::Result<()> {
     let json = args.out.join("maze2d-env.json");
     std::fs::write(&json, serde_json::to_string_pretty(&report)?)?;
     let mut md = format!(
-        "| measurement ({} steps, median of {}) | steps/s | min | max | vs raw mj_step |\n|---|---:|---:|---:|---:|\n",
+        "| measurement ({} steps, median of {}) | steps/s | min | max | vs raw mj_step | peak RSS |\n|---|---:|---:|---:|---:|---:|\n",
         report.samples, report.repeats
     );
     for m in &report.measurements {
         md.push_str(&format!(
-            "| {} | {:.0} | {:.0} | {:.0} | {:.2} |\n",
-            m.name, m.median, m.min, m.max, m.ratio_to_raw_mj_step
+            "| {} | {:.0} | {:.0} | {:.0} | {:.2} | {} |\n",
+            m.name,
+            m.median,
+            m.min,
+            m.max,
+            m.ratio_to_raw_mj_step,
+            mib(m.peak_rss_mb)
         ));
     }
     md.push('\n');
     md.push_str(&fetch_md(&report.fetch, args.fetch_steps, report.repeats));
     md.push_str(&format!(
-        "\n| burn backend: {} | train steps/s | min | max | ms/step |\n|---|---:|---:|---:|---:|\n",
+        "\n| burn backend: {} | train steps/s | min | max | ms/step | peak RSS |\n|---|---:|---:|---:|---:|---:|\n",
         report.burn_cpu_backends[0].what
     ));
     for b in &report.burn_cpu_backends {
         md.push_str(&format!(
-            "| {} | {:.1} | {:.1} | {:.1} | {:.1} |\n",
-            b.backend, b.median, b.min, b.max, b.ms_per_step
+            "| {} | {:.1} | {:.1} | {:.1} | {:.1} | {} |\n",
+            b.backend,
+            b.median,
+            b.min,
+            b.max,
+            b.ms_per_step,
+            mib(b.peak_rss_mb)
         ));
     }
     md.push_str(&format!("\nflex / ndarray: {:.2}x\n", report.flex_over_ndarray));
     md.push_str(
-        "\n| data sampling | threads | batches/s | µs/batch | share of the MLP step |\n|---|---:|---:|---:|---:|\n",
+        "\n| data sampling | threads | batches/s | µs/batch | share of the MLP step | peak RSS |\n|---|---:|---:|---:|---:|---:|\n",
     );
     for m in &report.sampling {
         md.push_str(&format!(
-            "| {} | {} | {:.0} | {:.0} | {:.2}% |\n",
+            "| {} | {} | {:.0} | {:.0} | {:.2}% | {} |\n",
             m.what,
             m.threads,
             m.batches_per_s,
             m.us_per_batch,
-            100.0 * m.share_of_mlp_step
+            100.0 * m.share_of_mlp_step,
+            mib(m.peak_rss_mb)
         ));
     }
     std::fs::write(args.out.join("maze2d-env.md"), &md)?;
@@ -444,20 +513,26 @@ fn run_env(args: &Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A peak in MiB for a table cell.
+pub(super) fn mib(mb: Option<f64>) -> String {
+    mb.map_or_else(|| "–".into(), |m| format!("{m:.0} MiB"))
+}
+
 /// The Markdown table of [`fetch_rows`].
 fn fetch_md(rows: &[FetchEnvMeasurement], steps: usize, repeats: usize) -> String {
     let mut md = format!(
-        "| Fetch ({steps} steps, median of {repeats}, 1 thread) | env steps/s | min | max | physics only (20 x mj_step) /s | env / physics |\n|---|---:|---:|---:|---:|---:|\n"
+        "| Fetch ({steps} steps, median of {repeats}, 1 thread) | env steps/s | min | max | physics only (20 x mj_step) /s | env / physics | peak RSS |\n|---|---:|---:|---:|---:|---:|---:|\n"
     );
     for f in rows {
         md.push_str(&format!(
-            "| {} | {:.0} | {:.0} | {:.0} | {:.0} | {:.2} |\n",
+            "| {} | {:.0} | {:.0} | {:.0} | {:.0} | {:.2} | {} |\n",
             f.task,
             f.env_steps_per_s[0],
             f.env_steps_per_s[1],
             f.env_steps_per_s[2],
             f.raw_steps_per_s[0],
-            f.ratio
+            f.ratio,
+            mib(f.peak_rss_mb)
         ));
     }
     md
@@ -493,9 +568,9 @@ fn fetch_rows(args: &Args) -> anyhow::Result<Vec<FetchEnvMeasurement>> {
         let env_run = || run(false);
         let raw_run = || run(true);
         env_run()?;
-        let env = rates(args.repeats, env_run)?;
+        let Rates { sorted: env, peak_rss_mb } = rates(args.repeats, env_run)?;
         raw_run()?;
-        let raw = rates(args.repeats, raw_run)?;
+        let raw = rates(args.repeats, raw_run)?.sorted;
         let triple = |r: &[f64]| [r[r.len() / 2], r[0], r[r.len() - 1]];
         let (env, raw) = (triple(&env), triple(&raw));
         tracing::info!("{task}: {:.0} env steps/s, bound {:.0}/s", env[0], raw[0]);
@@ -505,6 +580,7 @@ fn fetch_rows(args: &Args) -> anyhow::Result<Vec<FetchEnvMeasurement>> {
             env_steps_per_s: env,
             raw_steps_per_s: raw,
             ratio: env[0] / raw[0],
+            peak_rss_mb,
         });
     }
     Ok(out)
@@ -563,16 +639,19 @@ fn backend_rows(args: &Args) -> anyhow::Result<Vec<BackendMeasurement>> {
         for _ in 0..3 {
             model = step(model); // warm-up
         }
-        let mut r = Vec::new();
-        for _ in 0..args.repeats.max(1) {
-            let t = Instant::now();
-            for _ in 0..args.train_steps {
-                model = step(model);
+        let (mut r, peak) = rss::during(move || {
+            let mut r = Vec::new();
+            for _ in 0..args.repeats.max(1) {
+                let t = Instant::now();
+                for _ in 0..args.train_steps {
+                    model = step(model);
+                }
+                // Wait for the last update before stopping the clock.
+                let _ = model.layers[0].weight.val().sum().into_scalar::<f32>();
+                r.push(args.train_steps as f64 / t.elapsed().as_secs_f64());
             }
-            // Wait for the last update before stopping the clock.
-            let _ = model.layers[0].weight.val().sum().into_scalar::<f32>();
-            r.push(args.train_steps as f64 / t.elapsed().as_secs_f64());
-        }
+            Ok(r)
+        })?;
         r.sort_by(f64::total_cmp);
         let median = r[r.len() / 2];
         out.push(BackendMeasurement {
@@ -583,6 +662,7 @@ fn backend_rows(args: &Args) -> anyhow::Result<Vec<BackendMeasurement>> {
             min: r[0],
             max: r[r.len() - 1],
             ms_per_step: 1000.0 / median,
+            peak_rss_mb: rss::mb(peak),
         });
     }
     Ok(out)
@@ -619,17 +699,20 @@ fn sampling_rows(args: &Args, mlp_ms: f64) -> anyhow::Result<Vec<SamplingMeasure
         let mut batch = ssd_data::Batch::default();
         sampler.sample_into_threads(0, &mut batch, threads); // warm-up, allocation
         let n = 50 * args.repeats.max(1) as u64;
-        let t = Instant::now();
-        for i in 0..n {
-            sampler.sample_into_threads(i, &mut batch, threads);
-        }
-        let per_s = n as f64 / t.elapsed().as_secs_f64();
+        let (per_s, peak) = rss::during(|| {
+            let t = Instant::now();
+            for i in 0..n {
+                sampler.sample_into_threads(i, &mut batch, threads);
+            }
+            Ok(n as f64 / t.elapsed().as_secs_f64())
+        })?;
         out.push(SamplingMeasurement {
             what: format!("batch 256, h = 64, maze2d-large {} steps", args.sampling_samples),
             threads,
             batches_per_s: per_s,
             us_per_batch: 1e6 / per_s,
             share_of_mlp_step: 1e3 / per_s / mlp_ms,
+            peak_rss_mb: rss::mb(peak),
         });
     }
     Ok(out)

@@ -21,6 +21,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use ssd_model::{BackendKind, Diffusion, DiffusionConfig, TrajectoryShape, UnetPreset};
 
+use super::bench::{mib, rss};
 use super::bench_model::{bench_ssd, items_per_run, measure, median_ms, plan_ms, train_steps};
 
 /// What to compare.
@@ -51,41 +52,6 @@ pub struct CompareArgs {
     pub script: PathBuf,
     /// How the reference runs its temporal convolutions (`im2col` or `conv1d`).
     pub torch_conv: String,
-}
-
-/// Peak resident memory, per case.
-mod rss {
-    /// Resets the kernel's high-water mark of this process; false where it is refused.
-    pub fn reset() -> bool {
-        std::fs::write("/proc/self/clear_refs", "5").is_ok()
-    }
-
-    /// `VmHWM` in KiB.
-    pub fn peak_kb() -> Option<u64> {
-        let status = std::fs::read_to_string("/proc/self/status").ok()?;
-        let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
-        line.split_whitespace().nth(1)?.parse().ok()
-    }
-
-    /// Hands the memory that the allocator keeps for reuse back to the kernel, so that what an
-    /// earlier case freed does not count towards the next one's peak.
-    fn release_free_memory() {
-        // SAFETY: plain allocator calls, valid at any time; purging is switched off again after.
-        unsafe {
-            libmimalloc_sys::mi_option_set(crate::MI_OPTION_PURGE_DELAY, 0);
-            libmimalloc_sys::mi_collect(true);
-            libmimalloc_sys::mi_option_set(crate::MI_OPTION_PURGE_DELAY, -1);
-        }
-    }
-
-    /// Runs `f` with the mark reset first (and the allocator's free memory released); its
-    /// result and the peak in KiB (none where the kernel does not allow the reset).
-    pub fn during<T>(f: impl FnOnce() -> anyhow::Result<T>) -> anyhow::Result<(T, Option<u64>)> {
-        release_free_memory();
-        let ok = reset();
-        let out = f()?;
-        Ok((out, if ok { peak_kb() } else { None }))
-    }
 }
 
 /// A measurement on both sides.
@@ -158,10 +124,6 @@ struct TorchOutput {
     threads: usize,
     python: String,
     results: Vec<TorchResult>,
-}
-
-fn mb(kb: Option<u64>) -> Option<f64> {
-    kb.map(|k| k as f64 / 1024.0)
 }
 
 /// Runs the comparison and writes `compare.json` and `compare.md` under `out`; returns the
@@ -301,13 +263,13 @@ pub fn run(args: &CompareArgs, command: String, out: &Path) -> anyhow::Result<St
             });
             Ok(CompareRow {
                 speedup: torch_ms.map(|t| t[0] / m),
-                torch_peak_rss_mb: mb(torch.as_ref().and_then(|t| t.peak_rss_kb)),
-                torch_start_rss_mb: mb(torch.as_ref().and_then(|t| t.start_rss_kb)),
+                torch_peak_rss_mb: rss::mb(torch.as_ref().and_then(|t| t.peak_rss_kb)),
+                torch_start_rss_mb: rss::mb(torch.as_ref().and_then(|t| t.start_rss_kb)),
                 torch_ms,
                 name,
                 parameters,
                 burn_ms: [m, lo, hi],
-                burn_peak_rss_mb: mb(peak),
+                burn_peak_rss_mb: rss::mb(peak),
                 runs,
             })
         })
@@ -351,7 +313,6 @@ fn markdown(report: &CompareReport, repeats: usize) -> String {
          burn peak RSS | PyTorch peak RSS (at the case's start: torch's libraries) |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
         report.backend, report.threads
     );
-    let fmt_mb = |m: Option<f64>| m.map_or_else(|| "–".into(), |m| format!("{m:.0} MiB"));
     for r in &report.rows {
         let (t, t_range) = r.torch_ms.map_or_else(
             || ("–".to_string(), "–".to_string()),
@@ -368,10 +329,10 @@ fn markdown(report: &CompareReport, repeats: usize) -> String {
                 "(1 run)".into()
             },
             r.speedup.map_or_else(|| "–".into(), |s| format!("{s:.2}x")),
-            fmt_mb(r.burn_peak_rss_mb),
+            mib(r.burn_peak_rss_mb),
             match (r.torch_peak_rss_mb, r.torch_start_rss_mb) {
                 (Some(p), Some(s)) => format!("{p:.0} MiB ({s:.0} at start)"),
-                (p, _) => fmt_mb(p),
+                (p, _) => mib(p),
             },
         ));
     }
@@ -385,7 +346,7 @@ fn markdown(report: &CompareReport, repeats: usize) -> String {
             e.batched_episodes_per_s,
             e.sequential_episodes_per_s,
             e.speedup,
-            fmt_mb(e.batched_peak_rss_mb)
+            mib(e.batched_peak_rss_mb)
         ));
     }
     md
@@ -444,18 +405,12 @@ fn evaluation(
         batched_episodes_per_s: b,
         sequential_episodes_per_s: s,
         speedup: b / s,
-        batched_peak_rss_mb: mb(peak),
+        batched_peak_rss_mb: rss::mb(peak),
     })
 }
 
 /// Fails with a clear message when the reference's Python cannot import torch.
 fn check_python(python: &Path, script: &Path) -> anyhow::Result<()> {
-    if !script.is_file() {
-        bail!(
-            "the PyTorch reference {} is missing (run from the project folder)",
-            script.display()
-        );
-    }
     let ok = Command::new(python)
         .args(["-c", "import torch"])
         .output()
@@ -466,6 +421,12 @@ fn check_python(python: &Path, script: &Path) -> anyhow::Result<()> {
              --no-torch for burn only",
             python.display(),
             String::from_utf8_lossy(&ok.stderr).lines().last().unwrap_or("")
+        );
+    }
+    if !script.is_file() {
+        bail!(
+            "the PyTorch reference {} is missing (run from the project folder)",
+            script.display()
         );
     }
     Ok(())
