@@ -255,6 +255,11 @@ fn rates(
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    if let Some(task) = std::env::var_os(super::bench_compare::CHILD_VAR) {
+        // One case of the compare suite, for a parent `ssd bench`.
+        super::bench_compare::run_child(Path::new(&task))?;
+        return Ok(ExitCode::SUCCESS);
+    }
     let args = args.resolved();
     let from_env = std::env::var_os("SSD_BENCH_PYTHON").map(PathBuf::from);
     let python = match (args.python.clone().or(from_env), args.no_torch) {

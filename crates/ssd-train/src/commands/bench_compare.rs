@@ -2,12 +2,14 @@
 //! (`benches/torch_ssd.py`), the same architecture, batch and step, timed in the same invocation;
 //! and batched evaluation against the sequential batch-1 protocol of the reference code.
 //!
-//! Every case runs here first (one item, a repetition as warm-up, then the repetitions of
-//! `train_steps` items, or of one item where the first took over a second; only the warm-up
-//! where it alone took longer than 10 s), then the Python script gets the cases' specifications (network
-//! widths, shapes, batch, learning rates, EMA; the parameter count it must reproduce) and times
-//! its own network the same way. Each side's peak resident memory per case is read from the
-//! kernel's high-water mark, reset before the case is built (`/proc/self/clear_refs`).
+//! Every case runs in a process of its own, ours first (one item, a repetition as warm-up,
+//! then the repetitions of `train_steps` items, or of one item where the first took over a
+//! second; only the warm-up where it alone took longer than 10 s), then the Python script's, which
+//! gets the case's specification (network widths, shapes, batch, learning rates, EMA; the
+//! parameter count it must reproduce) and times its own network the same way. Each side's peak
+//! resident memory per case is the kernel's high-water mark of that process (`VmHWM`), so it
+//! includes the program itself (and on the Python side torch's libraries, given as the case's
+//! starting memory).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -25,7 +27,7 @@ use super::bench::{mib, rss};
 use super::bench_model::{bench_ssd, items_per_run, measure, median_ms, plan_ms, train_steps};
 
 /// What to compare.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct CompareArgs {
     /// Presets of the train-step and planning cases.
     pub presets: Vec<UnetPreset>,
@@ -78,7 +80,7 @@ pub struct CompareRow {
 }
 
 /// Batched evaluation beside the sequential protocol.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, Deserialize)]
 pub struct EvalRow {
     /// What was evaluated.
     pub what: String,
@@ -108,7 +110,7 @@ pub struct CompareReport {
 }
 
 /// One result of the Python script.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Serialize, Deserialize)]
 struct TorchResult {
     name: String,
     parameters: usize,
@@ -118,7 +120,7 @@ struct TorchResult {
     start_rss_kb: Option<u64>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Serialize, Deserialize)]
 struct TorchOutput {
     torch: String,
     threads: usize,
@@ -126,20 +128,79 @@ struct TorchOutput {
     results: Vec<TorchResult>,
 }
 
-/// Runs the comparison and writes `compare.json` and `compare.md` under `out`; returns the
-/// Markdown.
-pub fn run(args: &CompareArgs, command: String, out: &Path) -> anyhow::Result<String> {
-    if let Some(python) = &args.python {
-        // Fail before the long part if the reference cannot run at all.
-        check_python(python, &args.script)?;
+/// One measurement of the suite. Each runs in a process of its own (this program again, see
+/// [`run_child`]; the reference likewise), so that its peak resident memory is its own: the
+/// allocators on both sides keep freed memory for reuse, so in one long process every case
+/// would report the largest peak so far.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+enum Case {
+    /// Diffusion loss + backward + Adam on a fixed random batch.
+    Train(UnetPreset),
+    /// The full sampling chain of a fresh network for a batch of conditions.
+    Plan(UnetPreset, usize),
+    /// One iteration of Algorithm 1 under a profile of `configs/maze2d-umaze.toml` (index into
+    /// `ssd_profiles`).
+    Ssd(usize),
+    /// Batched against sequential evaluation with the first profile's network.
+    Eval,
+}
+
+/// The cases of `args`, in order.
+fn cases(args: &CompareArgs) -> Vec<Case> {
+    let mut out = Vec::new();
+    for &preset in &args.presets {
+        out.push(Case::Train(preset));
+        out.extend(args.plan_batches.iter().map(|&b| Case::Plan(preset, b)));
     }
+    let profiles: Vec<usize> =
+        (0..args.ssd_profiles.len()).filter(|&i| !args.ssd_profiles[i].is_empty()).collect();
+    out.extend(profiles.iter().map(|&i| Case::Ssd(i)));
+    if args.eval_episodes > 0 && !profiles.is_empty() {
+        out.push(Case::Eval);
+    }
+    out
+}
+
+/// What a case measured on our side.
+#[derive(Debug, Serialize, Deserialize)]
+struct CaseResult {
+    name: String,
+    parameters: usize,
+    ms: Vec<f64>,
+    /// The process's peak resident memory (KiB) at the end of the case.
+    peak_rss_kb: Option<u64>,
+    /// The reference's specification of the same case (none for the evaluation).
+    spec: Option<serde_json::Value>,
+    evaluation: Option<EvalRow>,
+}
+
+/// What the parent hands a child: the suite's arguments and the case.
+#[derive(Debug, Serialize, Deserialize)]
+struct ChildTask {
+    args: CompareArgs,
+    case: Case,
+}
+
+/// The variable that makes `ssd bench` run one case (a JSON file holding a [`ChildTask`]) and
+/// write its [`CaseResult`] next to it (`<file>.out`).
+pub const CHILD_VAR: &str = "SSD_BENCH_CASE";
+
+/// Runs the one case named by [`CHILD_VAR`] (a child of [`run`]).
+pub fn run_child(task_file: &Path) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(task_file)
+        .with_context(|| format!("reading {}", task_file.display()))?;
+    let task: ChildTask = serde_json::from_str(&text)?;
+    let result = run_case(&task.args, task.case)?;
+    let out = task_file.with_extension("out");
+    std::fs::write(&out, serde_json::to_string(&result)?)
+        .with_context(|| format!("writing {}", out.display()))
+}
+
+/// Measures `case` in this process.
+fn run_case(args: &CompareArgs, case: Case) -> anyhow::Result<CaseResult> {
     let shape = TrajectoryShape { obs_dim: 4, action_dim: 2, goal_dim: 2, horizon: 64 };
     let device = BackendKind::Flex.device()?;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let mut specs = Vec::new();
-    let mut ours: Vec<(String, usize, Vec<f64>, Option<u64>)> = Vec::new();
-
-    // The bare diffusion model: a train step, and plans.
     let diffusion = Diffusion::new(
         DiffusionConfig { n_timesteps: args.n_timesteps, ..Default::default() },
         shape,
@@ -151,11 +212,37 @@ pub fn run(args: &CompareArgs, command: String, out: &Path) -> anyhow::Result<St
             "batch": batch, "steps": steps, "repeats": args.repeats,
         })
     };
-    for &preset in &args.presets {
-        let b = args.train_batch;
-        let name = format!("train step (loss + backward + Adam), {}, batch {b}", preset.name());
-        let ((model, parameters, ms), peak) = rss::during(|| {
-            train_steps(
+    let result = |name: String, parameters, ms, spec| CaseResult {
+        name,
+        parameters,
+        ms,
+        peak_rss_kb: rss::peak_kb(),
+        spec,
+        evaluation: None,
+    };
+    // The learner of an Algorithm 1 profile after its timed iterations.
+    let learner = |i: usize| -> anyhow::Result<_> {
+        let profile = &args.ssd_profiles[i];
+        let named = (profile != "quick").then_some(profile.as_str());
+        let (config, mut ssd, prepared) = bench_ssd(named, args.ssd_samples)?;
+        let sampler = ssd_data::WindowSampler::new(&prepared.store, config.sampler.clone())?;
+        let t = Instant::now();
+        ssd.train_step(&sampler)?;
+        let steps = items_per_run(args.train_steps, t);
+        let ms = measure(args.repeats, || {
+            let t = Instant::now();
+            for _ in 0..steps {
+                ssd.train_step(&sampler)?;
+            }
+            Ok(1e3 * t.elapsed().as_secs_f64() / steps as f64)
+        })?;
+        Ok((profile.clone(), config, ssd, ms))
+    };
+    Ok(match case {
+        Case::Train(preset) => {
+            let b = args.train_batch;
+            let name = format!("train step (loss + backward + Adam), {}, batch {b}", preset.name());
+            let (_, parameters, ms) = train_steps(
                 &preset.config(),
                 &shape,
                 &diffusion,
@@ -164,72 +251,110 @@ pub fn run(args: &CompareArgs, command: String, out: &Path) -> anyhow::Result<St
                 args.repeats,
                 &mut rng,
                 &device,
-            )
-        })?;
-        tracing::info!("{name}: {:.1} ms", median_ms(ms.clone()).0);
-        specs.push(model_spec("train", &name, preset, b, args.train_steps));
-        ours.push((name, parameters, ms, peak));
-        let planner = model.valid();
-        drop(model);
-        for &pb in &args.plan_batches {
+            )?;
+            let spec = model_spec("train", &name, preset, b, args.train_steps);
+            result(name, parameters, ms, Some(spec))
+        }
+        Case::Plan(preset, pb) => {
             let name =
                 format!("plan: {}-step sampling, {}, batch {pb}", args.n_timesteps, preset.name());
-            let (ms, peak) =
-                rss::during(|| plan_ms(&planner, &diffusion, pb, args.repeats, &mut rng, &device))?;
-            tracing::info!("{name}: {:.1} ms", median_ms(ms.clone()).0);
-            specs.push(model_spec("plan", &name, preset, pb, 1));
-            ours.push((name, parameters, ms, peak));
+            let planner = preset.config().init(&shape, &device)?;
+            let parameters = planner.num_params();
+            let ms = plan_ms(&planner, &diffusion, pb, args.repeats, &mut rng, &device)?;
+            let spec = model_spec("plan", &name, preset, pb, 1);
+            result(name, parameters, ms, Some(spec))
         }
-    }
-
-    // Iterations of Algorithm 1: critic update, diffusion update conditioned on the critic's
-    // value, EMA.
-    let mut eval_learner = None;
-    for profile in args.ssd_profiles.iter().filter(|p| !p.is_empty()) {
-        let named = (profile != "quick").then_some(profile.as_str());
-        let ((config, parameters, ms, ssd), peak) = rss::during(|| {
-            let (config, mut ssd, prepared) = bench_ssd(named, args.ssd_samples)?;
-            let sampler = ssd_data::WindowSampler::new(&prepared.store, config.sampler.clone())?;
-            let t = Instant::now();
-            ssd.train_step(&sampler)?;
-            let steps = items_per_run(args.train_steps, t);
-            let ms = measure(args.repeats, || {
-                let t = Instant::now();
-                for _ in 0..steps {
-                    ssd.train_step(&sampler)?;
-                }
-                Ok(1e3 * t.elapsed().as_secs_f64() / steps as f64)
-            })?;
-            Ok((config, ssd.model.num_params(), ms, ssd))
-        })?;
-        let name = format!(
-            "SSD iteration (critic + diffusion + EMA), {profile} profile ({}, batch {})",
-            config.model.preset.name(),
-            config.sampler.batch_size
-        );
-        tracing::info!("{name}: {:.1} ms", median_ms(ms.clone()).0);
-        let c = &config.critic;
-        specs.push(json!({
-            "name": name, "kind": "ssd", "unet": config.model.unet_config()?,
-            "shape": ssd.diffusion.shape(), "n_timesteps": config.diffusion.n_timesteps,
-            "prediction": config.diffusion.prediction, "batch": config.sampler.batch_size,
-            "steps": args.train_steps, "repeats": args.repeats,
-            "learning_rate": config.train.learning_rate,
-            "critic": { "hidden": c.hidden, "learning_rate": c.learning_rate, "gamma": c.gamma,
-                        "tau": c.tau, "target_every": c.target_every },
-            "ema": { "decay": config.ema.decay, "every": config.ema.every },
-        }));
-        ours.push((name, parameters, ms, peak));
-        if eval_learner.is_none() {
-            eval_learner = Some((profile.clone(), config, ssd));
+        Case::Ssd(i) => {
+            let (profile, config, ssd, ms) = learner(i)?;
+            let name = format!(
+                "SSD iteration (critic + diffusion + EMA), {profile} profile ({}, batch {})",
+                config.model.preset.name(),
+                config.sampler.batch_size
+            );
+            let c = &config.critic;
+            let spec = json!({
+                "name": name, "kind": "ssd", "unet": config.model.unet_config()?,
+                "shape": ssd.diffusion.shape(), "n_timesteps": config.diffusion.n_timesteps,
+                "prediction": config.diffusion.prediction, "batch": config.sampler.batch_size,
+                "steps": args.train_steps, "repeats": args.repeats,
+                "learning_rate": config.train.learning_rate,
+                "critic": { "hidden": c.hidden, "learning_rate": c.learning_rate,
+                            "gamma": c.gamma, "tau": c.tau, "target_every": c.target_every },
+                "ema": { "decay": config.ema.decay, "every": config.ema.every },
+            });
+            result(name, ssd.model.num_params(), ms, Some(spec))
         }
-    }
+        Case::Eval => {
+            let first = (0..args.ssd_profiles.len())
+                .find(|&i| !args.ssd_profiles[i].is_empty())
+                .context("the evaluation needs an Algorithm 1 profile")?;
+            let (profile, config, ssd, _) = learner(first)?;
+            let row = evaluation(&profile, &config, &ssd, args.eval_episodes)?;
+            CaseResult {
+                name: row.what.clone(),
+                parameters: ssd.model.num_params(),
+                ms: Vec::new(),
+                peak_rss_kb: rss::peak_kb(),
+                spec: None,
+                evaluation: Some(row),
+            }
+        }
+    })
+}
 
-    let evaluation = match (&eval_learner, args.eval_episodes) {
-        (Some((profile, config, ssd)), n) if n > 0 => Some(evaluation(profile, config, ssd, n)?),
-        _ => None,
-    };
-    drop(eval_learner);
+/// Runs `case` in a child process (this program, `ssd bench` with [`CHILD_VAR`] set).
+fn run_in_child(
+    args: &CompareArgs,
+    case: Case,
+    scratch: &Path,
+    index: usize,
+) -> anyhow::Result<CaseResult> {
+    let task_file = scratch.join(format!("case-{index}.json"));
+    let task = ChildTask { args: args.clone(), case };
+    std::fs::write(&task_file, serde_json::to_string(&task)?)
+        .with_context(|| format!("writing {}", task_file.display()))?;
+    let exe = std::env::current_exe().context("locating the ssd program")?;
+    let st = Command::new(&exe)
+        .args(["bench", "--suite", "compare", "--no-torch"])
+        .env(CHILD_VAR, &task_file)
+        .status()
+        .with_context(|| format!("could not run {}", exe.display()))?;
+    if !st.success() {
+        bail!("the benchmark case {case:?} failed ({st})");
+    }
+    let out = task_file.with_extension("out");
+    let text =
+        std::fs::read_to_string(&out).with_context(|| format!("reading {}", out.display()))?;
+    Ok(serde_json::from_str(&text)?)
+}
+
+/// Runs the comparison and writes `compare.json` and `compare.md` under `out`; returns the
+/// Markdown.
+pub fn run(args: &CompareArgs, command: String, out: &Path) -> anyhow::Result<String> {
+    if let Some(python) = &args.python {
+        // Fail before the long part if the reference cannot run at all.
+        check_python(python, &args.script)?;
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let scratch = out.join(format!(".scratch-compare-{}", std::process::id()));
+    std::fs::create_dir_all(&scratch).with_context(|| format!("creating {}", scratch.display()))?;
+    let mut specs = Vec::new();
+    let mut ours = Vec::new();
+    let mut evaluation = None;
+    for (index, case) in cases(args).into_iter().enumerate() {
+        let r = run_in_child(args, case, &scratch, index)?;
+        if let Some(e) = r.evaluation {
+            evaluation = Some(e);
+            continue;
+        }
+        tracing::info!("{}: {:.1} ms", r.name, median_ms(r.ms.clone()).0);
+        if let Some(mut spec) = r.spec {
+            spec["expected_parameters"] = json!(r.parameters);
+            specs.push(spec);
+        }
+        ours.push((r.name, r.parameters, r.ms, r.peak_rss_kb));
+    }
+    std::fs::remove_dir_all(&scratch).ok();
 
     let (torch, mut theirs) = match &args.python {
         Some(python) => {
@@ -440,27 +565,45 @@ fn run_torch(
     specs: &[serde_json::Value],
     out: &Path,
 ) -> anyhow::Result<TorchOutput> {
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let spec_file = out.join("torch-spec.json");
-    let result_file = out.join("torch.json");
     std::fs::write(&spec_file, serde_json::to_string_pretty(specs)?)?;
-    tracing::info!("PyTorch reference: {} cases ({})", specs.len(), python.display());
+    tracing::info!(
+        "PyTorch reference: {} cases, one process each ({})",
+        specs.len(),
+        python.display()
+    );
     let t = Instant::now();
-    let st = Command::new(python)
-        .arg(script)
-        .arg("--spec")
-        .arg(&spec_file)
-        .arg("--out")
-        .arg(&result_file)
-        .arg("--conv")
-        .arg(conv)
-        .status()
-        .with_context(|| format!("could not run {}", python.display()))?;
-    if !st.success() {
-        bail!("the PyTorch reference {} failed ({st})", script.display());
+    let mut results = Vec::new();
+    let mut last = None;
+    for (i, spec) in specs.iter().enumerate() {
+        let one = out.join(format!("torch-case-{i}.json"));
+        let result_file = out.join(format!("torch-case-{i}.out.json"));
+        std::fs::write(&one, serde_json::to_string(&[spec])?)?;
+        let st = Command::new(python)
+            .arg(script)
+            .arg("--spec")
+            .arg(&one)
+            .arg("--out")
+            .arg(&result_file)
+            .arg("--conv")
+            .arg(conv)
+            .status()
+            .with_context(|| format!("could not run {}", python.display()))?;
+        if !st.success() {
+            bail!("the PyTorch reference {} failed on {} ({st})", script.display(), spec["name"]);
+        }
+        let text = std::fs::read_to_string(&result_file)
+            .with_context(|| format!("reading {}", result_file.display()))?;
+        let mut output: TorchOutput = serde_json::from_str(&text)
+            .with_context(|| format!("parsing {}", result_file.display()))?;
+        std::fs::remove_file(&one).ok();
+        std::fs::remove_file(&result_file).ok();
+        results.append(&mut output.results);
+        last = Some(output);
     }
     tracing::info!("PyTorch reference done in {:.1} s", t.elapsed().as_secs_f64());
-    let text = std::fs::read_to_string(&result_file)
-        .with_context(|| format!("reading {}", result_file.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("parsing {}", result_file.display()))
+    let mut output = last.context("no PyTorch case ran")?;
+    output.results = results;
+    std::fs::write(out.join("torch.json"), serde_json::to_string_pretty(&output)?)?;
+    Ok(output)
 }
