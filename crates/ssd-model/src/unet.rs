@@ -30,7 +30,7 @@
 
 use burn::module::{Module, Param};
 use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
-use burn::tensor::activation::gelu;
+use burn::tensor::activation::{gelu, mish};
 use burn::tensor::module::attention;
 use burn::tensor::ops::AttentionModuleOptions;
 use burn::tensor::{Device, Distribution, Tensor};
@@ -533,16 +533,6 @@ fn temporal_conv(x: Tensor<3>, linear: &Linear, kernel: usize) -> Tensor<3> {
     linear.forward(Tensor::cat(windows, 2)) // [B, L, w']
 }
 
-/// Mish, `x tanh(softplus(x))`, in the form `x n / (n + 2)` with `n = e^x (e^x + 2)` (the same
-/// function: `tanh(ln(1 + e^x)) = ((1 + e^x)^2 - 1) / ((1 + e^x)^2 + 1)`), which needs one
-/// exponential instead of burn's exp, log1p and tanh, and fewer element-wise passes forward and
-/// backward. The exponent is capped at 20, where the ratio is 1 in f32.
-pub fn mish<const D: usize>(x: Tensor<D>) -> Tensor<D> {
-    let e = x.clone().clamp_max(20.0).exp();
-    let n = e.clone() * e.add_scalar(2.0);
-    x * (n.clone() / n.add_scalar(2.0))
-}
-
 /// A pre-LN transformer layer: `x + Attn(LN(x))`, then `x + FF(LN(x))`.
 #[derive(Module, Debug)]
 struct TransformerLayer {
@@ -605,38 +595,6 @@ mod tests {
         assert_eq!(config.padded_tokens(&s), 68); // 65 tokens, two halvings
         config.dim_mults = vec![1];
         assert_eq!(config.padded_tokens(&s), 65);
-    }
-
-    #[test]
-    fn mish_matches_burns_and_its_gradient_too() {
-        let device = crate::BackendKind::Flex.device().unwrap().autodiff();
-        let values: Vec<f32> = (-400..=400).map(|i| i as f32 * 0.075).collect();
-        let n = values.len();
-        let x = || {
-            Tensor::<1>::from_data(burn::tensor::TensorData::new(values.clone(), [n]), &device)
-                .require_grad()
-        };
-        let (ours_x, theirs_x) = (x(), x());
-        let ours = mish(ours_x.clone());
-        let theirs = burn::tensor::activation::mish(theirs_x.clone());
-        let to_vec = |t: Tensor<1>| t.into_data().try_to_vec::<f32>().unwrap();
-        let close = |a: Vec<f32>, b: Vec<f32>, what: &str| {
-            for (i, (p, q)) in a.iter().zip(&b).enumerate() {
-                assert!(
-                    (p - q).abs() <= 1e-5 * (1.0 + q.abs()),
-                    "{what} at {}: {p} vs {q}",
-                    values[i]
-                );
-            }
-        };
-        close(to_vec(ours.clone().detach()), to_vec(theirs.clone().detach()), "mish");
-        let g_ours = ours.sum().backward();
-        let g_theirs = theirs.sum().backward();
-        close(
-            to_vec(ours_x.grad(&g_ours).unwrap()),
-            to_vec(theirs_x.grad(&g_theirs).unwrap()),
-            "d mish / dx",
-        );
     }
 
     #[test]
