@@ -32,14 +32,16 @@ enum Task {
     /// sha256-checked).
     Setup,
     /// The whole test suite: formatting, clippy -D warnings, a compile check of the wgpu feature,
-    /// `cargo test --release` for the workspace, and (as root or with Slurm installed) the
-    /// Slurm launcher against a local slurmctld + slurmd: the command CI runs.
+    /// `cargo test --release` for the workspace, (as root or with Slurm installed) the Slurm
+    /// launcher against a local slurmctld + slurmd, and `bench --smoke` with its PyTorch
+    /// reference: the command CI runs.
     Test {
         /// Extra arguments for `cargo test` (e.g. a test name filter).
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
     },
-    /// Benchmarks, written to results/bench/ (JSON and Markdown). Extra flags go to `ssd bench`.
+    /// Benchmarks, written to results/bench/ (JSON and Markdown), with the PyTorch reference
+    /// (installed into .tools/bench-venv first). Extra flags go to `ssd bench`.
     Bench {
         /// Flags for `ssd bench` (see `cargo xtask bench -- --help`).
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
