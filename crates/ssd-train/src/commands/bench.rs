@@ -83,6 +83,11 @@ pub struct Args {
 }
 
 impl Args {
+    /// `--presets`, parsed.
+    fn unet_presets(&self) -> anyhow::Result<Vec<ssd_model::UnetPreset>> {
+        Ok(self.presets.iter().map(|p| p.parse()).collect::<Result<Vec<_>, _>>()?)
+    }
+
     /// The smoke sizes where `--smoke` is set.
     fn resolved(mut self) -> Self {
         if self.smoke {
@@ -290,11 +295,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         tracing::info!("wrote {}", args.out.join("fetch-env.json").display());
     }
     if matches!(args.suite, Suite::Compare | Suite::All) {
-        let presets = args
-            .presets
-            .iter()
-            .map(|p| p.parse::<ssd_model::UnetPreset>())
-            .collect::<Result<Vec<_>, _>>()?;
+        let presets = args.unet_presets()?;
         let compare = super::bench_compare::CompareArgs {
             presets,
             repeats: args.repeats,
@@ -329,11 +330,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         tracing::info!("wrote {}", args.out.join("compare.json").display());
     }
     if args.suite == Suite::Model {
-        let presets = args
-            .presets
-            .iter()
-            .map(|p| p.parse::<ssd_model::UnetPreset>())
-            .collect::<Result<Vec<_>, _>>()?;
+        let presets = args.unet_presets()?;
         let model_args = super::bench_model::ModelBenchArgs {
             presets,
             repeats: args.repeats,
