@@ -18,7 +18,7 @@ mod commands;
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 /// `mi_option_purge_delay` of mimalloc 2's `mi_option_e` (not among the sys crate's constants).
-pub(crate) const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
+const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
 
 /// SSD (Sub-trajectory Stitching with Diffusion) in Rust: datasets, training and evaluation.
 #[derive(Debug, Parser)]

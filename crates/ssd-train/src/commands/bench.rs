@@ -83,9 +83,16 @@ pub struct Args {
 }
 
 impl Args {
-    /// `--presets`, parsed.
-    fn unet_presets(&self) -> anyhow::Result<Vec<ssd_model::UnetPreset>> {
-        Ok(self.presets.iter().map(|p| p.parse()).collect::<Result<Vec<_>, _>>()?)
+    /// The model measurements' arguments (`--presets` parsed).
+    fn model_args(&self) -> anyhow::Result<super::bench_model::ModelBenchArgs> {
+        Ok(super::bench_model::ModelBenchArgs {
+            presets: self.presets.iter().map(|p| p.parse()).collect::<Result<Vec<_>, _>>()?,
+            repeats: self.repeats,
+            train_steps: self.train_steps,
+            train_batch: self.train_batch,
+            plan_batches: self.plan_batches.clone(),
+            n_timesteps: self.n_timesteps,
+        })
     }
 
     /// The smoke sizes where `--smoke` is set.
@@ -215,21 +222,11 @@ pub(super) mod rss {
         line.split_whitespace().nth(1)?.parse().ok()
     }
 
-    /// Hands the memory that the allocator keeps for reuse back to the kernel, so that what an
-    /// earlier case freed does not count towards the next one's peak.
-    fn release_free_memory() {
-        // SAFETY: plain allocator calls, valid at any time; purging is switched off again after.
-        unsafe {
-            libmimalloc_sys::mi_option_set(crate::MI_OPTION_PURGE_DELAY, 0);
-            libmimalloc_sys::mi_collect(true);
-            libmimalloc_sys::mi_option_set(crate::MI_OPTION_PURGE_DELAY, -1);
-        }
-    }
-
-    /// Runs `f` with the mark reset first (and the allocator's free memory released); its
-    /// result and the peak in KiB (none where the kernel does not allow the reset).
+    /// Runs `f` with the mark reset first; its result and the process's peak in KiB while `f`
+    /// ran (none where the kernel does not allow the reset). The peak includes what the process
+    /// already holds, memory the allocator keeps from earlier work among it; the compare suite
+    /// runs each case in a fresh process for that reason.
     pub fn during<T>(f: impl FnOnce() -> anyhow::Result<T>) -> anyhow::Result<(T, Option<u64>)> {
-        release_free_memory();
         let ok = reset();
         let out = f()?;
         Ok((out, if ok { peak_kb() } else { None }))
@@ -295,14 +292,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         tracing::info!("wrote {}", args.out.join("fetch-env.json").display());
     }
     if matches!(args.suite, Suite::Compare | Suite::All) {
-        let presets = args.unet_presets()?;
         let compare = super::bench_compare::CompareArgs {
-            presets,
-            repeats: args.repeats,
-            train_steps: args.train_steps,
-            train_batch: args.train_batch,
-            plan_batches: args.plan_batches.clone(),
-            n_timesteps: args.n_timesteps,
+            model: args.model_args()?,
             ssd_profiles: args.ssd_profiles.clone(),
             ssd_samples: if args.smoke { 20_000 } else { 200_000 },
             eval_episodes: args.eval_episodes,
@@ -330,15 +321,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         tracing::info!("wrote {}", args.out.join("compare.json").display());
     }
     if args.suite == Suite::Model {
-        let presets = args.unet_presets()?;
-        let model_args = super::bench_model::ModelBenchArgs {
-            presets,
-            repeats: args.repeats,
-            train_steps: args.train_steps,
-            train_batch: args.train_batch,
-            plan_batches: args.plan_batches.clone(),
-            n_timesteps: args.n_timesteps,
-        };
+        let model_args = args.model_args()?;
         let command = format!(
             "cargo xtask bench -- --suite model --presets {} --repeats {} --train-steps {} --train-batch {} --plan-batches {}",
             args.presets.join(","),

@@ -24,23 +24,14 @@ use serde_json::json;
 use ssd_model::{BackendKind, Diffusion, DiffusionConfig, TrajectoryShape, UnetPreset};
 
 use super::bench::{mib, rss};
-use super::bench_model::{bench_ssd, items_per_run, measure, median_ms, plan_ms, train_steps};
+use super::bench_model::{ModelBenchArgs, median_ms, plan_ms, time_ssd_iterations, train_steps};
 
 /// What to compare.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct CompareArgs {
-    /// Presets of the train-step and planning cases.
-    pub presets: Vec<UnetPreset>,
-    /// Repetitions of each measurement (median reported).
-    pub repeats: usize,
-    /// Items (train steps) per repetition.
-    pub train_steps: usize,
-    /// Batch of the bare diffusion train step.
-    pub train_batch: usize,
-    /// Plan batch sizes.
-    pub plan_batches: Vec<usize>,
-    /// Diffusion steps per plan.
-    pub n_timesteps: usize,
+    /// The train-step and planning cases: presets, repetitions, items per repetition, batches,
+    /// diffusion steps (as for `--suite model`).
+    pub model: ModelBenchArgs,
     /// Algorithm 1 iterations of these profiles of `configs/maze2d-umaze.toml` (`quick`,
     /// `paper`, `smoke`).
     pub ssd_profiles: Vec<String>,
@@ -148,9 +139,9 @@ enum Case {
 /// The cases of `args`, in order.
 fn cases(args: &CompareArgs) -> Vec<Case> {
     let mut out = Vec::new();
-    for &preset in &args.presets {
+    for &preset in &args.model.presets {
         out.push(Case::Train(preset));
-        out.extend(args.plan_batches.iter().map(|&b| Case::Plan(preset, b)));
+        out.extend(args.model.plan_batches.iter().map(|&b| Case::Plan(preset, b)));
     }
     let profiles: Vec<usize> =
         (0..args.ssd_profiles.len()).filter(|&i| !args.ssd_profiles[i].is_empty()).collect();
@@ -202,14 +193,14 @@ fn run_case(args: &CompareArgs, case: Case) -> anyhow::Result<CaseResult> {
     let device = BackendKind::Flex.device()?;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let diffusion = Diffusion::new(
-        DiffusionConfig { n_timesteps: args.n_timesteps, ..Default::default() },
+        DiffusionConfig { n_timesteps: args.model.n_timesteps, ..Default::default() },
         shape,
     )?;
     let model_spec = |kind: &str, name: &str, preset: UnetPreset, batch: usize, steps: usize| {
         json!({
             "name": name, "kind": kind, "unet": preset.config(), "shape": shape,
-            "n_timesteps": args.n_timesteps, "prediction": diffusion.config().prediction,
-            "batch": batch, "steps": steps, "repeats": args.repeats,
+            "n_timesteps": args.model.n_timesteps, "prediction": diffusion.config().prediction,
+            "batch": batch, "steps": steps, "repeats": args.model.repeats,
         })
     };
     let result = |name: String, parameters, ms, spec| CaseResult {
@@ -224,43 +215,40 @@ fn run_case(args: &CompareArgs, case: Case) -> anyhow::Result<CaseResult> {
     let learner = |i: usize| -> anyhow::Result<_> {
         let profile = &args.ssd_profiles[i];
         let named = (profile != "quick").then_some(profile.as_str());
-        let (config, mut ssd, prepared) = bench_ssd(named, args.ssd_samples)?;
-        let sampler = ssd_data::WindowSampler::new(&prepared.store, config.sampler.clone())?;
-        let t = Instant::now();
-        ssd.train_step(&sampler)?;
-        let steps = items_per_run(args.train_steps, t);
-        let ms = measure(args.repeats, || {
-            let t = Instant::now();
-            for _ in 0..steps {
-                ssd.train_step(&sampler)?;
-            }
-            Ok(1e3 * t.elapsed().as_secs_f64() / steps as f64)
-        })?;
+        let (config, ssd, ms) = time_ssd_iterations(
+            named,
+            args.ssd_samples,
+            args.model.train_steps,
+            args.model.repeats,
+        )?;
         Ok((profile.clone(), config, ssd, ms))
     };
     Ok(match case {
         Case::Train(preset) => {
-            let b = args.train_batch;
+            let b = args.model.train_batch;
             let name = format!("train step (loss + backward + Adam), {}, batch {b}", preset.name());
             let (_, parameters, ms) = train_steps(
                 &preset.config(),
                 &shape,
                 &diffusion,
                 b,
-                args.train_steps,
-                args.repeats,
+                args.model.train_steps,
+                args.model.repeats,
                 &mut rng,
                 &device,
             )?;
-            let spec = model_spec("train", &name, preset, b, args.train_steps);
+            let spec = model_spec("train", &name, preset, b, args.model.train_steps);
             result(name, parameters, ms, Some(spec))
         }
         Case::Plan(preset, pb) => {
-            let name =
-                format!("plan: {}-step sampling, {}, batch {pb}", args.n_timesteps, preset.name());
+            let name = format!(
+                "plan: {}-step sampling, {}, batch {pb}",
+                args.model.n_timesteps,
+                preset.name()
+            );
             let planner = preset.config().init(&shape, &device)?;
             let parameters = planner.num_params();
-            let ms = plan_ms(&planner, &diffusion, pb, args.repeats, &mut rng, &device)?;
+            let ms = plan_ms(&planner, &diffusion, pb, args.model.repeats, &mut rng, &device)?;
             let spec = model_spec("plan", &name, preset, pb, 1);
             result(name, parameters, ms, Some(spec))
         }
@@ -276,7 +264,7 @@ fn run_case(args: &CompareArgs, case: Case) -> anyhow::Result<CaseResult> {
                 "name": name, "kind": "ssd", "unet": config.model.unet_config()?,
                 "shape": ssd.diffusion.shape(), "n_timesteps": config.diffusion.n_timesteps,
                 "prediction": config.diffusion.prediction, "batch": config.sampler.batch_size,
-                "steps": args.train_steps, "repeats": args.repeats,
+                "steps": args.model.train_steps, "repeats": args.model.repeats,
                 "learning_rate": config.train.learning_rate,
                 "critic": { "hidden": c.hidden, "learning_rate": c.learning_rate,
                             "gamma": c.gamma, "tau": c.tau, "target_every": c.target_every },
@@ -412,7 +400,7 @@ pub fn run(args: &CompareArgs, command: String, out: &Path) -> anyhow::Result<St
     };
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     std::fs::write(out.join("compare.json"), serde_json::to_string_pretty(&report)?)?;
-    let md = markdown(&report, args.repeats);
+    let md = markdown(&report, args.model.repeats);
     std::fs::write(out.join("compare.md"), &md)?;
     Ok(md)
 }

@@ -10,11 +10,11 @@ use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Distribution, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use ssd_model::{BackendKind, Conditions, Diffusion, DiffusionConfig, TrajectoryShape, UnetPreset};
 
-/// What to measure.
-#[derive(Debug, Clone)]
+/// What to measure (also the model half of the compare suite's arguments).
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ModelBenchArgs {
     /// Presets to measure.
     pub presets: Vec<UnetPreset>,
@@ -240,7 +240,7 @@ pub(super) fn plan_ms(
 /// Algorithm 1 for `configs/maze2d-umaze.toml` under `profile` (none: quick) on a `samples`-step
 /// umaze stream generated here, with the EMA averaging from the first step (the steady state of
 /// training): the config, the learner and its data.
-pub(super) fn bench_ssd(
+fn bench_ssd(
     profile: Option<&str>,
     samples: usize,
 ) -> anyhow::Result<(
@@ -268,24 +268,40 @@ pub(super) fn bench_ssd(
     Ok((config, ssd, prepared))
 }
 
-/// Milliseconds per iteration of Algorithm 1 (critic step + diffusion step + EMA) with the
-/// quick profile of `configs/maze2d-umaze.toml`, on a 200k-step umaze stream generated here, and
-/// milliseconds per evaluation episode of the same network.
-fn ssd_iteration_rows(args: &ModelBenchArgs) -> anyhow::Result<Vec<Row>> {
-    use ssd_env::MazeLayout;
-
-    let (config, mut ssd, prepared) = bench_ssd(None, 200_000)?;
-    let shape = *ssd.diffusion.shape();
+/// Times iterations of Algorithm 1 for [`bench_ssd`]'s learner: one iteration, then
+/// `repeats` repetitions of `steps` iterations (one each where the first took over a second;
+/// see [`measure`]). Returns the config, the learner after them and the milliseconds per
+/// iteration of each repetition.
+pub(super) fn time_ssd_iterations(
+    profile: Option<&str>,
+    samples: usize,
+    steps: usize,
+    repeats: usize,
+) -> anyhow::Result<(ssd_train::config::ExperimentConfig, ssd_train::algorithm::Ssd, Vec<f64>)> {
+    let (config, mut ssd, prepared) = bench_ssd(profile, samples)?;
     let sampler = ssd_data::WindowSampler::new(&prepared.store, config.sampler.clone())?;
-    let parameters = ssd.model.num_params();
-    let steps = args.train_steps.max(1);
-    let ms = measure(args.repeats, || {
+    let t = Instant::now();
+    ssd.train_step(&sampler)?;
+    let steps = items_per_run(steps, t);
+    let ms = measure(repeats, || {
         let t = Instant::now();
         for _ in 0..steps {
             ssd.train_step(&sampler)?;
         }
         Ok(1e3 * t.elapsed().as_secs_f64() / steps as f64)
     })?;
+    Ok((config, ssd, ms))
+}
+
+/// Milliseconds per iteration of Algorithm 1 (critic step + diffusion step + EMA) with the
+/// quick profile of `configs/maze2d-umaze.toml`, on a 200k-step umaze stream generated here, and
+/// milliseconds per evaluation episode of the same network.
+fn ssd_iteration_rows(args: &ModelBenchArgs) -> anyhow::Result<Vec<Row>> {
+    use ssd_env::MazeLayout;
+
+    let (config, ssd, ms) = time_ssd_iterations(None, 200_000, args.train_steps, args.repeats)?;
+    let shape = *ssd.diffusion.shape();
+    let parameters = ssd.model.num_params();
     let (ms_median, ms_min, ms_max) = median_ms(ms);
     tracing::info!("SSD iteration (quick profile): {ms_median:.1} ms");
     let iteration = Row {
