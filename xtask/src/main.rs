@@ -34,7 +34,8 @@ enum Task {
     /// The whole test suite: formatting, clippy -D warnings, a compile check of the wgpu feature,
     /// `cargo test --release` for the workspace, (as root or with Slurm installed) the Slurm
     /// launcher against a local slurmctld + slurmd, and `bench --smoke` with its PyTorch
-    /// reference: the command CI runs.
+    /// reference (burn's side alone, said so, where the disk lacks the 10 GiB PyTorch's install
+    /// needs): the command CI runs.
     Test {
         /// Extra arguments for `cargo test` (e.g. a test name filter).
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
@@ -188,8 +189,22 @@ fn test(root: &Path, tools: &setup::Tools, extra: &[String]) -> anyhow::Result<E
     }
     if extra.is_empty() {
         slurm_test(root, tools)?;
-        eprintln!("==> cargo xtask bench --smoke (every benchmark for a moment, PyTorch beside)");
-        let code = bench(root, tools, &["--smoke".to_string()])?;
+        let mut smoke = vec!["--smoke".to_string()];
+        let free = setup::free_gib(&root.join(".tools"))?;
+        if setup::bench_python_ready(root) || free >= setup::BENCH_TORCH_NEEDS_GIB {
+            eprintln!(
+                "==> cargo xtask bench --smoke (every benchmark for a moment, PyTorch beside)"
+            );
+        } else {
+            // PyTorch's CUDA wheel does not fit: the burn side still runs, and says so.
+            eprintln!(
+                "==> cargo xtask bench --smoke --no-torch (every benchmark for a moment; the \
+                 PyTorch side is SKIPPED: its install needs {:.0} GiB free, this disk has {free:.1})",
+                setup::BENCH_TORCH_NEEDS_GIB
+            );
+            smoke.push("--no-torch".to_string());
+        }
+        let code = bench(root, tools, &smoke)?;
         if code != ExitCode::SUCCESS {
             bail!("the benchmark smoke run failed");
         }

@@ -277,13 +277,57 @@ pub fn setup_test_python(root: &Path) -> anyhow::Result<PathBuf> {
 /// benchmark runs it on the CPU).
 pub const BENCH_TORCH: &str = "torch==2.15.0";
 
+/// Free space [`BENCH_TORCH`]'s install needs where `.tools` lives, in GiB: ~5.3 GB installed
+/// plus ~3 GB of wheels that pip downloads beside it (into `.tools`, and deletes afterwards).
+pub const BENCH_TORCH_NEEDS_GIB: f64 = 10.0;
+
+/// Whether `.tools/bench-venv` already holds [`BENCH_TORCH`].
+pub fn bench_python_ready(root: &Path) -> bool {
+    is_complete(&root.join(".tools").join("bench-venv"), BENCH_TORCH)
+}
+
+/// The free space, in GiB, on the filesystem that holds `path` (or its nearest existing
+/// ancestor), as `df -Pk` reports it.
+pub fn free_gib(path: &Path) -> anyhow::Result<f64> {
+    let mut probe = path;
+    while !probe.exists() {
+        probe = probe.parent().unwrap_or(Path::new("/"));
+    }
+    let out = Command::new("df")
+        .arg("-Pk")
+        .arg(probe)
+        .output()
+        .with_context(|| format!("could not run `df -Pk {}`", probe.display()))?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    let kib = text
+        .lines()
+        .nth(1)
+        .and_then(|line| line.split_whitespace().nth(3))
+        .and_then(|field| field.parse::<f64>().ok())
+        .with_context(|| {
+            format!("could not read the free space of {} from `df -Pk`: {text:?}", probe.display())
+        })?;
+    Ok(kib / (1024.0 * 1024.0))
+}
+
 /// Creates the virtual environment `.tools/bench-venv` with [`BENCH_TORCH`] (only for
-/// `cargo xtask bench` and `cargo xtask test`) and returns its Python.
+/// `cargo xtask bench` and `cargo xtask test`) and returns its Python. Refuses, before writing
+/// anything, when the disk has less than [`BENCH_TORCH_NEEDS_GIB`] free.
 pub fn setup_bench_python(root: &Path) -> anyhow::Result<PathBuf> {
-    let dir = root.join(".tools").join("bench-venv");
+    let tools = root.join(".tools");
+    let dir = tools.join("bench-venv");
     let venv_python = dir.join("bin").join("python");
     if is_complete(&dir, BENCH_TORCH) {
         return Ok(venv_python);
+    }
+    let free = free_gib(&tools)?;
+    if free < BENCH_TORCH_NEEDS_GIB {
+        bail!(
+            "installing {BENCH_TORCH} for the PyTorch reference benchmark needs \
+             {BENCH_TORCH_NEEDS_GIB:.0} GiB free where {} lives, and {free:.1} GiB are: free some \
+             space, or time burn alone with `cargo xtask bench -- --no-torch`",
+            tools.display()
+        );
     }
     let python = python()?;
     eprintln!(
@@ -303,13 +347,23 @@ pub fn setup_bench_python(root: &Path) -> anyhow::Result<PathBuf> {
              `sudo apt-get install python3-venv`)"
         );
     }
+    // pip's downloads go beside the venv, not into a cache that would keep ~3 GB for good.
+    let pip_tmp = tools.join("downloads").join("pip-tmp");
+    recreate_dir(&pip_tmp)?;
     let st = Command::new(&venv_python)
-        .args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check"])
+        .args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check", "--no-cache-dir"])
         .args(["--only-binary=:all:", BENCH_TORCH])
+        .env("TMPDIR", &pip_tmp)
         .status()
-        .with_context(|| format!("could not run {}", venv_python.display()))?;
-    if !st.success() {
-        bail!("pip could not install {BENCH_TORCH}; check that pypi.org is reachable");
+        .with_context(|| format!("could not run {}", venv_python.display()));
+    let _ = std::fs::remove_dir_all(&pip_tmp);
+    if !st?.success() {
+        // A half-made venv holds gigabytes and is of no use: the next try starts afresh.
+        let _ = std::fs::remove_dir_all(&dir);
+        bail!(
+            "pip could not install {BENCH_TORCH}; check that pypi.org is reachable and that \
+             {BENCH_TORCH_NEEDS_GIB:.0} GiB are free"
+        );
     }
     mark_complete(&dir, BENCH_TORCH)?;
     Ok(venv_python)
