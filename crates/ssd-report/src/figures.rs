@@ -178,6 +178,24 @@ fn padded_range(values: impl IntoIterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// Decimals for the labels of an axis spanning `span`, enough that its ~10 ticks differ: none
+/// for spans over 10, 1 over 1, 2 over 0.1, and so on, at most 6.
+fn axis_decimals(span: f64) -> usize {
+    if !(span.is_finite() && span > 0.0) {
+        return 2;
+    }
+    ((2.0 - span.log10()).floor().max(0.0) as usize).min(6)
+}
+
+/// `v` with `decimals` decimals, never "-0.00": a tick just below zero reads as zero.
+fn tick_label(v: f64, decimals: usize) -> String {
+    let text = format!("{v:.decimals$}");
+    match text.strip_prefix('-') {
+        Some(rest) if rest.chars().all(|c| c == '0' || c == '.') => rest.to_string(),
+        _ => text,
+    }
+}
+
 // ---------------------------------------------------------------------------------------------
 // Score against the target value.
 
@@ -259,13 +277,7 @@ where
     }));
     // Room below the lines for the legend (lower left).
     let lo = lo - 0.3 * (hi - lo);
-    let decimals = if hi - lo >= 20.0 {
-        0
-    } else if hi - lo >= 2.0 {
-        1
-    } else {
-        2
-    };
+    let decimals = axis_decimals(hi - lo);
     let (first, last) = (panel.grid[0], panel.grid[panel.grid.len() - 1]);
     let mut chart = ChartBuilder::on(area)
         .caption(panel.caption, (FONT_FAMILY, 22))
@@ -281,7 +293,7 @@ where
         .x_desc("target value v (log scale)")
         .y_desc(panel.y_desc)
         .x_label_formatter(&|v| fmt_v(*v))
-        .y_label_formatter(&|v| format!("{v:.decimals$}"))
+        .y_label_formatter(&|v| tick_label(*v, decimals))
         .light_line_style(TRANSPARENT)
         .label_style((FONT_FAMILY, 14))
         .axis_desc_style((FONT_FAMILY, 16))
@@ -735,6 +747,21 @@ pub fn maze_plans_figure(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn axis_labels_have_enough_decimals_and_no_negative_zero() {
+        assert_eq!(axis_decimals(50.0), 0);
+        assert_eq!(axis_decimals(20.0), 0);
+        assert_eq!(axis_decimals(5.0), 1);
+        assert_eq!(axis_decimals(0.5), 2);
+        assert_eq!(axis_decimals(0.03), 3);
+        assert_eq!(axis_decimals(0.0), 2);
+        assert_eq!(tick_label(-0.001, 2), "0.00");
+        assert_eq!(tick_label(-0.0, 0), "0");
+        assert_eq!(tick_label(-0.25, 2), "-0.25");
+        assert_eq!(tick_label(-10.0, 0), "-10");
+        assert_eq!(tick_label(0.125, 1), "0.1");
+    }
 
     fn sweep_obs() -> Vec<Observation> {
         let mut obs = Vec::new();
