@@ -27,6 +27,19 @@ pub enum DataError {
         /// HDF5's message.
         message: String,
     },
+    /// Another process holds the file open under HDF5's file lock (a writer, or a reader while
+    /// this one writes).
+    #[error(
+        "{path}: the file is locked by another process that has it open (HDF5 file locking): \
+         wait for it or close it; on a filesystem without locks, set \
+         HDF5_USE_FILE_LOCKING=FALSE ({message})"
+    )]
+    Locked {
+        /// The file.
+        path: PathBuf,
+        /// HDF5's message.
+        message: String,
+    },
     /// A key the layout requires is absent.
     #[error("{path}: missing key '{key}'")]
     MissingKey {

@@ -16,6 +16,15 @@ pub const CHUNK_ROWS: usize = 65_536;
 
 const HDF5_SIGNATURE: [u8; 8] = [0x89, b'H', b'D', b'F', b'\r', b'\n', 0x1a, b'\n'];
 
+/// Why HDF5 refused to open a file with an HDF5 signature: another process's lock, or damage.
+fn open_error(path: &Path, message: String) -> DataError {
+    if message.contains("unable to lock file") {
+        DataError::Locked { path: path.into(), message }
+    } else {
+        DataError::Corrupt { path: path.into(), message }
+    }
+}
+
 pub(crate) fn open(path: &Path) -> Result<hdf5::File> {
     let mut signature = [0u8; 8];
     match std::fs::File::open(path) {
@@ -32,8 +41,7 @@ pub(crate) fn open(path: &Path) -> Result<hdf5::File> {
             }
         }
     }
-    hdf5::File::open(path)
-        .map_err(|e| DataError::Corrupt { path: path.into(), message: e.to_string() })
+    hdf5::File::open(path).map_err(|e| open_error(path, e.to_string()))
 }
 
 pub(crate) fn hdf5_err(path: &Path, key: &str, e: hdf5::Error) -> DataError {

@@ -2,10 +2,21 @@
 //! Fetch data in GoFAR's layout.
 
 use std::path::Path;
+use std::sync::{Mutex, MutexGuard};
 
 use ssd_data::{
     Attributes, D4rlDataset, EpisodeStore, FetchDataset, GoalMap, Segmentation, StaleObservations,
 };
+
+/// HDF5 opens files without close-on-exec and locks them: the Python child of one test, started
+/// while another test has a file open, inherits the descriptor and its lock until it exits, and
+/// that file's next open fails with "unable to lock file". The tests take turns through this
+/// lock: the Python test only while it starts its child, the others for their whole body.
+static HDF5_OR_SPAWN: Mutex<()> = Mutex::new(());
+
+fn hdf5_turn() -> MutexGuard<'static, ()> {
+    HDF5_OR_SPAWN.lock().unwrap_or_else(|e| e.into_inner())
+}
 
 /// D4RL's `generate_maze2d_datasets.py` ends with
 /// `dataset.create_dataset(k, data=npify(data[k]), compression='gzip')` for every key, floats as
@@ -40,14 +51,18 @@ with h5py.File(sys.argv[1], "w") as f:
     for k, v in data.items():
         f.create_dataset(k, data=v, compression="gzip")
 "#;
-    let out =
+    let child = {
+        let _turn = hdf5_turn();
         std::process::Command::new(std::env::var("PYTHON").unwrap_or_else(|_| "python3".into()))
             .env("PYTHONPATH", pythonpath)
             .arg("-c")
             .arg(script)
             .arg(&path)
-            .output()
-            .expect("python3 runs");
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+    };
+    let out = child.and_then(|c| c.wait_with_output()).expect("python3 runs");
     assert!(out.status.success(), "h5py failed: {}", String::from_utf8_lossy(&out.stderr));
 
     let data = D4rlDataset::read(&path).unwrap();
@@ -91,6 +106,7 @@ fn fetch(n: usize, t: usize, obs_dim: usize) -> FetchDataset {
 
 #[test]
 fn fetch_files_round_trip_and_become_episodes() {
+    let _turn = hdf5_turn();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("push.hdf5");
     let data = fetch(6, 50, 25);
@@ -114,6 +130,7 @@ fn fetch_files_round_trip_and_become_episodes() {
 
 #[test]
 fn fetch_shape_errors_name_the_key() {
+    let _turn = hdf5_turn();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bad.hdf5");
     let mut data = fetch(2, 50, 10);
@@ -122,7 +139,7 @@ fn fetch_shape_errors_name_the_key() {
     assert!(err.to_string().contains("'u'"), "{err}");
 
     // A file whose actions have the wrong episode length (its own path, closed explicitly
-    // before it is read: a CI run once found the file still locked after a plain drop).
+    // before it is read).
     let path = dir.path().join("bad-u.hdf5");
     let file = hdf5::File::create(&path).unwrap();
     for (key, shape) in

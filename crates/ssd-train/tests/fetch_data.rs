@@ -4,17 +4,34 @@
 //! model trained, evaluated at the end and again by `ssd eval`.
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::{Command, Output, Stdio};
+use std::sync::{Mutex, MutexGuard};
 
 use ssd_data::{Attributes, FetchDataset};
 
+/// HDF5 opens files without close-on-exec and locks them: a child spawned by one test while
+/// another test has a file open inherits the descriptor, and its lock, until the child exits,
+/// and the file's next open then fails with "unable to lock file". In-process HDF5 use and
+/// spawning take turns through this lock, so no child starts while a file is open here.
+static HDF5_OR_SPAWN: Mutex<()> = Mutex::new(());
+
+fn hdf5_turn() -> MutexGuard<'static, ()> {
+    HDF5_OR_SPAWN.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// `cmd.output()`, spawned in its turn (see [`HDF5_OR_SPAWN`]).
+fn output(cmd: &mut Command) -> Output {
+    let child = {
+        let _turn = hdf5_turn();
+        cmd.stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn()
+    };
+    child.and_then(|c| c.wait_with_output()).expect("the program runs")
+}
+
 fn ssd(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ssd"))
-        .current_dir(dir)
-        .args(args)
-        .env("RUST_LOG", "info")
-        .output()
-        .expect("the ssd binary runs")
+    output(
+        Command::new(env!("CARGO_BIN_EXE_ssd")).current_dir(dir).args(args).env("RUST_LOG", "info"),
+    )
 }
 
 fn text(out: &Output) -> String {
@@ -40,10 +57,16 @@ fn gen_data_verify_and_inspect_a_fetch_file() {
     let file = dir.path().join("data/fetch-push.hdf5");
 
     // The data crate's loader reads it: GoFAR's layout, 50 observations and 49 actions.
-    let data = FetchDataset::read(&file).unwrap();
+    let data = {
+        let _turn = hdf5_turn();
+        FetchDataset::read(&file).unwrap()
+    };
     assert_eq!((data.n_episodes, data.obs_per_episode, data.obs_dim), (8, 50, 25));
     assert_eq!(data.u.len(), 8 * 49 * 4);
-    let attributes = ssd_data::read_attributes(&file).unwrap();
+    let attributes = {
+        let _turn = hdf5_turn();
+        ssd_data::read_attributes(&file).unwrap()
+    };
     assert_eq!(attributes["env"], "fetch-push");
     assert_eq!(attributes["expert_episodes"], "6..8");
     assert!(attributes["expert"].starts_with("approach-and-push"));
@@ -95,11 +118,13 @@ fn verify_reports_a_changed_action() {
         ssd(dir.path(), &["gen-data", "fetch-reach", "--episodes", "3", "--out", "reach.hdf5"]);
     assert!(out.status.success(), "{}", text(&out));
     let path = dir.path().join("reach.hdf5");
+    let turn = hdf5_turn();
     let mut data = FetchDataset::read(&path).unwrap();
     // Episode 2, action 10: x changed, so the replay leaves the recording at observation 11.
     data.u[(2 * 49 + 10) * 4] = if data.u[(2 * 49 + 10) * 4] > 0.0 { -0.9 } else { 0.9 };
     let tampered = dir.path().join("fetch-reach-tampered.hdf5");
     data.write(&tampered, &Attributes::new()).unwrap();
+    drop(turn);
     let verify = ssd(dir.path(), &["data", "verify", "fetch-reach-tampered.hdf5"]);
     let t = text(&verify);
     assert_eq!(verify.status.code(), Some(1), "{t}");
@@ -124,8 +149,11 @@ fn unknown_tasks_are_clear_errors() {
     let verify = ssd(dir.path(), &["data", "verify", "s.hdf5", "--env", "fetch-stack"]);
     assert_clear_failure(&verify, &["fetch-stack", "fetch-slide"]);
     // Without the attribute or a telling name, the task must be given.
-    let data = FetchDataset::read(dir.path().join("s.hdf5")).unwrap();
-    data.write(dir.path().join("buffer.hdf5"), &Attributes::new()).unwrap();
+    {
+        let _turn = hdf5_turn();
+        let data = FetchDataset::read(dir.path().join("s.hdf5")).unwrap();
+        data.write(dir.path().join("buffer.hdf5"), &Attributes::new()).unwrap();
+    }
     let verify = ssd(dir.path(), &["data", "verify", "buffer.hdf5"]);
     assert_clear_failure(&verify, &["cannot tell which Fetch task", "--env"]);
 }
@@ -134,6 +162,7 @@ fn unknown_tasks_are_clear_errors() {
 fn bad_fetch_files_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
     let write = |name: &str, keys: &[(&str, [usize; 3])], nan_in: Option<&str>| {
+        let _turn = hdf5_turn();
         let path = dir.path().join(name);
         let file = hdf5::File::create(&path).unwrap();
         for &(key, shape) in keys {
@@ -161,6 +190,23 @@ fn bad_fetch_files_are_clear_errors() {
     }
 }
 
+#[test]
+fn a_file_another_process_has_open_is_reported_as_locked_not_damaged() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("fetch-push.hdf5");
+    // This process writes the file and keeps it open (HDF5 locks it) while `ssd` reads it.
+    let _turn = hdf5_turn();
+    let file = hdf5::File::create(&path).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_ssd"))
+        .current_dir(dir.path())
+        .args(["data", "inspect", "fetch-push.hdf5"])
+        .output()
+        .expect("the ssd binary runs");
+    file.close().unwrap();
+    assert_clear_failure(&out, &["fetch-push.hdf5", "locked by another process"]);
+    assert!(!text(&out).contains("damaged"), "{}", text(&out));
+}
+
 /// h5py reads what we write (`cargo xtask test` provides it through SSD_TEST_PYTHONPATH, as for
 /// the ssd-data tests; skipped without it).
 #[test]
@@ -183,14 +229,13 @@ with h5py.File(sys.argv[1], "r") as f:
     assert abs(f["o"][1, 0, 3:6] - f["ag"][1, 0]).max() == 0
     print(f.attrs["env"], f.attrs["expert"])
 "#;
-    let out =
-        std::process::Command::new(std::env::var("PYTHON").unwrap_or_else(|_| "python3".into()))
+    let out = output(
+        Command::new(std::env::var("PYTHON").unwrap_or_else(|_| "python3".into()))
             .env("PYTHONPATH", pythonpath)
             .arg("-c")
             .arg(script)
-            .arg(dir.path().join("data/fetch-pick-and-place.hdf5"))
-            .output()
-            .expect("python3 runs");
+            .arg(dir.path().join("data/fetch-pick-and-place.hdf5")),
+    );
     assert!(out.status.success(), "h5py failed: {}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("fetch-pick-and-place grasp-lift-carry"));
 }
