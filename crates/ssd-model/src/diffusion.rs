@@ -4,6 +4,8 @@
 //! Randomness (diffusion steps, noise) is drawn on the host from a caller-supplied generator, so a
 //! seed gives the same numbers on every backend and thread count.
 
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::{Rng, RngExt};
 use rand_distr::StandardNormal;
@@ -285,11 +287,119 @@ impl Diffusion {
     ) -> Result<Tensor<1>, ModelError> {
         let [batch, tokens, width] = x0.dims();
         self.check_batch(batch, tokens, width, conditions)?;
-        let device = x0.device();
-        let n_steps = self.schedule.len();
+        let (steps, noise) = self.draw_noise(rng, [batch, tokens, width], &x0.device());
+        Ok(self.loss_given(model, x0, conditions, &steps, noise))
+    }
 
+    /// [`Diffusion::loss`] and the gradients of `model`'s parameters, with the batch cut into
+    /// `shards` slices whose forward and backward passes run at once, each on its own thread
+    /// with its share of rayon's threads (data parallelism over the cores: burn's CPU ops alone
+    /// keep only part of the cores busy). The randomness is drawn for the whole batch first,
+    /// exactly as [`Diffusion::loss`] draws it, and each slice's loss is weighted by its share of
+    /// the rows, so the loss and gradients are the whole batch's up to rounding (not bit for
+    /// bit: the sums run in another order). `shards = 1` is one ordinary pass. Returns the loss
+    /// value and the gradients.
+    pub fn loss_and_grads<R: Rng + ?Sized>(
+        &self,
+        model: &ConditionPromptedUnet,
+        x0: Tensor<3>,
+        conditions: &Conditions,
+        rng: &mut R,
+        shards: usize,
+    ) -> Result<(f32, GradientsParams), ModelError> {
+        let [batch, tokens, width] = x0.dims();
+        self.check_batch(batch, tokens, width, conditions)?;
+        let (steps, noise) = self.draw_noise(rng, [batch, tokens, width], &x0.device());
+        let shards = shards.clamp(1, batch.max(1));
+        if shards == 1 {
+            let loss = self.loss_given(model, x0, conditions, &steps, noise);
+            let value = loss.clone().detach().into_scalar::<f32>();
+            return Ok((value, GradientsParams::from_grads(loss.backward(), model)));
+        }
+        let threads = (rayon::current_num_threads() / shards).max(1);
+        let shard = |start: usize, len: usize| -> Result<(f32, GradientsParams), ModelError> {
+            let rows = |t: &Tensor<2>| t.clone().narrow(0, start, len);
+            let conditions = Conditions {
+                state: rows(&conditions.state),
+                goal: rows(&conditions.goal),
+                value: rows(&conditions.value),
+            };
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .map_err(|e| ModelError::InvalidConfig(format!("a data-parallel shard: {e}")))?;
+            // Each slice's graph gets its own leaves (the same parameters and ids): burn's
+            // autodiff consumes a graph's leaves in its backward pass, so graphs running at once
+            // must not share them.
+            let model = model.clone().fork(&x0.device());
+            pool.install(|| {
+                let loss = self
+                    .loss_given(
+                        &model,
+                        x0.clone().narrow(0, start, len),
+                        &conditions,
+                        &steps[start..start + len],
+                        noise.clone().narrow(0, start, len),
+                    )
+                    .mul_scalar(len as f64 / batch as f64);
+                let value = loss.clone().detach().into_scalar::<f32>();
+                Ok((value, GradientsParams::from_grads(loss.backward(), &model)))
+            })
+        };
+        let results: Vec<_> = std::thread::scope(|scope| {
+            let handles: Vec<_> = (0..shards)
+                .map(|k| {
+                    let (start, end) = (k * batch / shards, (k + 1) * batch / shards);
+                    let shard = &shard;
+                    scope.spawn(move || shard(start, end - start))
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
+                .collect()
+        });
+        let mut total = 0.0;
+        let mut sum: Option<GradientsParams> = None;
+        for result in results {
+            let (value, grads) = result?;
+            total += value;
+            sum = Some(match sum {
+                None => grads,
+                Some(mut acc) => {
+                    model.visit(&mut AddGrads { into: &mut acc, from: grads });
+                    acc
+                }
+            });
+        }
+        Ok((total, sum.expect("at least one shard")))
+    }
+
+    /// Per-row diffusion steps `n ~ U{0..N-1}` and `eps ~ N(0, I)` for a batch of `shape`, in
+    /// that order from `rng`.
+    fn draw_noise<R: Rng + ?Sized>(
+        &self,
+        rng: &mut R,
+        [batch, tokens, width]: [usize; 3],
+        device: &Device,
+    ) -> (Vec<usize>, Tensor<3>) {
+        let n_steps = self.schedule.len();
         let steps: Vec<usize> = (0..batch).map(|_| rng.random_range(0..n_steps)).collect();
-        let noise = normal_tensor(rng, [batch, tokens, width], &device); // [B, T, D]
+        let noise = normal_tensor(rng, [batch, tokens, width], device); // [B, T, D]
+        (steps, noise)
+    }
+
+    /// The loss of [`Diffusion::loss`] for given diffusion steps and noise.
+    fn loss_given(
+        &self,
+        model: &ConditionPromptedUnet,
+        x0: Tensor<3>,
+        conditions: &Conditions,
+        steps: &[usize],
+        noise: Tensor<3>,
+    ) -> Tensor<1> {
+        let [batch, tokens, width] = x0.dims();
+        let device = x0.device();
         let column = |f: &dyn Fn(usize) -> f64| {
             let values: Vec<f32> = steps.iter().map(|&n| f(n) as f32).collect();
             Tensor::<3>::from_data(TensorData::new(values, [batch, 1, 1]), &device)
@@ -300,7 +410,7 @@ impl Diffusion {
 
         let x_noisy = x0.clone() * signal + noise.clone() * noise_scale; // [B, T, D]
         let x_noisy = self.inpaint(x_noisy, conditions);
-        let timesteps = step_tensor(&steps, &device); // [B]
+        let timesteps = step_tensor(steps, &device); // [B]
         let predicted =
             model.forward(x_noisy, timesteps, conditions.goal.clone(), conditions.value.clone());
 
@@ -312,7 +422,7 @@ impl Diffusion {
             Prediction::Epsilon => noise,
             Prediction::Sample => x0,
         };
-        Ok(((predicted - target).powi_scalar(2) * weights).mean())
+        ((predicted - target).powi_scalar(2) * weights).mean()
     }
 
     /// Samples `B` plans `[B, T, D]` by ancestral DDPM (`B` = rows of `conditions`), inpainting
@@ -413,6 +523,23 @@ fn loss_weights(config: &DiffusionConfig, shape: &TrajectoryShape) -> Vec<f32> {
         }
     }
     w
+}
+
+/// Adds the gradients `from` into `into`, parameter by parameter.
+struct AddGrads<'a> {
+    into: &'a mut GradientsParams,
+    from: GradientsParams,
+}
+
+impl ModuleVisitor for AddGrads<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let id = param.id;
+        match (self.into.remove::<D>(id), self.from.remove::<D>(id)) {
+            (Some(a), Some(b)) => self.into.register(id, a + b),
+            (Some(g), None) | (None, Some(g)) => self.into.register(id, g),
+            (None, None) => {}
+        }
+    }
 }
 
 fn normal_tensor<R: Rng + ?Sized>(rng: &mut R, shape: [usize; 3], device: &Device) -> Tensor<3> {

@@ -115,6 +115,54 @@ fn gradients_reach_every_parameter() {
     }
 }
 
+/// Every parameter's gradient in `grads`, flattened in the module's order.
+struct FlatGrads<'a> {
+    grads: &'a GradientsParams,
+    values: Vec<f32>,
+}
+
+impl ModuleVisitor for FlatGrads<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let g = self.grads.get::<D>(param.id).expect("every parameter has a gradient");
+        self.values.extend(g.into_data().try_to_vec::<f32>().unwrap());
+    }
+}
+
+fn flat(model: &ConditionPromptedUnet, grads: &GradientsParams) -> Vec<f32> {
+    let mut v = FlatGrads { grads, values: Vec::new() };
+    model.visit(&mut v);
+    v.values
+}
+
+#[test]
+fn data_parallel_shards_give_the_whole_batchs_loss_and_gradients() {
+    let device = BackendKind::Flex.device().unwrap().autodiff();
+    let shape = maze_shape(8);
+    let model = reinitialize(UnetPreset::Tiny.config().init(&shape, &device).unwrap(), 5);
+    let diffusion = Diffusion::new(DiffusionConfig::default(), shape).unwrap();
+    // 7 rows: the shards are uneven (3 + 4, 2 + 2 + 3).
+    let (x0, c) = batch(&shape, 7, &device);
+    let loss = diffusion.loss(&model, x0.clone(), &c, &mut rng(3)).unwrap();
+    let value = loss.clone().into_scalar::<f32>();
+    let grads = flat(&model, &GradientsParams::from_grads(loss.backward(), &model));
+    let scale = grads.iter().fold(0f32, |m, g| m.max(g.abs()));
+    assert!(scale > 0.0);
+
+    // One shard is the ordinary pass, bit for bit.
+    let (v1, g1) = diffusion.loss_and_grads(&model, x0.clone(), &c, &mut rng(3), 1).unwrap();
+    assert_eq!((v1, flat(&model, &g1)), (value, grads.clone()));
+    for shards in [2, 3] {
+        let (v, g) = diffusion.loss_and_grads(&model, x0.clone(), &c, &mut rng(3), shards).unwrap();
+        assert!((v - value).abs() <= 1e-5 * value.abs(), "{shards} shards: loss {v} vs {value}");
+        let g = flat(&model, &g);
+        assert_eq!(g.len(), grads.len());
+        let worst = g.iter().zip(&grads).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+        assert!(worst <= 1e-4 * scale, "{shards} shards: gradient off by {worst} (scale {scale})");
+    }
+    // More shards than rows: one row each.
+    assert!(diffusion.loss_and_grads(&model, x0, &c, &mut rng(3), 64).is_ok());
+}
+
 #[test]
 fn overfitting_one_batch_drives_the_loss_down_by_ninety_percent() {
     // Both regression targets: the noise (the paper) and the clean sample (Diffuser's Maze2D).

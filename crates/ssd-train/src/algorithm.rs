@@ -3,7 +3,8 @@
 //! ```text
 //! for i in 1..K:
 //!     x_{t:t+h}, g' ~ D, G                  sample a sub-trajectory and its relabelled goal
-//!     critic step on y(x, g')               gamma^(k-1) in the window, else gamma Q(s_{t+1}, a', g')
+//!     critic step on y(x, g')               gamma^(k-1) in the window, else gamma Q(s_{t+1}, a', g'),
+//!                                           a' = a_{t+1} (authors) or a' ~ pi_theta (paper)
 //!     if g' = psi(s_{t+k}): PAD after t+k   the sub-trajectory stays at the goal
 //!     diffusion step on x, conditioned on (g', Q(s_t, a_t, g'))
 //!     EMA of the diffusion weights
@@ -15,12 +16,14 @@
 //! by (seed, iteration), so a run resumed at iteration `i` continues exactly as an uninterrupted
 //! one.
 
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{AdamConfig, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
-use ssd_critic::{Critic, CriticBatch, CriticDims, CriticMetrics, RelabelledGoal};
+use ssd_critic::{
+    Critic, CriticBatch, CriticDims, CriticMetrics, NextActionSource, RelabelledGoal,
+};
 use ssd_data::{Batch, Normalizer, WindowSampler};
 use ssd_model::{ConditionPromptedUnet, Conditions, Diffusion, Ema, TrajectoryShape, reinitialize};
 
@@ -138,8 +141,13 @@ impl Ssd {
         // Sample sub-trajectories x_{t:t+h} and relabelled goals g' (PAD applied by the sampler).
         let batch = sampler.sample(self.step as u64);
 
-        // Train the critic on y(x, g').
-        let critic = self.critic.update(&critic_batch(&batch), &mut rng)?;
+        // Train the critic on y(x, g'), with a' ~ pi_theta at s_{t+1} where the config asks.
+        let mut critic_in = critic_batch(&batch);
+        if self.config.critic.next_action == NextActionSource::Policy {
+            critic_in.next_actions =
+                self.policy_actions(&critic_in.next_states, &critic_in.goals, &mut rng)?;
+        }
+        let critic = self.critic.update(&critic_in, &mut rng)?;
         if !critic.td_loss.is_finite() {
             return Err(TrainError::NonFinite { what: "critic loss", value: critic.td_loss, step });
         }
@@ -149,8 +157,13 @@ impl Ssd {
         let value = self.critic.value(&s_t, &a_t, &batch.goals)?;
         let train_device = self.device.clone().autodiff();
         let (x0, conditions) = diffusion_inputs(&batch, &value, &self.normalizers, &train_device)?;
-        let loss = self.diffusion.loss(&self.model, x0, &conditions, &mut rng)?;
-        let diffusion_loss = loss.clone().detach().into_scalar::<f32>();
+        let (diffusion_loss, grads) = self.diffusion.loss_and_grads(
+            &self.model,
+            x0,
+            &conditions,
+            &mut rng,
+            self.config.train.data_parallel,
+        )?;
         if !diffusion_loss.is_finite() {
             return Err(TrainError::NonFinite {
                 what: "diffusion loss",
@@ -158,7 +171,6 @@ impl Ssd {
                 step,
             });
         }
-        let grads = GradientsParams::from_grads(loss.backward(), &self.model);
         let model = self.model.clone();
         self.model = self.model_optim.step(self.config.train.learning_rate, model, grads);
 
@@ -166,6 +178,38 @@ impl Ssd {
         self.ema.update(step, &self.model);
         self.step = step;
         Ok(step_metrics(step, diffusion_loss, critic, &value))
+    }
+}
+
+impl Ssd {
+    /// `a' ~ pi_theta(. | s_{t+1}, g')` for the goal-chaining target (`critic.next_action =
+    /// "policy"`, the paper's Algorithm 1): the first action of a plan that the planning network
+    /// (the EMA) samples from each raw next state toward its raw relabelled goal. The paper does
+    /// not say which value conditions `pi_theta` there; this uses the evaluation's target value
+    /// `eval.target_v`, the one the planner acts with. One full sampling chain per iteration.
+    fn policy_actions(
+        &self,
+        next_states: &[f32],
+        goals: &[f32],
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Vec<f32>, TrainError> {
+        let shape = *self.diffusion.shape();
+        let rows = next_states.len() / shape.obs_dim.max(1);
+        let values = vec![self.config.eval.target_v; rows];
+        let (mut states, mut goals) = (next_states.to_vec(), goals.to_vec());
+        let x = crate::eval::sample_plans(
+            self.ema.model(),
+            &self.diffusion,
+            &self.normalizers,
+            (&mut states, &mut goals, &values),
+            rng,
+        )?;
+        let (tokens, width) = (shape.tokens(), shape.token_dim());
+        let mut actions: Vec<f32> = (0..rows)
+            .flat_map(|r| x[r * tokens * width + shape.obs_dim..][..shape.action_dim].to_vec())
+            .collect();
+        self.normalizers.act.unnormalize(&mut actions);
+        Ok(actions)
     }
 }
 
@@ -200,8 +244,8 @@ fn dims(batch: &Batch) -> (usize, usize) {
 }
 
 /// The critic's view of a batch, in raw units: `(s_t, a_t, g')`, where the goal lies, and
-/// `(s_{t+1}, a_{t+1})` for the goal-chaining target (the dataset's next action; the `policy`
-/// source is not implemented yet and is rejected by the config check). The naive max-over-k
+/// `(s_{t+1}, a_{t+1})` for the goal-chaining target (the dataset's next action; with
+/// `critic.next_action = "policy"`, [`Ssd::train_step`] replaces it by the model's). The naive max-over-k
 /// target also gets `s_{t+1..=t+h}` and their actions.
 pub fn critic_batch(batch: &Batch) -> CriticBatch {
     let (obs, act) = dims(batch);

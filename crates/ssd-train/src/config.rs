@@ -226,6 +226,16 @@ pub struct TrainConfig {
     pub log_every: usize,
     /// Write a checkpoint every this many iterations (and at the end).
     pub checkpoint_every: usize,
+    /// Slices of each diffusion batch whose forward and backward passes run at once, each on
+    /// its own share of the cores (data parallelism; 1: one pass over the whole batch). The
+    /// loss and gradients are the whole batch's up to rounding, so a run is reproducible for a
+    /// given value but not bit for bit across values.
+    #[serde(default = "one")]
+    pub data_parallel: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl Default for TrainConfig {
@@ -237,6 +247,7 @@ impl Default for TrainConfig {
             backend: "flex".into(),
             log_every: 100,
             checkpoint_every: 10_000,
+            data_parallel: 1,
         }
     }
 }
@@ -450,11 +461,6 @@ impl ExperimentConfig {
         if let Err(e) = config.critic.validate() {
             return bad(format!("critic: {e}"));
         }
-        if config.critic.next_action == ssd_critic::NextActionSource::Policy {
-            return bad(
-                "critic.next_action = \"policy\" is not implemented yet; use \"dataset\"".into()
-            );
-        }
         if ssd_model::BackendKind::from_str(&config.train.backend).is_err() {
             return bad(format!(
                 "train.backend {:?}: known backends are flex, ndarray, wgpu",
@@ -466,6 +472,9 @@ impl ExperimentConfig {
             || config.train.checkpoint_every == 0
         {
             return bad("train.steps, log_every and checkpoint_every must be positive".into());
+        }
+        if config.train.data_parallel == 0 {
+            return bad("train.data_parallel must be at least 1 (1: no data parallelism)".into());
         }
         if let Some(r) = config.eval.replan_every
             && !(1..=config.sampler.horizon).contains(&r)

@@ -336,6 +336,64 @@ fn a_resumed_run_matches_an_uninterrupted_one() {
 }
 
 #[test]
+fn the_papers_policy_next_action_changes_the_targets_and_resumes_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();
+    let train = |extra: &[&str]| {
+        let mut args = vec!["train", "maze2d-umaze", "--config", "tiny.toml"];
+        args.extend_from_slice(&["--set", "eval.at_end=false", "--set", "train.steps=4"]);
+        args.extend_from_slice(extra);
+        let out = ssd(dir.path(), &args);
+        assert!(out.status.success(), "{}", text(&out));
+    };
+    let policy = ["--set", "critic.next_action=policy"];
+    train(&["--name", "dataset"]);
+    train(&[&["--name", "whole"][..], &policy].concat());
+    train(&[&["--name", "split", "--set", "train.steps=3"][..], &policy].concat());
+    train(&[&["--name", "split", "--resume"][..], &policy].concat());
+
+    let (dataset, whole, split) = (
+        metrics(dir.path(), "dataset"),
+        metrics(dir.path(), "whole"),
+        metrics(dir.path(), "split"),
+    );
+    assert_eq!(whole.len(), 4);
+    // Sampling a' is part of each iteration's seeded stream: resuming repeats it exactly.
+    assert_eq!(whole, split);
+    // The first iteration's critic sees the same batch either way; only its chained targets
+    // (outside-window goals) differ, since a' ~ pi_theta is not the dataset's a_{t+1}.
+    let target = |m: &[serde_json::Value], i: usize| m[i]["target_mean"].as_f64().unwrap();
+    assert_eq!(dataset[0]["in_window"], whole[0]["in_window"]);
+    assert!(
+        (0..4).any(|i| target(&dataset, i) != target(&whole, i)),
+        "targets: dataset {dataset:?}, policy {whole:?}"
+    );
+}
+
+#[test]
+fn data_parallel_training_is_deterministic_and_resumes_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();
+    let train = |extra: &[&str]| {
+        let mut args = vec!["train", "maze2d-umaze", "--config", "tiny.toml"];
+        args.extend_from_slice(&["--set", "eval.at_end=false", "--set", "train.steps=4"]);
+        args.extend_from_slice(&["--set", "train.data_parallel=3"]);
+        args.extend_from_slice(extra);
+        let out = ssd(dir.path(), &args);
+        assert!(out.status.success(), "{}", text(&out));
+    };
+    train(&["--name", "whole"]);
+    train(&["--name", "again"]);
+    train(&["--name", "split", "--set", "train.steps=3"]);
+    train(&["--name", "split", "--resume"]);
+    let whole = metrics(dir.path(), "whole");
+    assert_eq!(whole.len(), 4);
+    assert_eq!(whole, metrics(dir.path(), "again"));
+    assert_eq!(whole, metrics(dir.path(), "split"));
+    assert!(whole.iter().all(|m| m["diffusion_loss"].as_f64().unwrap().is_finite()));
+}
+
+#[test]
 fn a_broken_checkpoint_is_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();
@@ -388,6 +446,8 @@ fn profiles_and_sets_are_checked() {
     assert!(!out.status.success() && text(&out).contains("stepz"), "{}", text(&out));
     let out = run(&["--set", "model.preset=huge"]);
     assert!(!out.status.success() && text(&out).contains("huge"), "{}", text(&out));
+    let out = run(&["--set", "train.data_parallel=0"]);
+    assert!(!out.status.success() && text(&out).contains("train.data_parallel"), "{}", text(&out));
     let out = run(&["--set", "eval.replan_every=17"]);
     assert!(!out.status.success() && text(&out).contains("eval.replan_every"), "{}", text(&out));
     assert!(run(&["--profile", "paper"]).status.success());

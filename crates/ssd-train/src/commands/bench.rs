@@ -49,6 +49,10 @@ pub struct Args {
     /// Diffusion steps per plan (paper: 50).
     #[arg(long, default_value_t = 50)]
     pub n_timesteps: usize,
+    /// Data-parallel slices of each training batch in the train-step and SSD-iteration cases
+    /// (`train.data_parallel`; 1: one pass over the whole batch, as the configs train).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub data_parallel: u64,
     /// Profiles of `configs/maze2d-umaze.toml` whose Algorithm 1 iteration the compare suite
     /// times (comma-separated: quick, paper, smoke).
     #[arg(long, value_delimiter = ',', default_value = "quick,paper")]
@@ -92,6 +96,7 @@ impl Args {
             train_batch: self.train_batch,
             plan_batches: self.plan_batches.clone(),
             n_timesteps: self.n_timesteps,
+            data_parallel: self.data_parallel as usize,
         })
     }
 
@@ -306,14 +311,16 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         } else {
             format!(
                 "cargo xtask bench -- --suite compare --presets {} --repeats {} --train-steps {} \
-                 --train-batch {} --plan-batches {} --ssd-profiles {} --eval-episodes {}",
+                 --train-batch {} --plan-batches {} --ssd-profiles {} --eval-episodes {} \
+                 --data-parallel {}",
                 args.presets.join(","),
                 args.repeats,
                 args.train_steps,
                 args.train_batch,
                 args.plan_batches.iter().map(|b| b.to_string()).collect::<Vec<_>>().join(","),
                 args.ssd_profiles.join(","),
-                args.eval_episodes
+                args.eval_episodes,
+                args.data_parallel
             )
         };
         let md = super::bench_compare::run(&compare, command, &args.out)?;
@@ -323,12 +330,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.suite == Suite::Model {
         let model_args = args.model_args()?;
         let command = format!(
-            "cargo xtask bench -- --suite model --presets {} --repeats {} --train-steps {} --train-batch {} --plan-batches {}",
+            "cargo xtask bench -- --suite model --presets {} --repeats {} --train-steps {} --train-batch {} --plan-batches {} --data-parallel {}",
             args.presets.join(","),
             args.repeats,
             args.train_steps,
             args.train_batch,
-            args.plan_batches.iter().map(|b| b.to_string()).collect::<Vec<_>>().join(",")
+            args.plan_batches.iter().map(|b| b.to_string()).collect::<Vec<_>>().join(","),
+            args.data_parallel
         );
         let md = super::bench_model::run(&model_args, command, &args.out)?;
         print!("\n{md}");

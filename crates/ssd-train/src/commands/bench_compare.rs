@@ -24,7 +24,9 @@ use serde_json::json;
 use ssd_model::{BackendKind, Diffusion, DiffusionConfig, TrajectoryShape, UnetPreset};
 
 use super::bench::{mib, rss};
-use super::bench_model::{ModelBenchArgs, median_ms, plan_ms, time_ssd_iterations, train_steps};
+use super::bench_model::{
+    ModelBenchArgs, median_ms, plan_ms, slices, time_ssd_iterations, train_steps,
+};
 
 /// What to compare.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -218,22 +220,24 @@ fn run_case(args: &CompareArgs, case: Case) -> anyhow::Result<CaseResult> {
         let (config, ssd, ms) = time_ssd_iterations(
             named,
             args.ssd_samples,
-            args.model.train_steps,
-            args.model.repeats,
+            (args.model.train_steps, args.model.repeats, args.model.data_parallel),
         )?;
         Ok((profile.clone(), config, ssd, ms))
     };
     Ok(match case {
         Case::Train(preset) => {
             let b = args.model.train_batch;
-            let name = format!("train step (loss + backward + Adam), {}, batch {b}", preset.name());
+            let name = format!(
+                "train step (loss + backward + Adam), {}, batch {b}{}",
+                preset.name(),
+                slices(args.model.data_parallel)
+            );
             let (_, parameters, ms) = train_steps(
                 &preset.config(),
                 &shape,
                 &diffusion,
                 b,
-                args.model.train_steps,
-                args.model.repeats,
+                (args.model.train_steps, args.model.repeats, args.model.data_parallel),
                 &mut rng,
                 &device,
             )?;
@@ -255,9 +259,10 @@ fn run_case(args: &CompareArgs, case: Case) -> anyhow::Result<CaseResult> {
         Case::Ssd(i) => {
             let (profile, config, ssd, ms) = learner(i)?;
             let name = format!(
-                "SSD iteration (critic + diffusion + EMA), {profile} profile ({}, batch {})",
+                "SSD iteration (critic + diffusion + EMA), {profile} profile ({}, batch {}){}",
                 config.model.preset.name(),
-                config.sampler.batch_size
+                config.sampler.batch_size,
+                slices(config.train.data_parallel)
             );
             let c = &config.critic;
             let spec = json!({

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::AdamConfig;
 use burn::tensor::{Distribution, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -28,6 +28,18 @@ pub struct ModelBenchArgs {
     pub plan_batches: Vec<usize>,
     /// Diffusion steps per plan (paper: 50).
     pub n_timesteps: usize,
+    /// Data-parallel slices of each training batch (`train.data_parallel`; 1: none).
+    #[serde(default = "one")]
+    pub data_parallel: usize,
+}
+
+fn one() -> usize {
+    1
+}
+
+/// `", N data-parallel slices"` where there is more than one, for a row's name.
+pub(super) fn slices(n: usize) -> String {
+    if n > 1 { format!(", {n} data-parallel slices") } else { String::new() }
 }
 
 #[derive(Debug, Serialize)]
@@ -95,8 +107,7 @@ pub fn run(args: &ModelBenchArgs, command: String, out: &Path) -> anyhow::Result
             &shape,
             &diffusion,
             b,
-            args.train_steps,
-            args.repeats,
+            (args.train_steps, args.repeats, args.data_parallel),
             &mut rng,
             &device,
         )?;
@@ -105,7 +116,10 @@ pub fn run(args: &ModelBenchArgs, command: String, out: &Path) -> anyhow::Result
         rows.push(Row {
             preset: preset.name(),
             parameters,
-            what: format!("train step (loss + backward + Adam), batch {b}"),
+            what: format!(
+                "train step (loss + backward + Adam), batch {b}{}",
+                slices(args.data_parallel)
+            ),
             backend: backend.name(),
             ms_median,
             ms_min,
@@ -168,8 +182,7 @@ pub(super) fn train_steps(
     shape: &TrajectoryShape,
     diffusion: &Diffusion,
     batch: usize,
-    steps: usize,
-    repeats: usize,
+    (steps, repeats, data_parallel): (usize, usize, usize),
     rng: &mut ChaCha8Rng,
     device: &burn::tensor::Device,
 ) -> anyhow::Result<(ssd_model::ConditionPromptedUnet, usize, Vec<f64>)> {
@@ -190,8 +203,8 @@ pub(super) fn train_steps(
     let mut optim = AdamConfig::new().init();
     let mut step =
         |model: ssd_model::ConditionPromptedUnet, rng: &mut ChaCha8Rng| -> anyhow::Result<_> {
-            let loss = diffusion.loss(&model, x0.clone(), &conditions, rng)?;
-            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            let (_, grads) =
+                diffusion.loss_and_grads(&model, x0.clone(), &conditions, rng, data_parallel)?;
             Ok(optim.step(2e-4, model, grads))
         };
     let t = Instant::now();
@@ -243,6 +256,7 @@ pub(super) fn plan_ms(
 fn bench_ssd(
     profile: Option<&str>,
     samples: usize,
+    data_parallel: usize,
 ) -> anyhow::Result<(
     ssd_train::config::ExperimentConfig,
     ssd_train::algorithm::Ssd,
@@ -257,6 +271,7 @@ fn bench_ssd(
     let path = Path::new("configs/maze2d-umaze.toml");
     let mut config = ExperimentConfig::load(path)?.resolve(profile, &[], path)?;
     config.ema.start_step = 0;
+    config.train.data_parallel = data_parallel;
     let collect =
         Maze2dCollectConfig { n_samples: samples, ..Maze2dCollectConfig::d4rl(MazeLayout::Umaze) };
     let data = maze2d_dataset(collect_maze2d(&collect, usize::MAX, |_| {})?);
@@ -275,10 +290,9 @@ fn bench_ssd(
 pub(super) fn time_ssd_iterations(
     profile: Option<&str>,
     samples: usize,
-    steps: usize,
-    repeats: usize,
+    (steps, repeats, data_parallel): (usize, usize, usize),
 ) -> anyhow::Result<(ssd_train::config::ExperimentConfig, ssd_train::algorithm::Ssd, Vec<f64>)> {
-    let (config, mut ssd, prepared) = bench_ssd(profile, samples)?;
+    let (config, mut ssd, prepared) = bench_ssd(profile, samples, data_parallel)?;
     let sampler = ssd_data::WindowSampler::new(&prepared.store, config.sampler.clone())?;
     let t = Instant::now();
     ssd.train_step(&sampler)?;
@@ -299,7 +313,8 @@ pub(super) fn time_ssd_iterations(
 fn ssd_iteration_rows(args: &ModelBenchArgs) -> anyhow::Result<Vec<Row>> {
     use ssd_env::MazeLayout;
 
-    let (config, ssd, ms) = time_ssd_iterations(None, 200_000, args.train_steps, args.repeats)?;
+    let (config, ssd, ms) =
+        time_ssd_iterations(None, 200_000, (args.train_steps, args.repeats, args.data_parallel))?;
     let shape = *ssd.diffusion.shape();
     let parameters = ssd.model.num_params();
     let (ms_median, ms_min, ms_max) = median_ms(ms);
@@ -308,8 +323,9 @@ fn ssd_iteration_rows(args: &ModelBenchArgs) -> anyhow::Result<Vec<Row>> {
         preset: config.model.preset.name(),
         parameters,
         what: format!(
-            "SSD iteration (critic + diffusion + EMA), quick profile, batch {}",
-            config.sampler.batch_size
+            "SSD iteration (critic + diffusion + EMA), quick profile, batch {}{}",
+            config.sampler.batch_size,
+            slices(args.data_parallel)
         ),
         backend: BackendKind::Flex.name(),
         ms_median,
