@@ -438,10 +438,84 @@ impl Diffusion {
         let (tokens, width) = (self.shape.tokens(), self.shape.token_dim());
         self.check_batch(batch, tokens, width, conditions)?;
         let device = conditions.state.device();
-        let s = &self.schedule;
+        let init = normal_tensor(rng, [batch, tokens, width], &device);
+        Ok(self.sample_from(model, conditions, init, |_| {
+            normal_tensor(rng, [batch, tokens, width], &device)
+        }))
+    }
 
-        let mut x = normal_tensor(rng, [batch, tokens, width], &device)
-            .mul_scalar(self.config.init_noise_scale);
+    /// [`Diffusion::sample`] with the batch cut into `slices` slices that are sampled at once,
+    /// each on its own thread with its share of rayon's threads (data parallelism over the
+    /// cores). The noise is drawn for the whole batch first, in [`Diffusion::sample`]'s order,
+    /// so the plans are the same as one call's up to rounding. `slices = 1` is [`Diffusion::sample`].
+    pub fn sample_sliced<R: Rng + ?Sized>(
+        &self,
+        model: &ConditionPromptedUnet,
+        conditions: &Conditions,
+        rng: &mut R,
+        slices: usize,
+    ) -> Result<Tensor<3>, ModelError> {
+        let batch = conditions.batch();
+        let slices = slices.clamp(1, batch.max(1));
+        if slices == 1 {
+            return self.sample(model, conditions, rng);
+        }
+        let (tokens, width) = (self.shape.tokens(), self.shape.token_dim());
+        self.check_batch(batch, tokens, width, conditions)?;
+        let device = conditions.state.device();
+        let shape = [batch, tokens, width];
+        let init = normal_tensor(rng, shape, &device);
+        // Reverse steps N-1 .. 1 draw noise, in this order.
+        let noises: Vec<Tensor<3>> =
+            (1..self.schedule.len()).map(|_| normal_tensor(rng, shape, &device)).collect();
+        let threads = (rayon::current_num_threads() / slices).max(1);
+        let slice = |start: usize, len: usize| -> Result<Tensor<3>, ModelError> {
+            let rows = |t: &Tensor<2>| t.clone().narrow(0, start, len);
+            let conditions = Conditions {
+                state: rows(&conditions.state),
+                goal: rows(&conditions.goal),
+                value: rows(&conditions.value),
+            };
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .map_err(|e| ModelError::InvalidConfig(format!("a data-parallel slice: {e}")))?;
+            let mut noise = noises.iter();
+            Ok(pool.install(|| {
+                self.sample_from(model, &conditions, init.clone().narrow(0, start, len), |_| {
+                    noise.next().expect("one noise per reverse step").clone().narrow(0, start, len)
+                })
+            }))
+        };
+        let parts: Vec<Result<Tensor<3>, ModelError>> = std::thread::scope(|scope| {
+            let handles: Vec<_> = (0..slices)
+                .map(|k| {
+                    let (start, end) = (k * batch / slices, (k + 1) * batch / slices);
+                    let slice = &slice;
+                    scope.spawn(move || slice(start, end - start))
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
+                .collect()
+        });
+        Ok(Tensor::cat(parts.into_iter().collect::<Result<Vec<_>, _>>()?, 0))
+    }
+
+    /// The reverse chain from `init` (unscaled standard noise), calling `noise(n)` for the
+    /// standard noise of each reverse step `n > 0`.
+    fn sample_from(
+        &self,
+        model: &ConditionPromptedUnet,
+        conditions: &Conditions,
+        init: Tensor<3>,
+        mut noise: impl FnMut(usize) -> Tensor<3>,
+    ) -> Tensor<3> {
+        let batch = conditions.batch();
+        let device = conditions.state.device();
+        let s = &self.schedule;
+        let mut x = init.mul_scalar(self.config.init_noise_scale);
         x = self.inpaint(x, conditions);
         for n in (0..s.len()).rev() {
             let timesteps = step_tensor(&vec![n; batch], &device);
@@ -468,13 +542,13 @@ impl Diffusion {
             x = if n > 0 {
                 let std =
                     s.posterior_variance[n].max(1e-20).sqrt() * self.config.step_noise_scale as f64;
-                mean + normal_tensor(rng, [batch, tokens, width], &device).mul_scalar(std)
+                mean + noise(n).mul_scalar(std)
             } else {
                 mean
             };
             x = self.inpaint(x, conditions);
         }
-        Ok(x)
+        x
     }
 
     fn check_batch(

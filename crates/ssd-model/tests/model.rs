@@ -164,6 +164,23 @@ fn data_parallel_shards_give_the_whole_batchs_loss_and_gradients() {
 }
 
 #[test]
+fn sliced_sampling_gives_one_calls_plans() {
+    let device = BackendKind::Flex.device().unwrap();
+    let shape = maze_shape(8);
+    let model = reinitialize(UnetPreset::Tiny.config().init(&shape, &device).unwrap(), 4);
+    let config = DiffusionConfig { n_timesteps: 6, ..Default::default() };
+    let diffusion = Diffusion::new(config, shape).unwrap();
+    let (_, c) = batch(&shape, 5, &device);
+    let whole = values(diffusion.sample(&model, &c, &mut rng(9)).unwrap());
+    for slices in [1, 2, 3, 16] {
+        let sliced = values(diffusion.sample_sliced(&model, &c, &mut rng(9), slices).unwrap());
+        assert_eq!(sliced.len(), whole.len());
+        let worst = sliced.iter().zip(&whole).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+        assert!(worst <= 1e-5, "{slices} slices: plans differ by {worst}");
+    }
+}
+
+#[test]
 fn overfitting_one_batch_drives_the_loss_down_by_ninety_percent() {
     // Both regression targets: the noise (the paper) and the clean sample (Diffuser's Maze2D).
     for prediction in [Prediction::Epsilon, Prediction::Sample] {

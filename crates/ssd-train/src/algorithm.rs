@@ -202,7 +202,7 @@ impl Ssd {
             &self.diffusion,
             &self.normalizers,
             (&mut states, &mut goals, &values),
-            rng,
+            (rng, self.config.train.data_parallel),
         )?;
         let (tokens, width) = (shape.tokens(), shape.token_dim());
         let mut actions: Vec<f32> = (0..rows)

@@ -146,6 +146,10 @@ pub struct EvalSection {
     /// How the inverse dynamics model is fitted (used by `follower = "inverse-dynamics"`).
     #[serde(default)]
     pub inverse_dynamics: crate::inverse::InverseDynamicsConfig,
+    /// Slices of each batched sampling call that are sampled at once, each on its own share of
+    /// the cores (data parallelism; 1: one call). The plans are the same up to rounding.
+    #[serde(default = "one")]
+    pub data_parallel: usize,
 }
 
 /// How a plan's waypoints become actions.
@@ -185,6 +189,7 @@ impl Default for EvalSection {
             follower: FollowerKind::Waypoint,
             plan_candidates: None,
             inverse_dynamics: Default::default(),
+            data_parallel: 1,
         }
     }
 }
@@ -473,8 +478,12 @@ impl ExperimentConfig {
         {
             return bad("train.steps, log_every and checkpoint_every must be positive".into());
         }
-        if config.train.data_parallel == 0 {
-            return bad("train.data_parallel must be at least 1 (1: no data parallelism)".into());
+        if config.train.data_parallel == 0 || config.eval.data_parallel == 0 {
+            return bad(
+                "train.data_parallel and eval.data_parallel must be at least 1 (1: no data \
+                 parallelism)"
+                    .into(),
+            );
         }
         if let Some(r) = config.eval.replan_every
             && !(1..=config.sampler.horizon).contains(&r)

@@ -116,6 +116,8 @@ pub struct EvalConfig {
     pub candidates: usize,
     /// Seed of the episodes' starts and goals and of the sampling noise.
     pub seed: u64,
+    /// Data-parallel slices of each batched sampling call (`eval.data_parallel`; 1: none).
+    pub slices: usize,
 }
 
 /// The outcome of an evaluation.
@@ -216,7 +218,7 @@ pub fn evaluate_maze2d(
                 diffusion,
                 normalizers,
                 (&mut states, &mut goal_rows, &values),
-                &mut rng,
+                (&mut rng, config.slices),
             )?;
             let chosen = match critic {
                 Some(critic) if k > 1 => {
@@ -349,7 +351,7 @@ pub fn sample_first_plans(
         diffusion,
         normalizers,
         (&mut states, &mut goal_rows, &values),
-        &mut rng,
+        (&mut rng, 1),
     )?;
     Ok((0..episodes)
         .map(|e| {
@@ -388,19 +390,20 @@ pub fn mean_and_stderr(values: &[f64]) -> (f64, f64) {
 }
 
 /// Plans `[B, h + 1, obs + act]` (normalised, row-major) for the raw `states` and `goals` rows
-/// (normalised in place) and target `values`, from one batched sampling call.
+/// (normalised in place) and target `values`, from one batched sampling call cut into `slices`
+/// data-parallel slices.
 pub(crate) fn sample_plans(
     model: &ConditionPromptedUnet,
     diffusion: &Diffusion,
     normalizers: &Normalizers,
     (states, goals, values): (&mut [f32], &mut [f32], &[f32]),
-    rng: &mut ChaCha8Rng,
+    (rng, slices): (&mut ChaCha8Rng, usize),
 ) -> Result<Vec<f32>, TrainError> {
     normalizers.obs.normalize(states);
     normalizers.goal.normalize(goals);
     let device = model_device(model);
     let conditions = Conditions::from_rows(states, goals, values, diffusion.shape(), &device)?;
-    let x = diffusion.sample(model, &conditions, rng)?;
+    let x = diffusion.sample_sliced(model, &conditions, rng, slices)?;
     x.into_data()
         .try_to_vec::<f32>()
         .map_err(|e| TrainError::Run { path: "plan".into(), message: format!("{e:?}") })
@@ -451,6 +454,7 @@ pub struct MazePlanner {
     critic: Option<ssd_critic::Critic>,
     layout: MazeLayout,
     candidates: usize,
+    slices: usize,
     /// The config's waypoints per plan (`eval.replan_every`, by default h / 2).
     pub replan_every: usize,
 }
@@ -481,6 +485,7 @@ impl MazePlanner {
             critic,
             layout,
             candidates,
+            slices: config.eval.data_parallel,
             replan_every,
         })
     }
@@ -505,6 +510,7 @@ impl MazePlanner {
                     task,
                     seed,
                     candidates: self.candidates,
+                    slices: self.slices,
                 };
                 evaluate_maze2d(
                     &self.model,
@@ -611,6 +617,7 @@ pub fn evaluate_fetch_checkpoint(
             .unwrap_or(config.eval.replan_every(EnvKind::Fetch(task), horizon))
             .max(1),
         seed,
+        slices: config.eval.data_parallel,
     };
     evaluate_fetch(&model, &diffusion, &normalizers, task, eval)
 }

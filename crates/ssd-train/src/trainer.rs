@@ -188,6 +188,7 @@ fn evaluate_during_training(
                         task,
                         seed: config.train.seed,
                         candidates: config.eval.plan_candidates.unwrap_or(1),
+                        slices: config.eval.data_parallel,
                     };
                     let r = crate::eval::evaluate_maze2d(
                         ssd.ema.model(),
@@ -208,6 +209,7 @@ fn evaluate_during_training(
                 target_v: config.eval.target_v,
                 replan_every,
                 seed: config.train.seed,
+                slices: config.eval.data_parallel,
             };
             let r = crate::eval::evaluate_fetch(
                 ssd.ema.model(),

@@ -391,6 +391,14 @@ fn data_parallel_training_is_deterministic_and_resumes_exactly() {
     assert_eq!(whole, metrics(dir.path(), "again"));
     assert_eq!(whole, metrics(dir.path(), "split"));
     assert!(whole.iter().all(|m| m["diffusion_loss"].as_f64().unwrap().is_finite()));
+
+    // Evaluation with sliced plan batches (2 episodes, 2 slices), at the end and by `ssd eval`.
+    let mut args = vec!["train", "maze2d-umaze", "--config", "tiny.toml", "--name", "evaluated"];
+    args.extend_from_slice(&["--set", "train.steps=2", "--set", "eval.data_parallel=2"]);
+    let out = ssd(dir.path(), &args);
+    assert!(out.status.success() && text(&out).contains("normalised score"), "{}", text(&out));
+    let out = ssd(dir.path(), &["eval", "runs/maze2d-umaze/evaluated"]);
+    assert!(out.status.success() && text(&out).contains("normalised score"), "{}", text(&out));
 }
 
 #[test]

@@ -49,8 +49,9 @@ pub struct Args {
     /// Diffusion steps per plan (paper: 50).
     #[arg(long, default_value_t = 50)]
     pub n_timesteps: usize,
-    /// Data-parallel slices of each training batch in the train-step and SSD-iteration cases
-    /// (`train.data_parallel`; 1: one pass over the whole batch, as the configs train).
+    /// Data-parallel slices of each batch in the train-step, SSD-iteration and plan cases
+    /// (`train.data_parallel`, `eval.data_parallel`; 1: one pass over the whole batch, the
+    /// configs' default).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     pub data_parallel: u64,
     /// Profiles of `configs/maze2d-umaze.toml` whose Algorithm 1 iteration the compare suite

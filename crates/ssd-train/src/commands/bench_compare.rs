@@ -246,13 +246,15 @@ fn run_case(args: &CompareArgs, case: Case) -> anyhow::Result<CaseResult> {
         }
         Case::Plan(preset, pb) => {
             let name = format!(
-                "plan: {}-step sampling, {}, batch {pb}",
+                "plan: {}-step sampling, {}, batch {pb}{}",
                 args.model.n_timesteps,
-                preset.name()
+                preset.name(),
+                slices(args.model.data_parallel.min(pb))
             );
             let planner = preset.config().init(&shape, &device)?;
             let parameters = planner.num_params();
-            let ms = plan_ms(&planner, &diffusion, pb, args.model.repeats, &mut rng, &device)?;
+            let repeats = (args.model.repeats, args.model.data_parallel);
+            let ms = plan_ms(&planner, &diffusion, pb, repeats, &mut rng, &device)?;
             let spec = model_spec("plan", &name, preset, pb, 1);
             result(name, parameters, ms, Some(spec))
         }
@@ -492,6 +494,7 @@ fn evaluation(
         task: MazeTask::SingleGoal,
         seed: 0,
         candidates: 1,
+        slices: config.eval.data_parallel,
     };
     let run = |config: EvalConfig| {
         evaluate_maze2d(
@@ -514,10 +517,11 @@ fn evaluation(
     Ok(EvalRow {
         what: format!(
             "umaze single-task, {profile} profile's network ({}, {}-step sampling), replanning \
-             every {}",
+             every {}{}",
             config.model.preset.name(),
             config.diffusion.n_timesteps,
-            eval.replan_every
+            eval.replan_every,
+            slices(eval.slices)
         ),
         episodes: n,
         batched_episodes_per_s: b,

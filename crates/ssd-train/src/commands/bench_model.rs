@@ -28,7 +28,8 @@ pub struct ModelBenchArgs {
     pub plan_batches: Vec<usize>,
     /// Diffusion steps per plan (paper: 50).
     pub n_timesteps: usize,
-    /// Data-parallel slices of each training batch (`train.data_parallel`; 1: none).
+    /// Data-parallel slices of each training batch (`train.data_parallel`) and plan batch
+    /// (`eval.data_parallel`); 1: none.
     #[serde(default = "one")]
     pub data_parallel: usize,
 }
@@ -128,13 +129,18 @@ pub fn run(args: &ModelBenchArgs, command: String, out: &Path) -> anyhow::Result
 
         let planner = model.valid();
         for &pb in &args.plan_batches {
-            let ms = plan_ms(&planner, &diffusion, pb, args.repeats, &mut rng, &device)?;
+            let repeats = (args.repeats, args.data_parallel);
+            let ms = plan_ms(&planner, &diffusion, pb, repeats, &mut rng, &device)?;
             let (ms_median, ms_min, ms_max) = median_ms(ms);
             tracing::info!("{} plan batch {pb}: {ms_median:.1} ms", preset.name());
             rows.push(Row {
                 preset: preset.name(),
                 parameters,
-                what: format!("plan: {}-step sampling, batch {pb}", args.n_timesteps),
+                what: format!(
+                    "plan: {}-step sampling, batch {pb}{}",
+                    args.n_timesteps,
+                    slices(args.data_parallel.min(pb))
+                ),
                 backend: backend.name(),
                 ms_median,
                 ms_min,
@@ -231,7 +237,7 @@ pub(super) fn plan_ms(
     planner: &ssd_model::ConditionPromptedUnet,
     diffusion: &Diffusion,
     batch: usize,
-    repeats: usize,
+    (repeats, slices): (usize, usize),
     rng: &mut ChaCha8Rng,
     device: &burn::tensor::Device,
 ) -> anyhow::Result<Vec<f64>> {
@@ -244,7 +250,7 @@ pub(super) fn plan_ms(
     };
     measure(repeats, || {
         let t = Instant::now();
-        let x = diffusion.sample(planner, &conditions, rng)?;
+        let x = diffusion.sample_sliced(planner, &conditions, rng, slices)?;
         let _ = x.into_data(); // wait for the result
         Ok(1e3 * t.elapsed().as_secs_f64())
     })
@@ -272,6 +278,7 @@ fn bench_ssd(
     let mut config = ExperimentConfig::load(path)?.resolve(profile, &[], path)?;
     config.ema.start_step = 0;
     config.train.data_parallel = data_parallel;
+    config.eval.data_parallel = data_parallel;
     let collect =
         Maze2dCollectConfig { n_samples: samples, ..Maze2dCollectConfig::d4rl(MazeLayout::Umaze) };
     let data = maze2d_dataset(collect_maze2d(&collect, usize::MAX, |_| {})?);
@@ -346,6 +353,7 @@ fn ssd_iteration_rows(args: &ModelBenchArgs) -> anyhow::Result<Vec<Row>> {
         task: ssd_env::MazeTask::SingleGoal,
         seed: 0,
         candidates: 1,
+        slices: config.eval.data_parallel,
     };
     let follower = ssd_train::eval::Follower::Waypoint;
     let ms = measure(args.repeats, || {

@@ -40,6 +40,8 @@ pub struct FetchEvalConfig {
     pub replan_every: usize,
     /// Seed of the episodes' starts and goals and of the sampling noise.
     pub seed: u64,
+    /// Data-parallel slices of each batched sampling call (`eval.data_parallel`; 1: none).
+    pub slices: usize,
 }
 
 /// The outcome of a Fetch evaluation.
@@ -153,7 +155,7 @@ pub fn evaluate_fetch(
             }
             let values = vec![config.target_v; need.len()];
             let inputs = (&mut states[..], &mut goals[..], &values[..]);
-            let x = sample_plans(model, diffusion, normalizers, inputs, &mut rng)?;
+            let x = sample_plans(model, diffusion, normalizers, inputs, (&mut rng, config.slices))?;
             planned += need.len();
             let (tokens, width) = (shape.tokens(), shape.token_dim());
             for (row, &i) in need.iter().enumerate() {
