@@ -95,6 +95,12 @@ pub struct Conditions {
 }
 
 impl Conditions {
+    /// Rows `start .. start + len` of every condition.
+    pub fn rows(&self, start: usize, len: usize) -> Conditions {
+        let rows = |t: &Tensor<2>| t.clone().narrow(0, start, len);
+        Conditions { state: rows(&self.state), goal: rows(&self.goal), value: rows(&self.value) }
+    }
+
     /// Builds conditions from host rows: `states` is `B * obs_dim` long, `goals` `B * goal_dim`,
     /// `values` `B`.
     pub fn from_rows(
@@ -316,53 +322,27 @@ impl Diffusion {
             let value = loss.clone().detach().into_scalar::<f32>();
             return Ok((value, GradientsParams::from_grads(loss.backward(), model)));
         }
-        let threads = (rayon::current_num_threads() / shards).max(1);
-        let shard = |start: usize, len: usize| -> Result<(f32, GradientsParams), ModelError> {
-            let rows = |t: &Tensor<2>| t.clone().narrow(0, start, len);
-            let conditions = Conditions {
-                state: rows(&conditions.state),
-                goal: rows(&conditions.goal),
-                value: rows(&conditions.value),
-            };
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .map_err(|e| ModelError::InvalidConfig(format!("a data-parallel shard: {e}")))?;
+        let results = in_slices(batch, shards, |start, len| {
+            let conditions = conditions.rows(start, len);
             // Each slice's graph gets its own leaves (the same parameters and ids): burn's
             // autodiff consumes a graph's leaves in its backward pass, so graphs running at once
             // must not share them.
             let model = model.clone().fork(&x0.device());
-            pool.install(|| {
-                let loss = self
-                    .loss_given(
-                        &model,
-                        x0.clone().narrow(0, start, len),
-                        &conditions,
-                        &steps[start..start + len],
-                        noise.clone().narrow(0, start, len),
-                    )
-                    .mul_scalar(len as f64 / batch as f64);
-                let value = loss.clone().detach().into_scalar::<f32>();
-                Ok((value, GradientsParams::from_grads(loss.backward(), &model)))
-            })
-        };
-        let results: Vec<_> = std::thread::scope(|scope| {
-            let handles: Vec<_> = (0..shards)
-                .map(|k| {
-                    let (start, end) = (k * batch / shards, (k + 1) * batch / shards);
-                    let shard = &shard;
-                    scope.spawn(move || shard(start, end - start))
-                })
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
-                .collect()
-        });
+            let loss = self
+                .loss_given(
+                    &model,
+                    x0.clone().narrow(0, start, len),
+                    &conditions,
+                    &steps[start..start + len],
+                    noise.clone().narrow(0, start, len),
+                )
+                .mul_scalar(len as f64 / batch as f64);
+            let value = loss.clone().detach().into_scalar::<f32>();
+            (value, GradientsParams::from_grads(loss.backward(), &model))
+        })?;
         let mut total = 0.0;
         let mut sum: Option<GradientsParams> = None;
-        for result in results {
-            let (value, grads) = result?;
+        for (value, grads) in results {
             total += value;
             sum = Some(match sum {
                 None => grads,
@@ -468,39 +448,16 @@ impl Diffusion {
         // Reverse steps N-1 .. 1 draw noise, in this order.
         let noises: Vec<Tensor<3>> =
             (1..self.schedule.len()).map(|_| normal_tensor(rng, shape, &device)).collect();
-        let threads = (rayon::current_num_threads() / slices).max(1);
-        let slice = |start: usize, len: usize| -> Result<Tensor<3>, ModelError> {
-            let rows = |t: &Tensor<2>| t.clone().narrow(0, start, len);
-            let conditions = Conditions {
-                state: rows(&conditions.state),
-                goal: rows(&conditions.goal),
-                value: rows(&conditions.value),
-            };
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .map_err(|e| ModelError::InvalidConfig(format!("a data-parallel slice: {e}")))?;
+        let parts = in_slices(batch, slices, |start, len| {
             let mut noise = noises.iter();
-            Ok(pool.install(|| {
-                self.sample_from(model, &conditions, init.clone().narrow(0, start, len), |_| {
-                    noise.next().expect("one noise per reverse step").clone().narrow(0, start, len)
-                })
-            }))
-        };
-        let parts: Vec<Result<Tensor<3>, ModelError>> = std::thread::scope(|scope| {
-            let handles: Vec<_> = (0..slices)
-                .map(|k| {
-                    let (start, end) = (k * batch / slices, (k + 1) * batch / slices);
-                    let slice = &slice;
-                    scope.spawn(move || slice(start, end - start))
-                })
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
-                .collect()
-        });
-        Ok(Tensor::cat(parts.into_iter().collect::<Result<Vec<_>, _>>()?, 0))
+            self.sample_from(
+                model,
+                &conditions.rows(start, len),
+                init.clone().narrow(0, start, len),
+                |_| noise.next().expect("one noise per reverse step").clone().narrow(0, start, len),
+            )
+        })?;
+        Ok(Tensor::cat(parts, 0))
     }
 
     /// The reverse chain from `init` (unscaled standard noise), calling `noise(n)` for the
@@ -597,6 +554,36 @@ fn loss_weights(config: &DiffusionConfig, shape: &TrajectoryShape) -> Vec<f32> {
         }
     }
     w
+}
+
+/// `f(start, len)` for `slices` consecutive row ranges of a batch of `batch` rows, run at once,
+/// each on its own thread inside a rayon pool of its share of the current pool's threads (so
+/// that burn's parallel ops in one slice do not take the others' cores); results in row order.
+fn in_slices<T: Send>(
+    batch: usize,
+    slices: usize,
+    f: impl Fn(usize, usize) -> T + Sync,
+) -> Result<Vec<T>, ModelError> {
+    let threads = (rayon::current_num_threads() / slices).max(1);
+    let pools = (0..slices)
+        .map(|_| rayon::ThreadPoolBuilder::new().num_threads(threads).build())
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| ModelError::InvalidConfig(format!("a data-parallel slice's threads: {e}")))?;
+    Ok(std::thread::scope(|scope| {
+        let handles: Vec<_> = pools
+            .iter()
+            .enumerate()
+            .map(|(k, pool)| {
+                let (start, end) = (k * batch / slices, (k + 1) * batch / slices);
+                let f = &f;
+                scope.spawn(move || pool.install(|| f(start, end - start)))
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
+            .collect()
+    }))
 }
 
 /// Adds the gradients `from` into `into`, parameter by parameter.
