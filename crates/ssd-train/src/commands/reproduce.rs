@@ -696,14 +696,24 @@ fn provenance(grid: &Grid, records: &[RunRecord], args: &Args) -> String {
     if args.no_sweep {
         flags.push("--no-sweep".into());
     }
+    // The seeds that are complete, per experiment (a grid may be only partly run).
+    let complete: Vec<String> = grid
+        .experiments
+        .iter()
+        .filter_map(|e| {
+            let seeds: Vec<String> =
+                records.iter().filter(|r| &r.experiment == e).map(|r| r.seed.to_string()).collect();
+            (!seeds.is_empty()).then(|| format!("{e} seeds {}", seeds.join(", ")))
+        })
+        .collect();
     format!(
-        "Made by `cargo xtask reproduce-tables {}` from {} complete runs ({} training seeds \
-         each) on {cores} cores of {cpu}: {:.0} s of training and {:.0} s of evaluation in all \
-         (the last invocation of each run). Each cell is the mean ± standard error over training \
-         seeds, beside the paper's (5 seeds). The resolved configs are in `configs/`.",
+        "Made by `cargo xtask reproduce-tables {}` from {} complete runs ({}) on {cores} cores \
+         of {cpu}: {:.0} s of training and {:.0} s of evaluation in all (the last invocation of \
+         each run). Each cell is the mean ± standard error over training seeds, beside the \
+         paper's (5 seeds). The resolved configs are in `configs/`.",
         flags.join(" "),
         records.len(),
-        grid.seeds.len(),
+        complete.join("; "),
         train,
         eval,
     )
