@@ -278,7 +278,8 @@ pub fn setup_test_python(root: &Path) -> anyhow::Result<PathBuf> {
 pub const BENCH_TORCH: &str = "torch==2.15.0";
 
 /// Free space [`BENCH_TORCH`]'s install needs where `.tools` lives, in GiB: ~5.3 GB installed
-/// plus ~3 GB of wheels that pip downloads beside it (into `.tools`, and deletes afterwards).
+/// plus the wheels pip downloads beside it (estimated ~3 GB, not measured; into `.tools`, deleted
+/// afterwards).
 pub const BENCH_TORCH_NEEDS_GIB: f64 = 10.0;
 
 /// Whether `.tools/bench-venv` already holds [`BENCH_TORCH`].

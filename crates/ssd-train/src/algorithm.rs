@@ -179,9 +179,7 @@ impl Ssd {
         self.step = step;
         Ok(step_metrics(step, diffusion_loss, critic, &value))
     }
-}
 
-impl Ssd {
     /// `a' ~ pi_theta(. | s_{t+1}, g')` for the goal-chaining target (`critic.next_action =
     /// "policy"`, the paper's Algorithm 1): the first action of a plan that the planning network
     /// (the EMA) samples from each raw next state toward its raw relabelled goal. The paper does

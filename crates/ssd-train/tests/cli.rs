@@ -284,17 +284,19 @@ fn metrics(dir: &Path, name: &str) -> Vec<serde_json::Value> {
         .collect()
 }
 
+/// `ssd train maze2d-umaze --config tiny.toml EXTRA...` in `dir`, which must succeed.
+fn train_tiny(dir: &Path, extra: &[&str]) -> Output {
+    let args = [&["train", "maze2d-umaze", "--config", "tiny.toml"][..], extra].concat();
+    let out = ssd(dir, &args);
+    assert!(out.status.success(), "{}", text(&out));
+    out
+}
+
 #[test]
 fn a_resumed_run_matches_an_uninterrupted_one() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();
-    let train = |extra: &[&str]| {
-        let mut args = vec!["train", "maze2d-umaze", "--config", "tiny.toml"];
-        args.extend_from_slice(extra);
-        let out = ssd(dir.path(), &args);
-        assert!(out.status.success(), "{}", text(&out));
-        out
-    };
+    let train = |extra: &[&str]| train_tiny(dir.path(), extra);
     train(&["--name", "whole", "--set", "train.steps=6"]);
     train(&["--name", "split", "--set", "train.steps=3"]);
     // Without --resume an existing run is refused, and nothing is touched.
@@ -340,11 +342,8 @@ fn the_papers_policy_next_action_changes_the_targets_and_resumes_exactly() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();
     let train = |extra: &[&str]| {
-        let mut args = vec!["train", "maze2d-umaze", "--config", "tiny.toml"];
-        args.extend_from_slice(&["--set", "eval.at_end=false", "--set", "train.steps=4"]);
-        args.extend_from_slice(extra);
-        let out = ssd(dir.path(), &args);
-        assert!(out.status.success(), "{}", text(&out));
+        let base = ["--set", "eval.at_end=false", "--set", "train.steps=4"];
+        train_tiny(dir.path(), &[&base[..], extra].concat());
     };
     let policy = ["--set", "critic.next_action=policy"];
     train(&["--name", "dataset"]);
@@ -375,12 +374,9 @@ fn data_parallel_training_is_deterministic_and_resumes_exactly() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();
     let train = |extra: &[&str]| {
-        let mut args = vec!["train", "maze2d-umaze", "--config", "tiny.toml"];
-        args.extend_from_slice(&["--set", "eval.at_end=false", "--set", "train.steps=4"]);
-        args.extend_from_slice(&["--set", "train.data_parallel=3"]);
-        args.extend_from_slice(extra);
-        let out = ssd(dir.path(), &args);
-        assert!(out.status.success(), "{}", text(&out));
+        let base = ["--set", "eval.at_end=false", "--set", "train.steps=4"];
+        let sliced = ["--set", "train.data_parallel=3"];
+        train_tiny(dir.path(), &[&base[..], &sliced, extra].concat());
     };
     train(&["--name", "whole"]);
     train(&["--name", "again"]);
