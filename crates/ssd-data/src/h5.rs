@@ -41,7 +41,53 @@ pub(crate) fn open(path: &Path) -> Result<hdf5::File> {
             }
         }
     }
-    hdf5::File::open(path).map_err(|e| open_error(path, e.to_string()))
+    let file = hdf5::File::with_options()
+        .with_fapl(|p| p.sec2())
+        .open(path)
+        .map_err(|e| open_error(path, e.to_string()))?;
+    close_on_exec(&file, path)?;
+    Ok(file)
+}
+
+/// Marks the descriptor of a file HDF5 opened (with the POSIX `sec2` driver) close-on-exec.
+///
+/// HDF5 opens files without `O_CLOEXEC`. A child process that any thread starts while the file
+/// is open inherits the descriptor, and with it the file's lock, which then outlives our
+/// `close()`: until the child exits, opening the file again fails with "unable to lock file"
+/// (seen in our own tests, whose threads spawn `ssd` while others read files). A child started
+/// between HDF5's `open()` and this call still inherits it: the window is narrowed, not closed.
+#[cfg(unix)]
+fn close_on_exec(file: &hdf5::File, path: &Path) -> Result<()> {
+    let mut handle: *mut std::ffi::c_void = std::ptr::null_mut();
+    // SAFETY: `file.id()` is a valid open file id for the borrow's lifetime, and the call only
+    // writes the driver's handle into `handle`; HDF5's global lock serialises the call.
+    let status = hdf5::sync::sync(|| unsafe {
+        hdf5_sys::h5f::H5Fget_vfd_handle(file.id(), hdf5_sys::h5p::H5P_DEFAULT, &mut handle)
+    });
+    if status < 0 || handle.is_null() {
+        return Err(DataError::Hdf5 {
+            path: path.into(),
+            key: "/".into(),
+            message: "HDF5 gave no file handle for the open file".into(),
+        });
+    }
+    // SAFETY: the sec2 driver's handle points at its `int` descriptor, alive while the file is.
+    let fd = unsafe { *handle.cast::<std::ffi::c_int>() };
+    // SAFETY: fcntl on a descriptor we own through `file`; it changes only its flags.
+    let set = unsafe {
+        let flags = libc::fcntl(fd, libc::F_GETFD);
+        flags >= 0 && libc::fcntl(fd, libc::F_SETFD, flags | libc::FD_CLOEXEC) >= 0
+    };
+    if !set {
+        return Err(DataError::Io { path: path.into(), source: std::io::Error::last_os_error() });
+    }
+    Ok(())
+}
+
+/// Elsewhere no child inherits descriptors without asking.
+#[cfg(not(unix))]
+fn close_on_exec(_file: &hdf5::File, _path: &Path) -> Result<()> {
+    Ok(())
 }
 
 pub(crate) fn hdf5_err(path: &Path, key: &str, e: hdf5::Error) -> DataError {
@@ -234,15 +280,17 @@ pub(crate) fn write_atomic(path: &Path, write: impl FnOnce(&Path) -> Result<()>)
 
 /// Creates a file for writing without object timestamps (so equal data gives equal bytes).
 pub(crate) fn create(path: &Path) -> Result<hdf5::File> {
-    hdf5::File::with_options()
+    let file = hdf5::File::with_options()
         .with_fcpl(|p| p.obj_track_times(false))
         // Closing the file closes whatever still refers to it, so its lock is gone when the
         // writer returns. With HDF5's default (weak) degree the file stayed open, and locked,
         // until its last object was freed: a read right after a write then failed once in a
         // while with "unable to lock file, errno = 11".
-        .with_fapl(|p| p.fclose_degree(hdf5::file::FileCloseDegree::Strong))
+        .with_fapl(|p| p.sec2().fclose_degree(hdf5::file::FileCloseDegree::Strong))
         .create(path)
-        .map_err(|e| hdf5_err(path, "/", e))
+        .map_err(|e| hdf5_err(path, "/", e))?;
+    close_on_exec(&file, path)?;
+    Ok(file)
 }
 
 /// Writes string attributes on the root group.
@@ -269,4 +317,40 @@ pub(crate) fn write_attributes(
 pub(crate) fn temp_path(path: &Path) -> PathBuf {
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     path.with_file_name(format!(".{name}.partial-{}", std::process::id()))
+}
+
+#[cfg(all(test, target_os = "linux"))]
+mod tests {
+    use super::*;
+
+    /// The descriptors a child process starts with, as the files they point at.
+    fn child_descriptors() -> Vec<PathBuf> {
+        let out = std::process::Command::new("sh")
+            .args(["-c", "for f in /proc/$$/fd/*; do readlink \"$f\" || true; done"])
+            .output()
+            .unwrap();
+        assert!(out.status.success());
+        String::from_utf8(out.stdout).unwrap().lines().map(PathBuf::from).collect()
+    }
+
+    #[test]
+    fn a_child_process_inherits_no_descriptor_of_an_open_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("written.hdf5");
+        let written = create(&path).unwrap();
+        let real = path.canonicalize().unwrap();
+        assert!(!child_descriptors().contains(&real), "the writer's file reached the child");
+        written.close().unwrap();
+        let read = open(&path).unwrap();
+        assert!(!child_descriptors().contains(&real), "the reader's file reached the child");
+        drop(read);
+        // The parent's own descriptor is there while the file is open (the check can fail).
+        let read = open(&path).unwrap();
+        let fd_links: Vec<PathBuf> = std::fs::read_dir("/proc/self/fd")
+            .unwrap()
+            .filter_map(|e| std::fs::read_link(e.unwrap().path()).ok())
+            .collect();
+        assert!(fd_links.contains(&real));
+        drop(read);
+    }
 }

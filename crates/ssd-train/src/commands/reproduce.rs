@@ -43,8 +43,8 @@ pub struct Args {
     /// Experiments, comma-separated (default: all seven of the paper's tables).
     #[arg(long, value_delimiter = ',')]
     pub envs: Vec<String>,
-    /// Training seeds: a count N (seeds 0 to N-1) or a comma-separated list such as `0,3`
-    /// (default: 5, as in the paper; 2 with the smoke profile).
+    /// Training seeds: a count N (seeds 0 to N-1) or a comma-separated list such as `0,3`, or
+    /// `4,` for seed 4 alone (default: 5, as in the paper; 2 with the smoke profile).
     #[arg(long)]
     pub seeds: Option<String>,
     /// Where the runs execute.
@@ -184,7 +184,10 @@ fn parse_seeds(s: &str) -> anyhow::Result<Vec<u64>> {
             .with_context(|| format!("--seeds {s:?}: expected a list of seeds such as 0,3"))?
     };
     if seeds.is_empty() {
-        bail!("--seeds {s:?}: no seeds");
+        bail!(
+            "--seeds {s:?}: no seeds (a number alone is a count: seed 0 alone is `--seeds 1` \
+             or the list `--seeds 0,`)"
+        );
     }
     Ok(seeds)
 }
@@ -729,7 +732,9 @@ mod tests {
         assert_eq!(parse_seeds("0,3").unwrap(), [0, 3]);
         // One seed as a list, as the grid passes it on to its tasks.
         assert_eq!(parse_seeds("4,").unwrap(), [4]);
-        assert!(parse_seeds("0").unwrap_err().to_string().contains("no seeds"));
+        let zero = parse_seeds("0").unwrap_err().to_string();
+        assert!(zero.contains("no seeds") && zero.contains("--seeds 0,"), "{zero}");
+        assert_eq!(parse_seeds("0,").unwrap(), [0]);
         assert!(parse_seeds("two").unwrap_err().to_string().contains("expected a count"));
         assert!(parse_seeds("1,x").unwrap_err().to_string().contains("a list"));
     }
