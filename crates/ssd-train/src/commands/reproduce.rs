@@ -192,6 +192,13 @@ fn parse_seeds(s: &str) -> anyhow::Result<Vec<u64>> {
     Ok(seeds)
 }
 
+/// `--seeds` as a list that [`parse_seeds`] reads back as these seeds: a one-seed list needs
+/// the comma to stay a list (`0` alone would be a count of none).
+fn seeds_flag(seeds: &[u64]) -> String {
+    let list: Vec<String> = seeds.iter().map(u64::to_string).collect();
+    if list.len() == 1 { format!("{},", list[0]) } else { list.join(",") }
+}
+
 fn describe(grid: &Grid) -> String {
     let seeds: Vec<String> = grid.seeds.iter().map(u64::to_string).collect();
     format!("profile {}, {}, seeds {}", grid.profile, grid.experiments.join(" "), seeds.join(","))
@@ -200,15 +207,13 @@ fn describe(grid: &Grid) -> String {
 /// The flags that make a child process or array task see the same grid.
 fn grid_flags(grid: &Grid, args: &Args) -> anyhow::Result<Vec<String>> {
     let abs = |p: &Path| std::path::absolute(p).with_context(|| format!("{}", p.display()));
-    let seeds: Vec<String> = grid.seeds.iter().map(u64::to_string).collect();
     let mut flags = vec![
         "--profile".into(),
         grid.profile.clone(),
         "--envs".into(),
         grid.experiments.join(","),
         "--seeds".into(),
-        // A one-seed list needs the comma to stay a list.
-        if seeds.len() == 1 { format!("{},", seeds[0]) } else { seeds.join(",") },
+        seeds_flag(&grid.seeds),
         "--runs".into(),
         abs(&grid.runs)?.display().to_string(),
         "--configs".into(),
@@ -688,8 +693,7 @@ fn provenance(grid: &Grid, records: &[RunRecord], args: &Args) -> String {
     let eval: f64 = records.iter().map(|r| r.eval_seconds).sum();
     let mut flags = vec![format!("--profile {}", grid.profile)];
     flags.push(format!("--envs {}", grid.experiments.join(",")));
-    let seeds: Vec<String> = grid.seeds.iter().map(u64::to_string).collect();
-    flags.push(format!("--seeds {}", seeds.join(",")));
+    flags.push(format!("--seeds {}", seeds_flag(&grid.seeds)));
     for set in &grid.sets {
         flags.push(format!("--set {set}"));
     }
@@ -724,7 +728,7 @@ fn provenance(grid: &Grid, records: &[RunRecord], args: &Args) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::parse_seeds;
+    use super::{parse_seeds, seeds_flag};
 
     #[test]
     fn seeds_are_a_count_or_a_list() {
@@ -737,5 +741,8 @@ mod tests {
         assert_eq!(parse_seeds("0,").unwrap(), [0]);
         assert!(parse_seeds("two").unwrap_err().to_string().contains("expected a count"));
         assert!(parse_seeds("1,x").unwrap_err().to_string().contains("a list"));
+        for seeds in [vec![0], vec![3], vec![0, 1], vec![2, 5, 7]] {
+            assert_eq!(parse_seeds(&seeds_flag(&seeds)).unwrap(), seeds);
+        }
     }
 }
