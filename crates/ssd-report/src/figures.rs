@@ -693,7 +693,11 @@ impl Figure for MazeFigure<'_> {
                     "non-finite plan positions skipped"
                 );
             }
-            chart.draw_series(LineSeries::new(xy, colour.stroke_width(2)))?;
+            // Segment by segment: plotters joins a wide polyline's segments with unbounded
+            // mitres on the inner side, so a plan that turns nearly straight back (a sampled
+            // plan often does) got a thin spike hundreds of pixels long.
+            let style = colour.stroke_width(2);
+            chart.draw_series(xy.windows(2).map(|s| PathElement::new(s.to_vec(), style)))?;
         }
         for plan in &self.drawing.plans {
             if finite(&plan.start) {
@@ -860,6 +864,54 @@ mod tests {
         assert!(
             svg.contains("maze2d-umaze") && svg.contains("fetch-push") && svg.contains("seed 1")
         );
+    }
+
+    #[test]
+    fn a_plan_that_turns_back_is_drawn_without_a_spike() {
+        // One open row of 12 squares; each plan runs right from y = 4 to y = 8 and nearly
+        // straight back. Wide lines joined by mitres put a long spike at such a turn (seen in
+        // real plans' figures); drawn segment by segment, nothing passes the plan's ends.
+        let cell = 60;
+        let (w, h) = (12 * cell + 2 * MAZE_MARGIN + MAZE_Y_LABELS, cell + 2 * MAZE_MARGIN + 80);
+        let plot_left = f64::from(MAZE_MARGIN + MAZE_Y_LABELS);
+        let column = |y: f64| plot_left + (y + 0.5) * f64::from(cell);
+        load_font().unwrap();
+        for back in [0.01, 0.02, 0.03, 0.05, 0.1, 0.2] {
+            let drawing = MazeDrawing {
+                name: "turn".into(),
+                walls: vec![vec![false; 12]],
+                plans: vec![PlanPath {
+                    start: [f64::NAN; 2],
+                    goal: [f64::NAN; 2],
+                    xy: vec![[0.0, 4.0], [0.0, 8.0], [back, 4.0]],
+                }],
+            };
+            let fig = MazeFigure { drawing: &drawing, rows: 1, cols: 12 };
+            let mut buf = vec![0u8; (w * h * 3) as usize];
+            {
+                let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+                fig.draw(&root).unwrap();
+                root.present().unwrap();
+            }
+            let colour = PLAN_COLOURS[0];
+            let columns: Vec<f64> = buf
+                .chunks(3)
+                .enumerate()
+                .filter(|(_, px)| {
+                    px.iter().zip([colour.0, colour.1, colour.2]).all(|(&a, b)| a.abs_diff(b) < 40)
+                })
+                .map(|(i, _)| f64::from(i as u32 % w))
+                .collect();
+            assert!(!columns.is_empty(), "the plan is not drawn");
+            let (lo, hi) =
+                columns.iter().fold((f64::MAX, f64::MIN), |(l, h), &c| (l.min(c), h.max(c)));
+            assert!(
+                lo > column(3.8) && hi < column(8.2),
+                "turning back by {back}: plan pixels span columns {lo}..{hi}, the plan {}..{}",
+                column(4.0),
+                column(8.0)
+            );
+        }
     }
 
     #[test]
