@@ -872,7 +872,10 @@ mod tests {
         // straight back. Wide lines joined by mitres put a long spike at such a turn (seen in
         // real plans' figures); drawn segment by segment, nothing passes the plan's ends.
         let cell = 60;
-        let (w, h) = (12 * cell + 2 * MAZE_MARGIN + MAZE_Y_LABELS, cell + 2 * MAZE_MARGIN + 80);
+        let (w, h) = (
+            12 * cell + 2 * MAZE_MARGIN + MAZE_Y_LABELS,
+            cell + 2 * MAZE_MARGIN + MAZE_X_LABELS + MAZE_TITLE,
+        );
         let plot_left = f64::from(MAZE_MARGIN + MAZE_Y_LABELS);
         let column = |y: f64| plot_left + (y + 0.5) * f64::from(cell);
         load_font().unwrap();
