@@ -87,6 +87,15 @@ enum Task {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
     },
+    /// Why a Maze2D run plans as it does: `cargo xtask diagnose run runs/maze2d-large/default`
+    /// (its critic's value map, figures in the run's diagnostics/), or `cargo xtask diagnose
+    /// critic-fit maze2d-large --set critic.gamma=0.99` (a critic trained alone, in minutes).
+    #[command(disable_help_flag = true)]
+    Diagnose {
+        /// Arguments for `ssd diagnose`.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
     /// Run the `ssd` binary with any arguments.
     #[command(disable_help_flag = true)]
     Ssd {
@@ -122,6 +131,7 @@ fn run(task: Task) -> anyhow::Result<ExitCode> {
         Task::GenData { args } => ssd(&root, &tools, "gen-data", &args),
         Task::ReproduceTables { args } => ssd(&root, &tools, "reproduce-tables", &args),
         Task::Data { args } => ssd(&root, &tools, "data", &args),
+        Task::Diagnose { args } => ssd(&root, &tools, "diagnose", &args),
         Task::Ssd { args } => match args.split_first() {
             Some((cmd, rest)) => ssd(&root, &tools, cmd, rest),
             None => ssd(&root, &tools, "--help", &[]),

@@ -86,6 +86,15 @@ pub struct CriticConfig {
     /// The authors' conservative regulariser; off (`None`) by default.
     #[serde(default)]
     pub conservative: Option<ConservativeConfig>,
+    /// Critic updates per iteration of Algorithm 1, each on a batch of its own (ours; the paper
+    /// and the authors: 1). Critic updates cost little beside the diffusion model's, and the
+    /// value must propagate far: see `ssd diagnose critic-fit`.
+    #[serde(default = "one")]
+    pub updates_per_step: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl Default for CriticConfig {
@@ -100,6 +109,7 @@ impl Default for CriticConfig {
             next_action: NextActionSource::Dataset,
             target_heads: TargetHeads::Min,
             conservative: None,
+            updates_per_step: 1,
         }
     }
 }
@@ -122,6 +132,9 @@ impl CriticConfig {
         }
         if self.target_every == 0 {
             return bad("target_every must be positive".to_string());
+        }
+        if self.updates_per_step == 0 {
+            return bad("updates_per_step must be at least 1".to_string());
         }
         if let Some(c) = &self.conservative
             && (c.n_actions == 0

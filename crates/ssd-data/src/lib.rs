@@ -56,7 +56,7 @@
 //! let store = EpisodeStore::new(4, 2, obs, act, vec![0..12, 12..20], GoalMap::maze2d(), "mem".as_ref())?;
 //! let config = SamplerConfig {
 //!     horizon: 4, batch_size: 32, in_window_prob: 0.5, pad_after_goal: true,
-//!     windows: WindowMode::Inside, seed: 7,
+//!     windows: WindowMode::Inside, seed: 7, ..SamplerConfig::default()
 //! };
 //! let sampler = WindowSampler::new(&store, config)?;
 //! let batch = sampler.sample(0);
@@ -91,5 +91,7 @@ pub use error::{DataError, Result};
 pub use fetch::{FETCH_ACTION_DIM, FETCH_GOAL_DIM, FetchDataset};
 pub use h5::{CHUNK_ROWS, GZIP_LEVEL};
 pub use normalizer::{Normalizer, NormalizerKind};
-pub use sampler::{Batch, NOT_IN_WINDOW, SamplerConfig, SamplerError, WindowMode, WindowSampler};
+pub use sampler::{
+    Batch, FutureGoal, NOT_IN_WINDOW, SamplerConfig, SamplerError, WindowMode, WindowSampler,
+};
 pub use segment::{Segmentation, StaleObservations, fix_stale_observations};

@@ -9,7 +9,9 @@
 //!   is `gamma^(k-1)`. With `pad_after_goal`, steps after `t + k` are replaced by `s_{t+k}, a_{t+k}`
 //!   (the sub-trajectory stays at the goal);
 //! - otherwise `g' = psi(s_j)` for a row `j` drawn uniformly from the whole dataset outside the
-//!   window (`k` recorded as [`NOT_IN_WINDOW`]): the critic bootstraps at `t + 1`.
+//!   window (`k` recorded as [`NOT_IN_WINDOW`]): the critic bootstraps at `t + 1`. With
+//!   [`SamplerConfig::future_goal_prob`] (ours, off by default), such a `j` comes instead from
+//!   later in the same episode with that probability ([`FutureGoal`]).
 //!
 //! Every sample draws from its own generator, seeded by `(seed, batch index, row in batch)`, so a
 //! batch is a pure function of those numbers: the same on every machine and for any number of
@@ -37,6 +39,19 @@ pub enum WindowMode {
     PadEnd,
 }
 
+/// Where a goal "from later in the episode" ([`SamplerConfig::future_goal_prob`]) lies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FutureGoal {
+    /// `psi(s_j)`, `j` uniform over the episode's steps after the window (HER's "future").
+    #[default]
+    Later,
+    /// `psi` of the episode's last step: with the SSD authors' segmentation, where each segment
+    /// ends at the goal its controller drove to, the dataset's desired goal of the window (the
+    /// goal of the authors' second diffusion batch).
+    EpisodeEnd,
+}
+
 /// Settings of the sampler.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -53,6 +68,31 @@ pub struct SamplerConfig {
     pub windows: WindowMode,
     /// Seed of all sampling.
     pub seed: u64,
+    /// Probability that a goal drawn outside the window comes from later in the same episode
+    /// (where the window's trajectory is headed) instead of from the whole dataset (ours; the
+    /// paper: 0). Only windows that end before their episode does can draw one.
+    #[serde(default)]
+    pub future_goal_prob: f64,
+    /// Which later step such a goal is.
+    #[serde(default)]
+    pub future_goal: FutureGoal,
+}
+
+impl Default for SamplerConfig {
+    /// The paper's Maze2D settings: horizon 64, batch 128 (the authors'), goals in the window
+    /// half of the time, PAD, whole windows, seed 0, no future goals.
+    fn default() -> Self {
+        SamplerConfig {
+            horizon: 64,
+            batch_size: 128,
+            in_window_prob: 0.5,
+            pad_after_goal: true,
+            windows: WindowMode::Inside,
+            seed: 0,
+            future_goal_prob: 0.0,
+            future_goal: FutureGoal::Later,
+        }
+    }
 }
 
 /// A batch of windows as plain row-major arrays (the trainer turns them into tensors).
@@ -109,11 +149,13 @@ impl<'a> WindowSampler<'a> {
         if config.horizon == 0 || config.batch_size == 0 {
             return Err(SamplerError::Config("horizon and batch_size must be at least 1".into()));
         }
-        if !(0.0..=1.0).contains(&config.in_window_prob) {
-            return Err(SamplerError::Config(format!(
-                "in_window_prob must be in [0, 1], got {}",
-                config.in_window_prob
-            )));
+        for (name, p) in [
+            ("in_window_prob", config.in_window_prob),
+            ("future_goal_prob", config.future_goal_prob),
+        ] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(SamplerError::Config(format!("{name} must be in [0, 1], got {p}")));
+            }
         }
         let steps = config.horizon + 1;
         let (mut cum_windows, mut cum_rows) = (Vec::new(), Vec::new());
@@ -242,7 +284,9 @@ impl<'a> WindowSampler<'a> {
         if k > 0 {
             self.store.goal_map().apply(self.store.observation(t + k), goal);
         } else {
-            let j = self.row_outside(rng, e, t, t + h);
+            let j = self
+                .future_row(rng, t + h, last)
+                .unwrap_or_else(|| self.row_outside(rng, e, t, t + h));
             self.store.goal_map().apply(self.store.observation(j), goal);
         }
 
@@ -254,6 +298,20 @@ impl<'a> WindowSampler<'a> {
             act[s * ad..(s + 1) * ad].copy_from_slice(self.store.action(row));
         }
         (t, if k > 0 { k as i32 } else { NOT_IN_WINDOW })
+    }
+
+    /// With probability `future_goal_prob`, a row of the episode after the window's last row
+    /// `end` (up to the episode's `last`); `None` otherwise, or when the window ends the
+    /// episode. Draws nothing when the option is off, so the default keeps its numbers.
+    fn future_row(&self, rng: &mut ChaCha8Rng, end: usize, last: usize) -> Option<usize> {
+        let p = self.config.future_goal_prob;
+        if p <= 0.0 || end >= last || !rng.random_bool(p) {
+            return None;
+        }
+        Some(match self.config.future_goal {
+            FutureGoal::Later => rng.random_range(end + 1..=last),
+            FutureGoal::EpisodeEnd => last,
+        })
     }
 
     /// A dataset row drawn uniformly outside rows `first..=last` of episode `e` (redrawn a few

@@ -38,6 +38,7 @@ fn config(horizon: usize, windows: WindowMode, pad: bool, seed: u64) -> SamplerC
         pad_after_goal: pad,
         windows,
         seed,
+        ..SamplerConfig::default()
     }
 }
 
@@ -213,4 +214,53 @@ fn overlapping_episodes_are_rejected() {
     )
     .unwrap_err();
     assert!(err.to_string().contains("episodes"), "{err}");
+}
+
+#[test]
+fn future_goals_lie_later_in_the_windows_episode() {
+    use ssd_data::FutureGoal;
+    // Goals are (episode, step in episode): a future goal has the window's episode and a step
+    // after the window; an episode-end goal is its last step.
+    let lengths = random_lengths(9);
+    let st = store(&lengths);
+    let h = 8;
+    for (mode, p) in
+        [(FutureGoal::Later, 1.0), (FutureGoal::EpisodeEnd, 1.0), (FutureGoal::Later, 0.5)]
+    {
+        let config = SamplerConfig {
+            in_window_prob: 0.0,
+            future_goal_prob: p,
+            future_goal: mode,
+            ..config(h, WindowMode::Inside, true, 4)
+        };
+        let sampler = WindowSampler::new(&st, config).unwrap();
+        let (mut future, mut possible) = (0usize, 0usize);
+        for index in 0..40 {
+            let batch = sampler.sample(index);
+            for i in 0..batch.batch_size {
+                let first = step(&batch, i, 0);
+                let (episode, t) = (first[0], first[1] as usize);
+                let last = lengths[episode as usize] - 1;
+                let (ge, gs) = (batch.goals[2 * i], batch.goals[2 * i + 1] as usize);
+                assert_eq!(batch.goal_step[i], NOT_IN_WINDOW);
+                if t + h >= last {
+                    continue; // the window ends its episode: a dataset goal, as without the option
+                }
+                possible += 1;
+                if ge == episode && gs > t + h {
+                    future += 1;
+                    if mode == FutureGoal::EpisodeEnd {
+                        assert_eq!(gs, last, "the episode's end");
+                    }
+                }
+            }
+        }
+        let frac = future as f64 / possible as f64;
+        // A uniform dataset goal lands after the window in its own episode ~1/40 of the time.
+        assert!((frac - p).abs() < 0.06, "{mode:?} {p}: {frac}");
+    }
+    let bad = SamplerConfig { future_goal_prob: -0.1, ..config(2, WindowMode::Inside, true, 0) };
+    assert!(
+        matches!(WindowSampler::new(&st, bad), Err(SamplerError::Config(m)) if m.contains("future_goal_prob"))
+    );
 }

@@ -66,7 +66,7 @@ pub use fetch::{
 };
 pub use goal_env::{EnvSpec, GoalEnv, Transition};
 pub use maze2d::{
-    ControllerConfig, GridPlanner, Maze2dCollectConfig, Maze2dEnv, Maze2dStream, MazeGrid,
+    CellIdx, ControllerConfig, GridPlanner, Maze2dCollectConfig, Maze2dEnv, Maze2dStream, MazeGrid,
     MazeLayout, MazeTask, WaypointController, collect_maze2d, within_goal,
 };
 pub use seed::{EnvRng, rng_for};

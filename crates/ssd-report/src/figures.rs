@@ -5,7 +5,9 @@
 //! - [`fetch_target_value_figure`]: the same for the Fetch success rate;
 //! - [`learning_curves`]: diffusion and critic losses over training steps, one line per seed;
 //! - [`maze_plans_figure`]: sampled plans drawn in the maze (start blue, goal red, as in the
-//!   paper's `fig:maze-comparison`).
+//!   paper's `fig:maze-comparison`);
+//! - [`value_map_figure`]: a critic's value toward a goal, per maze cell and against the
+//!   geodesic distance (`ssd diagnose`).
 //!
 //! Text needs a TrueType font, registered once by [`load_font`] (no system fontconfig needed).
 //! Empty inputs give [`ReportError::NoData`]; non-finite values are skipped with a warning.
@@ -26,6 +28,8 @@ use crate::paper::{
 };
 use crate::tables::{fmt_v, ours};
 use crate::{Metric, Observation, ReportError, Stat};
+
+pub use crate::value_map::{ValueMap, value_map_figure};
 
 /// Where [`load_font`] looks when `SSD_FONT` is not set, in order.
 pub const FONT_CANDIDATES: [&str; 10] = [
@@ -111,13 +115,13 @@ const TAB10: [RGBColor; 10] = [
 const PLAN_COLOURS: [RGBColor; 8] =
     [TAB10[1], TAB10[2], TAB10[4], TAB10[5], TAB10[6], TAB10[7], TAB10[8], TAB10[9]];
 
-const WALL: RGBColor = RGBColor(150, 150, 150);
-const FONT_FAMILY: &str = "sans-serif";
+pub(crate) const WALL: RGBColor = RGBColor(150, 150, 150);
+pub(crate) const FONT_FAMILY: &str = "sans-serif";
 
-type DrawResult = Result<(), Box<dyn Error>>;
+pub(crate) type DrawResult = Result<(), Box<dyn Error>>;
 
 /// A figure that can draw itself on any plotters backend.
-trait Figure {
+pub(crate) trait Figure {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult
     where
         DB::ErrorType: 'static;
@@ -132,7 +136,7 @@ fn with_suffix(stem: &Path, ext: &str) -> PathBuf {
 }
 
 /// Draws `fig` into `<out_stem>.png` and `<out_stem>.svg`, creating the parent folder.
-fn write_figure(
+pub(crate) fn write_figure(
     figure: &'static str,
     fig: &impl Figure,
     size: (u32, u32),
@@ -180,7 +184,7 @@ fn padded_range(values: impl IntoIterator<Item = f64>) -> (f64, f64) {
 
 /// Decimals for the labels of an axis spanning `span`, enough that its ~10 ticks differ: none
 /// for spans over 10, 1 over 1, 2 over 0.1, and so on, at most 6.
-fn axis_decimals(span: f64) -> usize {
+pub(crate) fn axis_decimals(span: f64) -> usize {
     if !(span.is_finite() && span > 0.0) {
         return 2;
     }
@@ -188,7 +192,7 @@ fn axis_decimals(span: f64) -> usize {
 }
 
 /// `v` with `decimals` decimals, never "-0.00": a tick just below zero reads as zero.
-fn tick_label(v: f64, decimals: usize) -> String {
+pub(crate) fn tick_label(v: f64, decimals: usize) -> String {
     let text = format!("{v:.decimals$}");
     match text.strip_prefix('-') {
         Some(rest) if rest.chars().all(|c| c == '0' || c == '.') => rest.to_string(),
@@ -625,14 +629,14 @@ struct MazeFigure<'a> {
     cols: usize,
 }
 
-const MAZE_MARGIN: u32 = 10;
-const MAZE_X_LABELS: u32 = 40;
-const MAZE_Y_LABELS: u32 = 50;
-const MAZE_TITLE: u32 = 40;
+pub(crate) const MAZE_MARGIN: u32 = 10;
+pub(crate) const MAZE_X_LABELS: u32 = 40;
+pub(crate) const MAZE_Y_LABELS: u32 = 50;
+pub(crate) const MAZE_TITLE: u32 = 40;
 
 /// The chart's coordinates of an observation `(x, y)`: across is `y` (the column), down is `x`
 /// (the row), so the picture reads like the maze's layout string.
-fn maze_point(p: [f64; 2]) -> (f64, f64) {
+pub(crate) fn maze_point(p: [f64; 2]) -> (f64, f64) {
     (p[1], -p[0])
 }
 

@@ -52,6 +52,7 @@ pub mod figures;
 pub mod paper;
 mod stats;
 mod tables;
+mod value_map;
 
 use std::path::Path;
 

@@ -30,6 +30,18 @@ use ssd_model::{ConditionPromptedUnet, Conditions, Diffusion, Ema, TrajectorySha
 use crate::config::ExperimentConfig;
 use crate::error::TrainError;
 
+/// Sampler batch numbers of the extra critic batches (`critic.updates_per_step > 1`) start
+/// here, far above any iteration count, so they never repeat an iteration's batch.
+const EXTRA_CRITIC_BATCHES: u64 = 1 << 48;
+
+/// The sampler batch numbers of iteration `step`'s (counted from 0) critic updates with
+/// `critic.updates_per_step = n`: `n - 1` extra batches, then the iteration's own batch `step`
+/// (the one the diffusion step also trains on).
+pub fn critic_batch_indices(step: usize, n: usize) -> impl Iterator<Item = u64> {
+    let extras = (1..n).map(move |extra| EXTRA_CRITIC_BATCHES + (step * n + extra) as u64);
+    extras.chain(std::iter::once(step as u64))
+}
+
 /// The normalisers of the diffusion model's inputs (the critic sees raw values).
 #[derive(Debug, Clone)]
 pub struct Normalizers {
@@ -141,16 +153,13 @@ impl Ssd {
         // Sample sub-trajectories x_{t:t+h} and relabelled goals g' (PAD applied by the sampler).
         let batch = sampler.sample(self.step as u64);
 
-        // Train the critic on y(x, g'), with a' ~ pi_theta at s_{t+1} where the config asks.
-        let mut critic_in = critic_batch(&batch);
-        if self.config.critic.next_action == NextActionSource::Policy {
-            critic_in.next_actions =
-                self.policy_actions(&critic_in.next_states, &critic_in.goals, &mut rng)?;
+        // Train the critic on y(x, g'), with a' ~ pi_theta at s_{t+1} where the config asks;
+        // with critic.updates_per_step = n, first n - 1 updates on batches of their own.
+        let n = self.config.critic.updates_per_step;
+        for index in critic_batch_indices(self.step, n).take(n - 1) {
+            self.critic_step(&sampler.sample(index), &mut rng, step)?;
         }
-        let critic = self.critic.update(&critic_in, &mut rng)?;
-        if !critic.td_loss.is_finite() {
-            return Err(TrainError::NonFinite { what: "critic loss", value: critic.td_loss, step });
-        }
+        let critic = self.critic_step(&batch, &mut rng, step)?;
 
         // Train the diffusion model on x conditioned on (g', Q(s_t, a_t, g')).
         let (s_t, a_t) = first_steps(&batch);
@@ -178,6 +187,25 @@ impl Ssd {
         self.ema.update(step, &self.model);
         self.step = step;
         Ok(step_metrics(step, diffusion_loss, critic, &value))
+    }
+
+    /// One critic update on `batch`, with a' ~ pi_theta at s_{t+1} where the config asks.
+    fn critic_step(
+        &mut self,
+        batch: &Batch,
+        rng: &mut ChaCha8Rng,
+        step: usize,
+    ) -> Result<CriticMetrics, TrainError> {
+        let mut critic_in = critic_batch(batch);
+        if self.config.critic.next_action == NextActionSource::Policy {
+            critic_in.next_actions =
+                self.policy_actions(&critic_in.next_states, &critic_in.goals, rng)?;
+        }
+        let critic = self.critic.update(&critic_in, rng)?;
+        if !critic.td_loss.is_finite() {
+            return Err(TrainError::NonFinite { what: "critic loss", value: critic.td_loss, step });
+        }
+        Ok(critic)
     }
 
     /// `a' ~ pi_theta(. | s_{t+1}, g')` for the goal-chaining target (`critic.next_action =

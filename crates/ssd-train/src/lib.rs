@@ -11,6 +11,7 @@
 //! - [`datasets::maze2d_dataset`], from a collected stream to D4RL's arrays, and
 //!   [`datasets::maze2d_attributes`], the provenance written beside them;
 //! - [`datasets::replay_maze2d`], the replay check of `ssd data verify`;
+//! - [`diagnose`], how far a critic's value reaches toward a goal in a maze (`ssd diagnose`);
 //! - [`datasets::fetch_dataset`] and [`datasets::fetch_attributes`], the same for Fetch episodes
 //!   in GoFAR's layout, and [`datasets::replay_fetch`], their replay check.
 //!
@@ -33,6 +34,7 @@
 pub mod algorithm;
 pub mod config;
 pub mod datasets;
+pub mod diagnose;
 mod error;
 pub mod eval;
 pub mod inverse;

@@ -49,6 +49,11 @@ enum Command {
     ReproduceTables(commands::reproduce::Args),
     /// Measure throughput (env steps, dataset generation) next to the raw MuJoCo bound.
     Bench(commands::bench::Args),
+    /// Why a Maze2D run plans as it does: its critic's value toward the goal per maze cell and
+    /// against the geodesic distance (figures under <RUN>/diagnostics/), or the same for a
+    /// critic trained alone in minutes under any settings (`critic-fit`).
+    #[command(subcommand)]
+    Diagnose(commands::diagnose::Command),
 }
 
 #[derive(Debug, Subcommand)]
@@ -84,6 +89,7 @@ fn main() -> ExitCode {
         Command::Bench(args) => commands::bench::run(args),
         Command::Eval(args) => commands::eval::run(args),
         Command::ReproduceTables(args) => commands::reproduce::run(args),
+        Command::Diagnose(command) => commands::diagnose::run(command),
     };
     match result {
         Ok(code) => code,

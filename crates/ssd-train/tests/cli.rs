@@ -547,3 +547,63 @@ fn the_pytorch_comparison_without_torch_is_a_clear_error_before_any_work() {
     let t = run(&["--python", &without, "--torch-script", script]);
     assert!(t.contains("cannot import torch (ModuleNotFoundError"), "{t}");
 }
+
+#[test]
+fn diagnose_profiles_a_runs_critic_and_the_same_critic_fitted_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();
+    let upd = "critic.updates_per_step=2";
+    let train = ssd(
+        dir.path(),
+        &[
+            "train",
+            "maze2d-umaze",
+            "--config",
+            "tiny.toml",
+            "--set",
+            upd,
+            "--set",
+            "eval.at_end=false",
+        ],
+    );
+    assert!(train.status.success(), "{}", text(&train));
+    let run = ssd(dir.path(), &["diagnose", "run", "runs/maze2d-umaze/default", "--states", "500"]);
+    let t = text(&run);
+    assert!(run.status.success(), "{t}");
+    assert!(
+        t.contains("value toward the goal cell (1, 1)") && t.contains("rank correlation"),
+        "{t}"
+    );
+    let diagnostics = dir.path().join("runs/maze2d-umaze/default/diagnostics");
+    for file in ["value-profile.json", "value-map.png", "value-map.svg"] {
+        assert!(diagnostics.join(file).exists(), "{file}");
+    }
+    // The run's critic (4 iterations, 2 updates each) is the critic that a fit of 8 updates on
+    // the same batches trains: with the dataset's next actions it never sees the diffusion model.
+    let fit = ssd(
+        dir.path(),
+        &[
+            "diagnose",
+            "critic-fit",
+            "maze2d-umaze",
+            "--config",
+            "tiny.toml",
+            "--set",
+            upd,
+            "--every",
+            "4",
+            "--states",
+            "500",
+            "--out",
+            "fit",
+        ],
+    );
+    let t = text(&fit);
+    assert!(fit.status.success(), "{t}");
+    assert!(t.contains("critic-only fit of maze2d-umaze (8 updates"), "{t}");
+    let read = |p: &Path| std::fs::read_to_string(p).unwrap();
+    assert_eq!(
+        read(&dir.path().join("fit/value-profile.json")),
+        read(&diagnostics.join("value-profile.json"))
+    );
+}

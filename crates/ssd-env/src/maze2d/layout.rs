@@ -225,6 +225,40 @@ impl MazeGrid {
 
     /// The MJCF model of D4RL's `point_maze()` for this grid.
     ///
+    /// The free cell whose square holds the qpos point `(x, y)` (see [`free_square`]), or
+    /// `None` outside every free square (a point inside a wall, or off the grid).
+    pub fn cell_of(&self, x: f64, y: f64) -> Option<CellIdx> {
+        let index = |v: f64| (v + PARTICLE_OFFSET - WALL_OFFSET + CELL_HALF).floor();
+        let (i, j) = (index(x), index(y));
+        if !(i.is_finite() && j.is_finite() && self.is_free(i as i64, j as i64)) {
+            return None;
+        }
+        Some((i as usize, j as usize))
+    }
+
+    /// Geodesic distances from `from` in cells: the fewest moves between 4-neighbouring free
+    /// cells, by breadth-first search; `None` for walls and cells it cannot reach. Indexed
+    /// `[i * cols + j]`.
+    pub fn distances_from(&self, from: CellIdx) -> Vec<Option<usize>> {
+        let mut dist = vec![None; self.rows * self.cols];
+        if !self.is_free(from.0 as i64, from.1 as i64) {
+            return dist;
+        }
+        dist[from.0 * self.cols + from.1] = Some(0);
+        let mut queue = std::collections::VecDeque::from([from]);
+        while let Some((i, j)) = queue.pop_front() {
+            let d = dist[i * self.cols + j].expect("queued cells have a distance");
+            for (di, dj) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)] {
+                let (ni, nj) = (i as i64 + di, j as i64 + dj);
+                if self.is_free(ni, nj) && dist[ni as usize * self.cols + nj as usize].is_none() {
+                    dist[ni as usize * self.cols + nj as usize] = Some(d + 1);
+                    queue.push_back((ni as usize, nj as usize));
+                }
+            }
+        }
+        dist
+    }
+
     /// Differences from D4RL's generated XML, none of which changes the dynamics: no materials,
     /// textures or lights (we do not render), and no `coordinate="local"` compiler attribute
     /// (MuJoCo 3 only supports local coordinates and removed the attribute).
@@ -286,6 +320,39 @@ mod tests {
         let counts: Vec<usize> =
             MazeLayout::ALL.iter().map(|l| l.grid().free_cells().len()).collect();
         assert_eq!(counts, vec![7, 26, 46]);
+    }
+
+    #[test]
+    fn cells_of_points_follow_the_free_squares() {
+        let grid = MazeLayout::Umaze.grid();
+        // The free square of cell (1, 1) is [0.3, 1.3] x [0.3, 1.3].
+        assert_eq!(grid.cell_of(1.0, 1.0), Some((1, 1)));
+        assert_eq!(grid.cell_of(0.31, 1.29), Some((1, 1)));
+        assert_eq!(grid.cell_of(1.31, 1.0), None, "cell (2, 1) is a wall");
+        assert_eq!(grid.cell_of(3.0, 3.0), Some((3, 3)));
+        assert_eq!(grid.cell_of(-5.0, 1.0), None);
+        assert_eq!(grid.cell_of(f64::NAN, 1.0), None);
+    }
+
+    #[test]
+    fn geodesic_distances_go_round_the_walls() {
+        // U-maze: G (1, 1) -> (1, 2) -> (1, 3) -> (2, 3) -> (3, 3) -> (3, 2) -> (3, 1).
+        let grid = MazeLayout::Umaze.grid();
+        let d = grid.distances_from((1, 1));
+        let at = |i: usize, j: usize| d[i * grid.cols() + j];
+        assert_eq!(at(1, 1), Some(0));
+        assert_eq!(at(3, 3), Some(4));
+        assert_eq!(at(3, 1), Some(6), "two rows from G in a straight line, six moves round");
+        assert_eq!(at(2, 1), None, "a wall");
+        // Every free cell of every layout is reachable from its goal.
+        for layout in MazeLayout::ALL {
+            let grid = layout.grid();
+            let d = grid.distances_from(grid.goal_cell().unwrap());
+            for (i, j) in grid.free_cells() {
+                assert!(d[i * grid.cols() + j].is_some(), "{layout}: ({i}, {j})");
+            }
+        }
+        assert_eq!(grid.distances_from((0, 0)).iter().flatten().count(), 0, "from a wall");
     }
 
     #[test]

@@ -686,6 +686,7 @@ fn sampling_rows(args: &Args, mlp_ms: f64) -> anyhow::Result<Vec<SamplingMeasure
             pad_after_goal: true,
             windows: WindowMode::Inside,
             seed: 0,
+            ..SamplerConfig::default()
         },
     )?;
     let mut out = Vec::new();

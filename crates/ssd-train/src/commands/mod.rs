@@ -4,6 +4,7 @@ pub mod bench;
 mod bench_compare;
 mod bench_model;
 pub mod data;
+pub mod diagnose;
 pub mod eval;
 pub mod gen_data;
 pub mod reproduce;

@@ -49,84 +49,16 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let config_path = args
-        .config
-        .unwrap_or_else(|| PathBuf::from("configs").join(format!("{}.toml", args.experiment)));
-    if !config_path.exists() {
-        let known = known_experiments();
-        anyhow::bail!(
-            "no config {} for experiment {:?}; known experiments: {}",
-            config_path.display(),
-            args.experiment,
-            if known.is_empty() {
-                "none (is this the project folder?)".into()
-            } else {
-                known.join(", ")
-            }
-        );
-    }
-    let mut sets = args.sets.clone();
-    sets.extend(args.backend.iter().map(|b| format!("train.backend={b}")));
-    let config = ExperimentConfig::load(&config_path)?.resolve(
+    let (config, config_path) = resolve_experiment(
+        &args.experiment,
+        args.config.as_deref(),
         args.profile.as_deref(),
-        &sets,
-        &config_path,
+        &args.sets,
+        args.backend.as_deref(),
     )?;
-    // A backend this build cannot run is an error before any dataset work.
-    config.train.backend.parse::<ssd_model::BackendKind>()?.device()?;
     let env = config.env_kind(&config_path)?;
     let path = &config.dataset.path;
-    if !path.exists() {
-        match env {
-            EnvKind::Maze2d(layout) => {
-                tracing::info!(
-                    "dataset {} is absent: generating it by the D4RL procedure",
-                    path.display()
-                );
-                generate(&config.collect_config(layout)?, path)?;
-            }
-            EnvKind::Fetch(task) => {
-                tracing::info!(
-                    "dataset {} is absent: generating it by GoFAR's procedure",
-                    path.display()
-                );
-                let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-                let collect = config.fetch_collect_config(task, &config_path)?;
-                generate_fetch(&FetchCollectConfig { threads, ..collect }, path)?;
-            }
-        }
-    }
-    let unusable = || {
-        format!("the dataset of {} is unusable; delete it to regenerate it", config_path.display())
-    };
-    let prepared = match env {
-        EnvKind::Maze2d(_) => {
-            let data = D4rlDataset::read(path).with_context(unusable)?;
-            tracing::info!("dataset {} is present: {} rows", path.display(), data.len());
-            prepare_data(&config, data, path)?
-        }
-        EnvKind::Fetch(task) => {
-            let data = FetchDataset::read(path).with_context(unusable)?;
-            tracing::info!("dataset {} is present: {} episodes", path.display(), data.n_episodes);
-            prepare_fetch_data(&config, &data, task, path)?
-        }
-    };
-    let cut = match &config.dataset.segmentation {
-        Some(segmentation) => format!("{segmentation:?}"),
-        None => "one per recorded episode".into(),
-    };
-    tracing::info!(
-        "episodes ({cut}): {} of {}..{} steps (mean {:.1}, {} observation dims); {} windows of \
-         {} steps; {} stale rows repaired",
-        prepared.store.episodes().len(),
-        prepared.lengths.0,
-        prepared.lengths.2,
-        prepared.lengths.1,
-        prepared.store.obs_dim(),
-        prepared.n_windows,
-        config.sampler.horizon + 1,
-        prepared.repaired,
-    );
+    let prepared = prepare_dataset(&config, &config_path)?;
     if args.prepare_only {
         println!("{}: the dataset is ready at {}", args.experiment, path.display());
         return Ok(ExitCode::SUCCESS);
@@ -200,6 +132,101 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         tracing::info!("wrote {}", checkpoint.join("eval.json").display());
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The resolved config of `experiment` (`configs/<experiment>.toml` or `config_file`), with its
+/// profile, `--set` overrides and backend applied; a backend this build cannot run is an error
+/// here, before any dataset work. Returns the config and its file.
+pub fn resolve_experiment(
+    experiment: &str,
+    config_file: Option<&std::path::Path>,
+    profile: Option<&str>,
+    sets: &[String],
+    backend: Option<&str>,
+) -> anyhow::Result<(ExperimentConfig, PathBuf)> {
+    let config_path = config_file
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("configs").join(format!("{experiment}.toml")));
+    if !config_path.exists() {
+        let known = known_experiments();
+        anyhow::bail!(
+            "no config {} for experiment {:?}; known experiments: {}",
+            config_path.display(),
+            experiment,
+            if known.is_empty() {
+                "none (is this the project folder?)".into()
+            } else {
+                known.join(", ")
+            }
+        );
+    }
+    let mut sets = sets.to_vec();
+    sets.extend(backend.iter().map(|b| format!("train.backend={b}")));
+    let config = ExperimentConfig::load(&config_path)?.resolve(profile, &sets, &config_path)?;
+    config.train.backend.parse::<ssd_model::BackendKind>()?.device()?;
+    Ok((config, config_path))
+}
+
+/// The training data of `config`: its dataset file, generated first when absent (D4RL's
+/// procedure for Maze2D, GoFAR's for Fetch), read and prepared.
+pub fn prepare_dataset(
+    config: &ExperimentConfig,
+    config_path: &std::path::Path,
+) -> anyhow::Result<ssd_train::datasets::PreparedData> {
+    let env = config.env_kind(config_path)?;
+    let path = &config.dataset.path;
+    if !path.exists() {
+        match env {
+            EnvKind::Maze2d(layout) => {
+                tracing::info!(
+                    "dataset {} is absent: generating it by the D4RL procedure",
+                    path.display()
+                );
+                generate(&config.collect_config(layout)?, path)?;
+            }
+            EnvKind::Fetch(task) => {
+                tracing::info!(
+                    "dataset {} is absent: generating it by GoFAR's procedure",
+                    path.display()
+                );
+                let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+                let collect = config.fetch_collect_config(task, config_path)?;
+                generate_fetch(&FetchCollectConfig { threads, ..collect }, path)?;
+            }
+        }
+    }
+    let unusable = || {
+        format!("the dataset of {} is unusable; delete it to regenerate it", config_path.display())
+    };
+    let prepared = match env {
+        EnvKind::Maze2d(_) => {
+            let data = D4rlDataset::read(path).with_context(unusable)?;
+            tracing::info!("dataset {} is present: {} rows", path.display(), data.len());
+            prepare_data(config, data, path)?
+        }
+        EnvKind::Fetch(task) => {
+            let data = FetchDataset::read(path).with_context(unusable)?;
+            tracing::info!("dataset {} is present: {} episodes", path.display(), data.n_episodes);
+            prepare_fetch_data(config, &data, task, path)?
+        }
+    };
+    let cut = match &config.dataset.segmentation {
+        Some(segmentation) => format!("{segmentation:?}"),
+        None => "one per recorded episode".into(),
+    };
+    tracing::info!(
+        "episodes ({cut}): {} of {}..{} steps (mean {:.1}, {} observation dims); {} windows of \
+         {} steps; {} stale rows repaired",
+        prepared.store.episodes().len(),
+        prepared.lengths.0,
+        prepared.lengths.2,
+        prepared.lengths.1,
+        prepared.store.obs_dim(),
+        prepared.n_windows,
+        config.sampler.horizon + 1,
+        prepared.repaired,
+    );
+    Ok(prepared)
 }
 
 fn known_experiments() -> Vec<String> {
