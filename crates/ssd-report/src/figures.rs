@@ -640,6 +640,65 @@ pub(crate) fn maze_point(p: [f64; 2]) -> (f64, f64) {
     (p[1], -p[0])
 }
 
+/// A chart of a maze with one unit as long across as down (the shorter range widened), axes
+/// labelled as the layout string reads (across `y`, down `x`), and the `walls` drawn grey.
+pub(crate) fn maze_chart<'a, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, Shift>,
+    walls: &[Vec<bool>],
+) -> Result<MazeChart<'a, DB>, Box<dyn Error>>
+where
+    DB::ErrorType: 'static,
+{
+    let rows = walls.len() as f64;
+    let cols = walls.iter().map(Vec::len).max().unwrap_or(0) as f64;
+    let (w, h) = area.dim_in_pixel();
+    let plot_w = w.saturating_sub(2 * MAZE_MARGIN + MAZE_Y_LABELS).max(1) as f64;
+    let plot_h = h.saturating_sub(2 * MAZE_MARGIN + MAZE_X_LABELS).max(1) as f64;
+    let scale = (plot_w / cols.max(1.0)).min(plot_h / rows.max(1.0));
+    let (x_mid, y_mid) = ((cols - 1.0) / 2.0, -(rows - 1.0) / 2.0);
+    let (x_half, y_half) = (plot_w / scale / 2.0, plot_h / scale / 2.0);
+    let mut chart = ChartBuilder::on(area)
+        .margin(MAZE_MARGIN)
+        .x_label_area_size(MAZE_X_LABELS)
+        .y_label_area_size(MAZE_Y_LABELS)
+        .build_cartesian_2d(x_mid - x_half..x_mid + x_half, y_mid - y_half..y_mid + y_half)?;
+    let integer = |v: f64| if v.fract() == 0.0 { format!("{v:.0}") } else { format!("{v:.1}") };
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("y (column j)")
+        .y_desc("x (row i)")
+        .x_label_formatter(&|v| integer(*v + 0.0))
+        .y_label_formatter(&|v| integer(-*v + 0.0))
+        .label_style((FONT_FAMILY, 13))
+        .axis_desc_style((FONT_FAMILY, 15))
+        .draw()?;
+    let squares = walls.iter().enumerate().flat_map(|(i, row)| {
+        row.iter()
+            .enumerate()
+            .filter(|(_, wall)| **wall)
+            .map(move |(j, _)| Rectangle::new(maze_square(i, j), WALL.filled()))
+    });
+    chart.draw_series(squares)?;
+    Ok(chart)
+}
+
+/// The chart of [`maze_chart`].
+pub(crate) type MazeChart<'a, DB> = ChartContext<
+    'a,
+    DB,
+    plotters::coord::cartesian::Cartesian2d<
+        plotters::coord::types::RangedCoordf64,
+        plotters::coord::types::RangedCoordf64,
+    >,
+>;
+
+/// The chart corners of cell `(i, j)`'s square, centred at observation `(x = i, y = j)`.
+pub(crate) fn maze_square(i: usize, j: usize) -> [(f64, f64); 2] {
+    let (x, y) = (i as f64, j as f64);
+    [maze_point([x - 0.5, y - 0.5]), maze_point([x + 0.5, y + 0.5])]
+}
+
 impl Figure for MazeFigure<'_> {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult
     where
@@ -647,40 +706,8 @@ impl Figure for MazeFigure<'_> {
     {
         root.fill(&WHITE)?;
         let area = root.titled(&self.drawing.name, (FONT_FAMILY, 24))?;
-        // Equal aspect: widen the shorter range so that one unit takes as many pixels each way.
-        let (w, h) = area.dim_in_pixel();
-        let plot_w = w.saturating_sub(2 * MAZE_MARGIN + MAZE_Y_LABELS).max(1) as f64;
-        let plot_h = h.saturating_sub(2 * MAZE_MARGIN + MAZE_X_LABELS).max(1) as f64;
+        let mut chart = maze_chart(&area, &self.drawing.walls)?;
         let (cols, rows) = (self.cols as f64, self.rows as f64);
-        let scale = (plot_w / cols).min(plot_h / rows);
-        let (x_mid, y_mid) = ((cols - 1.0) / 2.0, -(rows - 1.0) / 2.0);
-        let (x_half, y_half) = (plot_w / scale / 2.0, plot_h / scale / 2.0);
-        let mut chart = ChartBuilder::on(&area)
-            .margin(MAZE_MARGIN)
-            .x_label_area_size(MAZE_X_LABELS)
-            .y_label_area_size(MAZE_Y_LABELS)
-            .build_cartesian_2d(x_mid - x_half..x_mid + x_half, y_mid - y_half..y_mid + y_half)?;
-        let integer = |v: f64| if v.fract() == 0.0 { format!("{v:.0}") } else { format!("{v:.1}") };
-        chart
-            .configure_mesh()
-            .disable_mesh()
-            .x_desc("y (column j)")
-            .y_desc("x (row i)")
-            .x_label_formatter(&|v| integer(*v + 0.0))
-            .y_label_formatter(&|v| integer(-*v + 0.0))
-            .label_style((FONT_FAMILY, 13))
-            .axis_desc_style((FONT_FAMILY, 15))
-            .draw()?;
-        let walls = self.drawing.walls.iter().enumerate().flat_map(|(i, row)| {
-            row.iter().enumerate().filter(|(_, wall)| **wall).map(move |(j, _)| {
-                let (x, y) = (i as f64, j as f64);
-                Rectangle::new(
-                    [maze_point([x - 0.5, y - 0.5]), maze_point([x + 0.5, y + 0.5])],
-                    WALL.filled(),
-                )
-            })
-        });
-        chart.draw_series(walls)?;
         let finite = |p: &[f64; 2]| p[0].is_finite() && p[1].is_finite();
         for (k, (plan, colour)) in
             self.drawing.plans.iter().zip(PLAN_COLOURS.iter().cycle()).enumerate()

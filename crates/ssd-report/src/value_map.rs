@@ -9,8 +9,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::ReportError;
 use crate::figures::{
-    DrawResult, FONT_FAMILY, Figure, MAZE_MARGIN, MAZE_TITLE, MAZE_X_LABELS, MAZE_Y_LABELS, WALL,
-    maze_point, write_figure,
+    DrawResult, FONT_FAMILY, Figure, MAZE_MARGIN, MAZE_TITLE, MAZE_X_LABELS, MAZE_Y_LABELS,
+    maze_chart, maze_point, maze_square, write_figure,
 };
 
 /// Values below this are drawn at it on the log axis (a critic's value can be ~0 or negative).
@@ -39,8 +39,6 @@ pub struct ValueMap {
 
 struct ValueMapFigure<'a> {
     map: &'a ValueMap,
-    rows: usize,
-    cols: usize,
 }
 
 /// A colour from dark blue (low) through green to yellow (high), for `t` in `[0, 1]`.
@@ -74,39 +72,7 @@ impl ValueMapFigure<'_> {
     where
         DB::ErrorType: 'static,
     {
-        let (w, h) = area.dim_in_pixel();
-        let plot_w = w.saturating_sub(2 * MAZE_MARGIN + MAZE_Y_LABELS).max(1) as f64;
-        let plot_h = h.saturating_sub(2 * MAZE_MARGIN + MAZE_X_LABELS).max(1) as f64;
-        let (cols, rows) = (self.cols as f64, self.rows as f64);
-        let scale = (plot_w / cols).min(plot_h / rows);
-        let (x_mid, y_mid) = ((cols - 1.0) / 2.0, -(rows - 1.0) / 2.0);
-        let (x_half, y_half) = (plot_w / scale / 2.0, plot_h / scale / 2.0);
-        let mut chart = ChartBuilder::on(area)
-            .margin(MAZE_MARGIN)
-            .x_label_area_size(MAZE_X_LABELS)
-            .y_label_area_size(MAZE_Y_LABELS)
-            .build_cartesian_2d(x_mid - x_half..x_mid + x_half, y_mid - y_half..y_mid + y_half)?;
-        chart
-            .configure_mesh()
-            .disable_mesh()
-            .x_desc("y (column j)")
-            .y_desc("x (row i)")
-            .x_label_formatter(&|v| format!("{v:.0}"))
-            .y_label_formatter(&|v| format!("{:.0}", -*v + 0.0))
-            .label_style((FONT_FAMILY, 13))
-            .axis_desc_style((FONT_FAMILY, 15))
-            .draw()?;
-        let square = |i: usize, j: usize| {
-            let (x, y) = (i as f64, j as f64);
-            [maze_point([x - 0.5, y - 0.5]), maze_point([x + 0.5, y + 0.5])]
-        };
-        let walls = self.map.walls.iter().enumerate().flat_map(|(i, row)| {
-            row.iter()
-                .enumerate()
-                .filter(|(_, wall)| **wall)
-                .map(move |(j, _)| Rectangle::new(square(i, j), WALL.filled()))
-        });
-        chart.draw_series(walls)?;
+        let mut chart = maze_chart(area, &self.map.walls)?;
         // Colours on a log scale between the smallest positive and the largest mean.
         let logs: Vec<f64> =
             self.map.cells.iter().map(|&(_, _, v)| v.max(LOG_FLOOR).log10()).collect();
@@ -114,7 +80,8 @@ impl ValueMapFigure<'_> {
             logs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
         let span = (hi - lo).max(1e-9);
         for (&(i, j, v), &l) in self.map.cells.iter().zip(&logs) {
-            chart.draw_series([Rectangle::new(square(i, j), heat((l - lo) / span).filled())])?;
+            chart
+                .draw_series([Rectangle::new(maze_square(i, j), heat((l - lo) / span).filled())])?;
             let text = if v.abs() >= 0.01 { format!("{v:.2}") } else { format!("{v:.0e}") };
             let colour = if (l - lo) / span > 0.6 { BLACK } else { WHITE };
             let style = TextStyle::from((FONT_FAMILY, 12).into_font()).color(&colour).pos(
@@ -205,7 +172,7 @@ pub fn value_map_figure(map: &ValueMap, out_stem: &Path) -> Result<Vec<PathBuf>,
     let maze_w = cols as u32 * cell + 2 * MAZE_MARGIN + MAZE_Y_LABELS;
     let height = (rows as u32 * cell + 2 * MAZE_MARGIN + MAZE_X_LABELS + MAZE_TITLE).max(420);
     let size = (2 * maze_w.max(520), height);
-    write_figure("value-map", &ValueMapFigure { map, rows, cols }, size, out_stem)
+    write_figure("value-map", &ValueMapFigure { map }, size, out_stem)
 }
 
 #[cfg(test)]

@@ -28,6 +28,7 @@ use ssd_model::BackendKind;
 use crate::algorithm::{critic_batch, critic_batch_indices};
 use crate::config::ExperimentConfig;
 use crate::error::TrainError;
+use crate::eval::mean_and_stderr;
 
 /// The critic's mean value in one free cell toward a goal.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -184,16 +185,6 @@ fn goal_profile(
         reach,
         max_distance,
     }
-}
-
-fn mean_and_stderr(xs: &[f64]) -> (f64, f64) {
-    let n = xs.len() as f64;
-    let mean = xs.iter().sum::<f64>() / n;
-    if xs.len() < 2 {
-        return (mean, 0.0);
-    }
-    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
-    (mean, (var / n).sqrt())
 }
 
 /// Spearman's rank correlation (ties get their mean rank); 0 where either side is constant.
