@@ -553,20 +553,7 @@ fn diagnose_profiles_a_runs_critic_and_the_same_critic_fitted_alone() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();
     let upd = "critic.updates_per_step=2";
-    let train = ssd(
-        dir.path(),
-        &[
-            "train",
-            "maze2d-umaze",
-            "--config",
-            "tiny.toml",
-            "--set",
-            upd,
-            "--set",
-            "eval.at_end=false",
-        ],
-    );
-    assert!(train.status.success(), "{}", text(&train));
+    train_tiny(dir.path(), &["--set", upd, "--set", "eval.at_end=false"]);
     let run = ssd(dir.path(), &["diagnose", "run", "runs/maze2d-umaze/default", "--states", "500"]);
     let t = text(&run);
     assert!(run.status.success(), "{t}");
@@ -575,7 +562,8 @@ fn diagnose_profiles_a_runs_critic_and_the_same_critic_fitted_alone() {
         "{t}"
     );
     let diagnostics = dir.path().join("runs/maze2d-umaze/default/diagnostics");
-    for file in ["value-profile.json", "value-map.png", "value-map.svg"] {
+    assert!(t.contains("single-task first plans") && t.contains("cross a wall"), "{t}");
+    for file in ["value-profile.json", "value-map.png", "plan-check.json", "plans-multi-task.png"] {
         assert!(diagnostics.join(file).exists(), "{file}");
     }
     // The run's critic (4 iterations, 2 updates each) is the critic that a fit of 8 updates on
