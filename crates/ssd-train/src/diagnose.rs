@@ -283,7 +283,7 @@ pub fn fit_critic(
     let view = (&sampled.0[..], &sampled.1[..], &sampled.2[..]);
     let mut rng = ChaCha8Rng::seed_from_u64(config.train.seed);
     let (start, mut sums, mut since) = (Instant::now(), (0.0, 0.0), 0usize);
-    let mut profile = value_profile(&critic, fit.grid, view, &fit.goal_cells)?;
+    let mut profile = None;
     // The batches Algorithm 1's critic steps draw, in its order: with next actions from the
     // dataset its critic does not depend on the diffusion model, so this is the same critic.
     let n = config.critic.updates_per_step;
@@ -293,21 +293,25 @@ pub fn fit_critic(
         sums = (sums.0 + metrics.td_loss as f64, sums.1 + metrics.q_mean as f64);
         since += 1;
         if update % fit.every.max(1) == 0 || update == fit.updates {
-            profile = value_profile(&critic, fit.grid, view, &fit.goal_cells)?;
-            let first = &profile.goals[0];
+            let p = profile.insert(value_profile(&critic, fit.grid, view, &fit.goal_cells)?);
+            let first = &p.goals[0];
             on_point(&CriticFitPoint {
                 updates: update,
                 td_loss: sums.0 / since as f64,
                 q_mean: sums.1 / since as f64,
                 seconds: start.elapsed().as_secs_f64(),
-                mean_rank_correlation: profile.mean_rank_correlation,
-                mean_reach_fraction: profile.mean_reach_fraction,
+                mean_rank_correlation: p.mean_rank_correlation,
+                mean_reach_fraction: p.mean_reach_fraction,
                 goal_rank_correlation: first.rank_correlation,
                 goal_reach: (first.reach, first.max_distance),
             });
             (sums, since) = ((0.0, 0.0), 0);
         }
     }
+    let profile = match profile {
+        Some(p) => p,
+        None => value_profile(&critic, fit.grid, view, &fit.goal_cells)?,
+    };
     Ok((critic, profile))
 }
 
@@ -330,6 +334,7 @@ pub struct PlanCheck {
 pub fn check_plans(grid: &MazeGrid, plans: &[crate::eval::SampledPlan]) -> PlanCheck {
     let (mut cross, mut nearer, mut measured) = (0usize, 0usize, 0usize);
     let (mut from, mut to) = (0.0, 0.0);
+    let mut distances = std::collections::HashMap::new(); // one search per goal cell
     for plan in plans {
         let cells: Vec<Option<CellIdx>> =
             plan.xy.iter().map(|p| grid.cell_of(p[0], p[1])).collect();
@@ -340,7 +345,7 @@ pub fn check_plans(grid: &MazeGrid, plans: &[crate::eval::SampledPlan]) -> PlanC
         let goal = grid.cell_of(plan.goal[0], plan.goal[1]);
         let ends = (cells.first().copied().flatten(), cells.last().copied().flatten());
         if let (Some(g), (Some(a), Some(b))) = (goal, ends) {
-            let dist = grid.distances_from(g);
+            let dist = distances.entry(g).or_insert_with(|| grid.distances_from(g));
             let d = |c: CellIdx| dist[c.0 * grid.cols() + c.1];
             if let (Some(da), Some(db)) = (d(a), d(b)) {
                 measured += 1;

@@ -320,6 +320,12 @@ pub struct SampledPlan {
     pub xy: Vec<[f64; 2]>,
 }
 
+impl From<SampledPlan> for ssd_report::PlanPath {
+    fn from(p: SampledPlan) -> Self {
+        ssd_report::PlanPath { start: p.start, goal: p.goal, xy: p.xy }
+    }
+}
+
 /// The first plan of each of `episodes` episodes of `task` (the starts and goals of
 /// [`evaluate_maze2d`] with the same seed), sampled in one batched call at target value
 /// `target_v`.

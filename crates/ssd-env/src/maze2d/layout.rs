@@ -225,6 +225,14 @@ impl MazeGrid {
 
     /// The MJCF model of D4RL's `point_maze()` for this grid.
     ///
+    /// `mask[i][j]`: whether cell `(i, j)` is a wall (the layout as rows of booleans, as the
+    /// figures draw it).
+    pub fn wall_mask(&self) -> Vec<Vec<bool>> {
+        (0..self.rows as i64)
+            .map(|i| (0..self.cols as i64).map(|j| !self.is_free(i, j)).collect())
+            .collect()
+    }
+
     /// The free cell whose square holds the qpos point `(x, y)` (see [`free_square`]), or
     /// `None` outside every free square (a point inside a wall, or off the grid).
     pub fn cell_of(&self, x: f64, y: f64) -> Option<CellIdx> {
@@ -332,6 +340,9 @@ mod tests {
         assert_eq!(grid.cell_of(3.0, 3.0), Some((3, 3)));
         assert_eq!(grid.cell_of(-5.0, 1.0), None);
         assert_eq!(grid.cell_of(f64::NAN, 1.0), None);
+        let mask = grid.wall_mask();
+        assert_eq!((mask.len(), mask[0].len()), (5, 5));
+        assert!(mask[2][1] && !mask[1][1] && !mask[3][3]);
     }
 
     #[test]

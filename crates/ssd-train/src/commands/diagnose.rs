@@ -182,12 +182,8 @@ fn check_first_plans(
         );
         let drawing = MazeDrawing {
             name: format!("{title}, {name} first plans, v = {v}"),
-            walls: walls(grid),
-            plans: plans
-                .iter()
-                .take(12)
-                .map(|p| PlanPath { start: p.start, goal: p.goal, xy: p.xy.clone() })
-                .collect(),
+            walls: grid.wall_mask(),
+            plans: plans.iter().take(12).cloned().map(PlanPath::from).collect(),
         };
         maze_plans_figure(&drawing, &out.join(format!("plans-{name}")))?;
         checks.push((name, check));
@@ -196,12 +192,6 @@ fn check_first_plans(
     std::fs::write(&json, serde_json::to_string_pretty(&checks)?)
         .with_context(|| format!("writing {}", json.display()))?;
     Ok(())
-}
-
-fn walls(grid: &MazeGrid) -> Vec<Vec<bool>> {
-    (0..grid.rows())
-        .map(|i| (0..grid.cols()).map(|j| !grid.is_free(i as i64, j as i64)).collect())
-        .collect()
 }
 
 fn critic_fit(args: FitArgs) -> anyhow::Result<ExitCode> {
@@ -321,7 +311,7 @@ fn report(
 }
 
 fn value_map(config: &ExperimentConfig, grid: &MazeGrid, g: &GoalProfile, title: &str) -> ValueMap {
-    let walls = walls(grid);
+    let walls = grid.wall_mask();
     let gamma = config.critic.gamma;
     ValueMap {
         name: format!("{title}: value toward {:?}", g.goal_cell),

@@ -594,10 +594,7 @@ fn collect(grid: &Grid, runs: &[RunSpec], results: &Path, args: &Args) -> anyhow
             let plans: Vec<SampledPlan> = serde_json::from_str(&text)
                 .with_context(|| format!("reading {}", plans.display()))?;
             let layout: ssd_env::MazeLayout = spec.experiment.parse()?;
-            let grid_cells = layout.grid();
-            let walls = (0..grid_cells.rows() as i64)
-                .map(|i| (0..grid_cells.cols() as i64).map(|j| !grid_cells.is_free(i, j)).collect())
-                .collect();
+            let walls = layout.grid().wall_mask();
             drawn.push(spec.experiment.clone());
             drawings.push(MazeDrawing {
                 name: format!(
@@ -605,10 +602,7 @@ fn collect(grid: &Grid, runs: &[RunSpec], results: &Path, args: &Args) -> anyhow
                     spec.experiment, spec.seed, record.main.target_v
                 ),
                 walls,
-                plans: plans
-                    .into_iter()
-                    .map(|p| PlanPath { start: p.start, goal: p.goal, xy: p.xy })
-                    .collect(),
+                plans: plans.into_iter().map(PlanPath::from).collect(),
             });
         }
         records.push(record);
