@@ -2,6 +2,10 @@
 
 use crate::error::EnvError;
 
+/// Both environments take actions in `[-ACTION_BOUND, ACTION_BOUND]` per dimension (D4RL's and
+/// gymnasium-robotics' action spaces; their data collectors clip to it).
+pub const ACTION_BOUND: f64 = 1.0;
+
 /// Sizes and limits of a goal-conditioned environment.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EnvSpec {
@@ -11,6 +15,8 @@ pub struct EnvSpec {
     pub obs_dim: usize,
     /// Length of an action.
     pub action_dim: usize,
+    /// Every action dimension lies in `[-action_bound, action_bound]`.
+    pub action_bound: f64,
     /// Length of a goal (the image of the state-to-goal map psi).
     pub goal_dim: usize,
     /// Length of the simulator's qpos.

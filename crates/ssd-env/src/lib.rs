@@ -64,7 +64,7 @@ pub use fetch::{
     FetchCollectConfig, FetchEnv, FetchEpisodes, FetchExpert, FetchPolicy, FetchTask,
     collect_fetch, fetch_assets_dir,
 };
-pub use goal_env::{EnvSpec, GoalEnv, Transition};
+pub use goal_env::{ACTION_BOUND, EnvSpec, GoalEnv, Transition};
 pub use maze2d::{
     CellIdx, ControllerConfig, GridPlanner, Maze2dCollectConfig, Maze2dEnv, Maze2dStream, MazeGrid,
     MazeLayout, MazeTask, WaypointController, collect_maze2d, within_goal,

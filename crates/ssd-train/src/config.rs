@@ -133,6 +133,10 @@ pub struct EvalSection {
     /// network, into `metrics.jsonl` (0 = never).
     #[serde(default)]
     pub every: usize,
+    /// Episodes per protocol of those evaluations during training (unset: `episodes`); a
+    /// learning curve of fewer episodes costs less of the run's budget.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub every_episodes: Option<usize>,
     /// How plans become actions. Maze2D: `waypoint` (the authors' PD controller) or
     /// `inverse-dynamics` (the paper's `F(s_t, s_(t+1))`, fitted on the dataset before
     /// evaluating); Fetch: `plan-actions` (the plan's own actions, the paper's).
@@ -186,6 +190,7 @@ impl Default for EvalSection {
             at_end: true,
             replan_every: None,
             every: 0,
+            every_episodes: None,
             follower: FollowerKind::Waypoint,
             plan_candidates: None,
             inverse_dynamics: Default::default(),
@@ -485,6 +490,15 @@ impl ExperimentConfig {
                     .into(),
             );
         }
+        if !(config.eval.target_v > 0.0 && config.eval.target_v <= 1.0) {
+            return bad(format!(
+                "eval.target_v must be in (0, 1] (a discounted goal-reaching value), got {}",
+                config.eval.target_v
+            ));
+        }
+        if config.eval.episodes == 0 || config.eval.every_episodes == Some(0) {
+            return bad("eval.episodes and eval.every_episodes must be at least 1".into());
+        }
         if let Some(r) = config.eval.replan_every
             && !(1..=config.sampler.horizon).contains(&r)
         {
@@ -761,6 +775,25 @@ follower = "plan-actions"
         assert!(e.contains("plan-actions"), "{e}");
         let e = err(&GOOD.replace("samples = 1000\n", "samples = 1000\nepisodes = 3\n"));
         assert!(e.contains("dataset.episodes is not a setting of maze2d-umaze"), "{e}");
+    }
+
+    #[test]
+    fn target_values_and_episodes_out_of_range_are_rejected() {
+        let path = Path::new("x.toml");
+        let c = ExperimentConfig::parse(GOOD, path).unwrap();
+        for (set, says) in [
+            ("eval.target_v=-1", "eval.target_v must be in (0, 1]"),
+            ("eval.target_v=0", "eval.target_v must be in (0, 1]"),
+            ("eval.target_v=1.5", "eval.target_v must be in (0, 1]"),
+            ("eval.target_v=nan", "eval.target_v must be in (0, 1]"),
+            ("eval.episodes=0", "eval.episodes and eval.every_episodes"),
+            ("eval.every_episodes=0", "eval.episodes and eval.every_episodes"),
+        ] {
+            let e = c.resolve(None, &[set.to_string()], path).unwrap_err().to_string();
+            assert!(e.contains(says), "{set}: {e}");
+        }
+        let ok = c.resolve(None, &["eval.every_episodes=10".into()], path).unwrap();
+        assert_eq!(ok.eval.every_episodes, Some(10));
     }
 
     #[test]

@@ -255,6 +255,8 @@ pub fn prepare_data(
     path: &Path,
 ) -> Result<PreparedData, TrainError> {
     let maze = config.maze2d_dataset(path)?;
+    let spaces = Spaces::of(config.env_kind(path)?);
+    spaces.check(path, data.observations.ncols(), data.actions.ncols(), data.actions.as_slice())?;
     let repaired = fix_stale_observations(&mut data, maze.stale_observations, path)?;
     let store = EpisodeStore::from_d4rl(
         data,
@@ -274,15 +276,8 @@ pub fn prepare_fetch_data(
     task: FetchTask,
     path: &Path,
 ) -> Result<PreparedData, TrainError> {
-    if data.obs_dim != task.obs_dim() {
-        return Err(DataError::Shape {
-            path: path.into(),
-            key: "o".into(),
-            expected: format!("[N, T, {}] for {task}", task.obs_dim()),
-            found: vec![data.n_episodes, data.obs_per_episode, data.obs_dim],
-        }
-        .into());
-    }
+    let u_cols = data.u.len() / (data.n_episodes * (data.obs_per_episode - 1)).max(1);
+    Spaces::of(EnvKind::Fetch(task)).check(path, data.obs_dim, u_cols, Some(data.u.as_slice()))?;
     let store =
         EpisodeStore::from_fetch(data, config.dataset.keep_obs_dims, fetch_goal_map(task), path)?;
     let what = format!("{} episodes of {} steps", data.n_episodes, data.obs_per_episode - 1);
@@ -294,6 +289,73 @@ pub fn load_prepared(config: &ExperimentConfig, path: &Path) -> Result<PreparedD
     match config.env_kind(path)? {
         EnvKind::Maze2d(_) => prepare_data(config, D4rlDataset::read(path)?, path),
         EnvKind::Fetch(task) => prepare_fetch_data(config, &FetchDataset::read(path)?, task, path),
+    }
+}
+
+/// What a training dataset must fit: the lengths of the environment's observations and
+/// actions and the bound of its action space.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Spaces {
+    /// The environment.
+    pub env: EnvKind,
+    /// Length of an observation.
+    pub obs_dim: usize,
+    /// Length of an action.
+    pub action_dim: usize,
+    /// Every action dimension lies in `[-action_bound, action_bound]`.
+    pub action_bound: f32,
+}
+
+impl Spaces {
+    /// The spaces of `env` (Maze2D's and Fetch's constants in `ssd-env`).
+    pub fn of(env: EnvKind) -> Spaces {
+        let (obs_dim, action_dim) = match env {
+            EnvKind::Maze2d(_) => (ssd_env::maze2d::OBS_DIM, ssd_env::maze2d::ACTION_DIM),
+            EnvKind::Fetch(task) => (task.obs_dim(), ssd_env::fetch::ACTION_DIM),
+        };
+        Spaces { env, obs_dim, action_dim, action_bound: ssd_env::ACTION_BOUND as f32 }
+    }
+
+    /// Checks a dataset's observation and action lengths and its actions (row-major, when
+    /// given) against the spaces; the error says what does not fit and where.
+    pub fn check(
+        &self,
+        path: &Path,
+        obs_cols: usize,
+        action_cols: usize,
+        actions: Option<&[f32]>,
+    ) -> Result<(), TrainError> {
+        let misfit = |message: String| {
+            Err(TrainError::Spaces { path: path.into(), env: self.env.name().into(), message })
+        };
+        if obs_cols != self.obs_dim {
+            return misfit(format!(
+                "observations have {obs_cols} dims, the environment's {}",
+                self.obs_dim
+            ));
+        }
+        if action_cols != self.action_dim {
+            return misfit(format!(
+                "actions have {action_cols} dims, the environment's {}",
+                self.action_dim
+            ));
+        }
+        let bound = self.action_bound * (1.0 + 1e-6);
+        let actions = actions.unwrap_or_default();
+        let fits = |a: &f32| a.abs() <= bound; // false for NaN
+        let outside = actions.iter().filter(|a| !fits(a)).count();
+        if let Some(i) = actions.iter().position(|a| !fits(a)) {
+            let b = self.action_bound;
+            return misfit(format!(
+                "{outside} of {} action values lie outside the action space [-{b}, {b}], the \
+                 first at row {} dim {} ({}); rescale or clip the actions",
+                actions.len(),
+                i / self.action_dim,
+                i % self.action_dim,
+                actions[i]
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -320,4 +382,36 @@ fn finish_prepared(
         .n_windows();
     let lengths = store.length_stats();
     Ok(PreparedData { store, obs_normalizer, act_normalizer, repaired, lengths, n_windows })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn check(env: EnvKind, obs: usize, act: usize, actions: &[f32]) -> String {
+        match Spaces::of(env).check(Path::new("d.hdf5"), obs, act, Some(actions)) {
+            Ok(()) => "fits".into(),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn datasets_must_fit_the_environments_spaces() {
+        let maze = EnvKind::Maze2d(MazeLayout::Umaze);
+        assert_eq!(check(maze, 4, 2, &[0.5, -1.0, 1.0, 0.0]), "fits");
+        let e = check(maze, 5, 2, &[]);
+        assert!(e.contains("d.hdf5 does not fit maze2d-umaze") && e.contains("5 dims"), "{e}");
+        let e = check(maze, 4, 3, &[]);
+        assert!(e.contains("actions have 3 dims, the environment's 2"), "{e}");
+        let e = check(maze, 4, 2, &[0.5, 1e6, -2.0, 0.0]);
+        assert!(e.contains("2 of 4 action values") && e.contains("row 0 dim 1 (1000000)"), "{e}");
+        let e = check(maze, 4, 2, &[0.5, 0.0, f32::NAN, 0.0]);
+        assert!(e.contains("row 1 dim 0 (NaN)"), "{e}");
+        let push = EnvKind::Fetch(FetchTask::Push);
+        assert_eq!(check(push, 25, 4, &[1.0, -1.0, 0.0, 0.3]), "fits");
+        let e = check(push, 10, 4, &[]);
+        assert!(e.contains("fetch-push") && e.contains("observations have 10 dims"), "{e}");
+        let e = check(push, 25, 4, &[0.0, 0.0, 0.0, 1.5]);
+        assert!(e.contains("[-1, 1]") && e.contains("row 0 dim 3"), "{e}");
+    }
 }

@@ -37,6 +37,27 @@ pub enum TrainError {
         /// What is wrong.
         message: String,
     },
+    /// A run folder that another training writes into.
+    #[error(
+        "{path} is in use by another training ({holder}); wait for it to end, or train under \
+         another --name"
+    )]
+    RunInUse {
+        /// The run folder.
+        path: PathBuf,
+        /// Who holds it: process id, machine, command line and for how long.
+        holder: String,
+    },
+    /// A dataset that does not fit the spaces of the environment it is to train for.
+    #[error("{path} does not fit {env}: {message}")]
+    Spaces {
+        /// The dataset file.
+        path: PathBuf,
+        /// The environment.
+        env: String,
+        /// What does not fit.
+        message: String,
+    },
     /// A configuration file that cannot be read or does not parse.
     #[error("{path}: {message}")]
     Config {

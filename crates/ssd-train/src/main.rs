@@ -71,6 +71,13 @@ fn main() -> ExitCode {
     // same tensor sizes thousands of times (purging cost ~45k page faults per benchmark run).
     // SAFETY: sets a plain integer option of the allocator; valid at any time.
     unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) };
+    // Rust ignores SIGPIPE, so a write to a closed pipe (`ssd data inspect FILE | head`) fails and
+    // `println!` panics; with the default action the program ends quietly, as `cat` does.
+    // SAFETY: installs the default disposition of one signal before any thread is started.
+    #[cfg(unix)]
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     tracing_subscriber::fmt()
         .with_env_filter(

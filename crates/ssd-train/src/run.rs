@@ -3,6 +3,7 @@
 //!
 //! ```text
 //! runs/maze2d-umaze/default/
+//!   writer.lock                 who trains into the folder now (see [`RunDir::lock`])
 //!   config.toml                 the resolved config (profile and --set applied)
 //!   metrics.jsonl               one JSON object per logged iteration
 //!   checkpoints/step-00001000/  one folder per checkpoint, complete once state.json exists
@@ -90,6 +91,48 @@ impl RunDir {
         let root = root.into();
         std::fs::create_dir_all(root.join("checkpoints")).map_err(|e| run_error(&root, e))?;
         Ok(RunDir { root })
+    }
+
+    /// The one writer's right to the folder, for as long as the returned [`RunLock`] lives: an
+    /// exclusive lock on `writer.lock`, which names `holder` (who is asking, such as the
+    /// command line). A second caller gets [`TrainError::RunInUse`] naming the holder. The
+    /// operating system drops the lock when its process ends, however it ends, so the file a
+    /// killed run leaves behind does not block a `--resume`.
+    pub fn lock(&self, holder: &str) -> Result<RunLock, TrainError> {
+        use std::io::{Read, Seek, Write};
+        let path = self.root.join("writer.lock");
+        let mut file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(|e| run_error(&path, e))?;
+        match file.try_lock() {
+            Ok(()) => {
+                let line = format!("pid {} on {}: {holder}\n", std::process::id(), host_name());
+                file.set_len(0)
+                    .and_then(|()| file.rewind())
+                    .and_then(|()| file.write_all(line.as_bytes()))
+                    .and_then(|()| file.sync_data())
+                    .map_err(|e| run_error(&path, e))?;
+                Ok(RunLock { _file: file })
+            }
+            Err(std::fs::TryLockError::WouldBlock) => {
+                let mut holder = String::new();
+                let _ = file.read_to_string(&mut holder);
+                let since = std::fs::metadata(&path)
+                    .and_then(|m| m.modified())
+                    .ok()
+                    .and_then(|t| t.elapsed().ok())
+                    .map_or(String::new(), |d| format!(" for {} s", d.as_secs()));
+                Err(TrainError::RunInUse {
+                    path: self.root.clone(),
+                    holder: format!("{}{since}", holder.trim()),
+                })
+            }
+            Err(std::fs::TryLockError::Error(e)) => Err(run_error(&path, e)),
+        }
     }
 
     /// The folder.
@@ -275,6 +318,20 @@ fn load_pack<M: ModuleSnapshot>(module: &mut M, path: &Path) -> Result<(), Train
         return Err(run_error(path, format!("unexpected tensors {}", result.unused.join(", "))));
     }
     Ok(())
+}
+
+/// The right to write a run folder ([`RunDir::lock`]); dropping it lets the next writer in.
+#[derive(Debug)]
+pub struct RunLock {
+    _file: std::fs::File,
+}
+
+/// This machine's name, for a lock's holder line (`?` where the system does not say).
+fn host_name() -> String {
+    std::env::var("HOSTNAME")
+        .ok()
+        .or_else(|| std::fs::read_to_string("/proc/sys/kernel/hostname").ok())
+        .map_or_else(|| "?".into(), |h| h.trim().to_string())
 }
 
 fn run_error(path: &Path, e: impl std::fmt::Display) -> TrainError {

@@ -26,6 +26,9 @@ pub struct TrainSummary {
     pub seconds: f64,
     /// The last metrics.
     pub last: Option<StepMetrics>,
+    /// Whether `on_step` stopped the run before `config.train.steps` (after a checkpoint of the
+    /// last iteration, which `--resume` continues).
+    pub stopped: bool,
 }
 
 /// The shape of the trajectories of `prepared` under `config`.
@@ -40,14 +43,15 @@ pub fn trajectory_shape(config: &ExperimentConfig, prepared: &PreparedData) -> T
 
 /// Trains `config` on `prepared` in `run`, from scratch or (with `resume`) from the run's last
 /// checkpoint, up to `config.train.steps` iterations. `on_step` sees every iteration's metrics
-/// (for a progress bar). A metrics line per `log_every` iterations goes to `metrics.jsonl`, a
-/// checkpoint per `checkpoint_every` and one at the end.
+/// (for a progress bar); when it breaks, the run checkpoints that iteration and stops (a
+/// preempted job's SIGTERM). A metrics line per `log_every` iterations goes to `metrics.jsonl`,
+/// a checkpoint per `checkpoint_every` and one at the end.
 pub fn train(
     config: &ExperimentConfig,
     prepared: &PreparedData,
     run: &RunDir,
     resume: bool,
-    mut on_step: impl FnMut(&StepMetrics),
+    mut on_step: impl FnMut(&StepMetrics) -> std::ops::ControlFlow<()>,
 ) -> Result<TrainSummary, TrainError> {
     let backend: BackendKind = config.train.backend.parse()?;
     let device = backend.device()?;
@@ -117,9 +121,10 @@ pub fn train(
     let started = Instant::now();
     let mut last = None;
     let mut follower = None;
+    let mut stopped = false;
     while ssd.step < config.train.steps {
         let m = ssd.train_step(&sampler)?;
-        on_step(&m);
+        let stop = on_step(&m).is_break();
         if m.step.is_multiple_of(config.train.log_every) {
             let elapsed = started.elapsed().as_secs_f64();
             let line = serde_json::json!({
@@ -148,19 +153,25 @@ pub fn train(
                 message: e.to_string(),
             })?;
         }
-        if m.step.is_multiple_of(config.train.checkpoint_every) || m.step == config.train.steps {
+        let end = m.step == config.train.steps;
+        if m.step.is_multiple_of(config.train.checkpoint_every) || end || stop {
             // Metrics up to here are on disk before the checkpoint that covers them.
             metrics.flush().ok();
             run.save_checkpoint(&ssd)?;
             run.prune_checkpoints(KEEP_CHECKPOINTS)?;
         }
         last = Some(m);
+        if stop && !end {
+            stopped = true;
+            break;
+        }
     }
     Ok(TrainSummary {
         steps: ssd.step,
         new_steps: ssd.step - start_step,
         seconds: started.elapsed().as_secs_f64(),
         last,
+        stopped,
     })
 }
 
@@ -182,7 +193,7 @@ fn evaluate_during_training(
                 .into_iter()
                 .map(|task| {
                     let eval = crate::eval::EvalConfig {
-                        episodes: config.eval.episodes,
+                        episodes: config.eval.every_episodes.unwrap_or(config.eval.episodes),
                         target_v: config.eval.target_v,
                         replan_every,
                         task,
@@ -205,7 +216,7 @@ fn evaluate_during_training(
         }
         EnvKind::Fetch(task) => {
             let eval = crate::eval::FetchEvalConfig {
-                episodes: config.eval.episodes,
+                episodes: config.eval.every_episodes.unwrap_or(config.eval.episodes),
                 target_v: config.eval.target_v,
                 replan_every,
                 seed: config.train.seed,

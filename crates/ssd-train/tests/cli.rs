@@ -34,6 +34,18 @@ fn gen_data_inspect_and_verify() {
     assert!(inspect.status.success(), "{t}");
     assert!(t.contains("[5000, 4]") && t.contains("infos/qvel") && t.contains("seed = 3"), "{t}");
 
+    // Its reader gone (`ssd data inspect FILE | head`), inspect ends quietly, without a panic.
+    let mut closed = Command::new(env!("CARGO_BIN_EXE_ssd"))
+        .current_dir(dir.path())
+        .args(["data", "inspect", "data/maze2d-umaze.hdf5"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(closed.stdout.take());
+    let out = closed.wait_with_output().unwrap();
+    assert!(!text(&out).contains("panicked"), "{}", text(&out));
+
     let verify = ssd(dir.path(), &["data", "verify", "data/maze2d-umaze.hdf5"]);
     let t = text(&verify);
     assert!(verify.status.success(), "{t}");
@@ -233,6 +245,8 @@ fn train_prepares_the_dataset_once() {
             "evals",
             "--set",
             "eval.every=2",
+            "--set",
+            "eval.every_episodes=1",
         ],
     );
     assert!(out.status.success(), "{}", text(&out));
@@ -246,6 +260,7 @@ fn train_prepares_the_dataset_once() {
     assert_eq!(evals.len(), 2, "{lines}");
     assert_eq!(evals[1]["eval"]["step"], 4);
     assert_eq!(evals[1]["eval"]["reports"][1]["protocol"], "multi-task");
+    assert_eq!(evals[1]["eval"]["reports"][1]["episodes"], 1);
 }
 
 #[test]
@@ -259,6 +274,33 @@ fn train_keeps_a_corrupt_dataset_and_says_so() {
     let t = text(&out);
     assert!(t.contains("data/tiny.hdf5") && t.contains("not an HDF5 file"), "{t}");
     assert_eq!(std::fs::read_to_string(dir.path().join("data/tiny.hdf5")).unwrap(), "garbage");
+}
+
+#[test]
+fn a_dataset_that_does_not_fit_the_environment_is_refused_before_training() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();
+    train_tiny(dir.path(), &["--prepare-only"]);
+    let good = ssd_data::D4rlDataset::read(dir.path().join("data/tiny.hdf5")).unwrap();
+    let attributes = ssd_data::read_attributes(dir.path().join("data/tiny.hdf5")).unwrap();
+    let n = good.len();
+    let mut scaled = good.clone();
+    scaled.actions.mapv_inplace(|a| a * 1e6);
+    let mut wide = good.clone();
+    wide.actions = ndarray::Array2::zeros((n, 3));
+    for (name, data, says) in [
+        ("scaled", scaled, "outside the action space [-1, 1]"),
+        ("wide", wide, "actions have 3 dims, the environment's 2"),
+    ] {
+        let file = format!("data/{name}.hdf5");
+        data.write(dir.path().join(&file), &attributes).unwrap();
+        let set = format!("dataset.path={file}");
+        let out =
+            ssd(dir.path(), &["train", "maze2d-umaze", "--config", "tiny.toml", "--set", &set]);
+        let t = text(&out);
+        assert!(!out.status.success() && t.contains(says) && t.contains(&file), "{t}");
+        assert!(!dir.path().join("runs").exists(), "nothing was trained: {t}");
+    }
 }
 
 #[test]
@@ -335,6 +377,132 @@ fn a_resumed_run_matches_an_uninterrupted_one() {
         ssd_model::ConditionPromptedUnet::load(&ckpt.join("ema.safetensors"), &device).unwrap();
     assert_eq!(model.shape().horizon, 16);
     assert!(meta["ssd.normalizer.obs"].contains("min-max"), "{meta:?}");
+}
+
+#[test]
+fn a_second_training_in_one_run_folder_fails_at_once_and_a_killed_ones_lock_does_not_block() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();
+    let sets = [
+        "--name",
+        "busy",
+        "--set",
+        "train.steps=2000",
+        "--set",
+        "train.checkpoint_every=20",
+        "--set",
+        "eval.at_end=false",
+    ];
+    train_tiny(dir.path(), &["--prepare-only"]);
+    let args = [&["train", "maze2d-umaze", "--config", "tiny.toml"][..], &sets].concat();
+    let mut first = Command::new(env!("CARGO_BIN_EXE_ssd"))
+        .current_dir(dir.path())
+        .args(&args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let run = dir.path().join("runs/maze2d-umaze/busy");
+    let started = std::time::Instant::now();
+    while metrics_lines(&run) < 2 {
+        assert!(started.elapsed().as_secs() < 120, "the first training never logged");
+        assert!(first.try_wait().unwrap().is_none(), "the first training ended early");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let config = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    for resume in [false, true] {
+        let second =
+            ssd(dir.path(), &[&args[..], if resume { &["--resume"] } else { &[] }].concat());
+        let t = text(&second);
+        assert!(!second.status.success(), "{t}");
+        assert!(
+            t.contains("in use by another training") && t.contains(&format!("pid {}", first.id())),
+            "{t}"
+        );
+        assert!(t.contains("--name busy"), "the holder's command line is named: {t}");
+    }
+    assert_eq!(std::fs::read_to_string(run.join("config.toml")).unwrap(), config);
+    let before = metrics_lines(&run);
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    assert!(metrics_lines(&run) >= before, "the first run's metrics were not cut");
+
+    // Killed (SIGKILL), the first leaves its lock file behind; it does not block a resume.
+    assert!(first.try_wait().unwrap().is_none(), "the first training is still running");
+    first.kill().unwrap();
+    first.wait().unwrap();
+    assert!(run.join("writer.lock").exists());
+    train_tiny(dir.path(), &[&sets[..], &["--resume"]].concat());
+    let m = metrics(dir.path(), "busy");
+    assert_eq!(m.last().unwrap()["step"], 2000);
+}
+
+/// Fault injection: a run killed with SIGKILL at 10 points of its training (some of them while
+/// a checkpoint is written), resumed after each, and a run stopped by SIGTERM and resumed as a
+/// requeued Slurm task would be, both end with the metrics of an uninterrupted run.
+#[test]
+fn runs_killed_at_ten_points_or_terminated_resume_to_the_uninterrupted_metrics() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();
+    let sets = |name: &'static str| {
+        let mut v = vec!["--name", name, "--set", "train.steps=60", "--set"];
+        v.extend(["train.checkpoint_every=5", "--set", "eval.at_end=false", "--resume"]);
+        v
+    };
+    train_tiny(dir.path(), &sets("whole"));
+    let whole = metrics(dir.path(), "whole");
+    assert_eq!(whole.len(), 60);
+    let spawn = |name: &'static str| {
+        let args = [&["train", "maze2d-umaze", "--config", "tiny.toml"][..], &sets(name)].concat();
+        Command::new(env!("CARGO_BIN_EXE_ssd"))
+            .current_dir(dir.path())
+            .args(&args)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let wait_for_lines = |run: &Path, n: usize, child: &mut std::process::Child| {
+        let started = std::time::Instant::now();
+        while metrics_lines(run) < n && child.try_wait().unwrap().is_none() {
+            assert!(started.elapsed().as_secs() < 120, "no progress to {n} lines");
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+    };
+    // Kill points: one in each stretch of 5 iterations, drawn by a fixed-seed generator.
+    let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+    let run = dir.path().join("runs/maze2d-umaze/killed");
+    for i in 0..10 {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        let at = 5 * i + 1 + (state >> 33) as usize % 5;
+        let mut child = spawn("killed");
+        wait_for_lines(&run, at, &mut child);
+        assert!(child.try_wait().unwrap().is_none(), "killed while running, at {at}");
+        child.kill().unwrap();
+        child.wait().unwrap();
+    }
+    train_tiny(dir.path(), &sets("killed"));
+    assert_eq!(metrics(dir.path(), "killed"), whole);
+
+    // SIGTERM: the run checkpoints its iteration, says so and stops; a resume finishes it.
+    let run = dir.path().join("runs/maze2d-umaze/terminated");
+    let mut child = spawn("terminated");
+    wait_for_lines(&run, 22, &mut child);
+    // SAFETY: sends a signal to our own child process.
+    assert_eq!(unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) }, 0);
+    let out = child.wait_with_output().unwrap();
+    let t = text(&out);
+    assert!(!out.status.success() && t.contains("stopped by SIGTERM after iteration"), "{t}");
+    assert!(!t.contains("panicked"), "{t}");
+    let step: usize =
+        t.split("after iteration ").nth(1).unwrap().split(' ').next().unwrap().parse().unwrap();
+    assert!(step < 60, "{t}");
+    assert!(run.join(format!("checkpoints/step-{step:08}/state.json")).exists(), "{t}");
+    train_tiny(dir.path(), &sets("terminated"));
+    assert_eq!(metrics(dir.path(), "terminated"), whole);
+}
+
+fn metrics_lines(run: &Path) -> usize {
+    std::fs::read_to_string(run.join("metrics.jsonl")).map_or(0, |t| t.lines().count())
 }
 
 #[test]
@@ -454,6 +622,13 @@ fn profiles_and_sets_are_checked() {
     assert!(!out.status.success() && text(&out).contains("train.data_parallel"), "{}", text(&out));
     let out = run(&["--set", "eval.replan_every=17"]);
     assert!(!out.status.success() && text(&out).contains("eval.replan_every"), "{}", text(&out));
+    let out = run(&["--set", "eval.target_v=-1"]);
+    assert!(!out.status.success() && text(&out).contains("eval.target_v"), "{}", text(&out));
+    // Run names stay inside the runs folder.
+    for name in ["../../x", "/tmp/abs", ".hidden", "a/b", ""] {
+        let out = run(&["--name", name]);
+        assert!(!out.status.success() && text(&out).contains("not a run name"), "{}", text(&out));
+    }
     assert!(run(&["--profile", "paper"]).status.success());
 }
 

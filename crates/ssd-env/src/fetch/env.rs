@@ -291,6 +291,7 @@ impl FetchEnv {
             name: task.name().to_string(),
             obs_dim: task.obs_dim(),
             action_dim: ACTION_DIM,
+            action_bound: crate::ACTION_BOUND,
             goal_dim: GOAL_DIM,
             nq: data.model().ffi().nq as usize,
             nv: data.model().ffi().nv as usize,

@@ -13,6 +13,13 @@ use crate::seed::{EnvRng, rng_for};
 
 /// Distance to the target within which the sparse reward is 1 (and the episode counts a success).
 pub const GOAL_RADIUS: f64 = 0.5;
+
+/// Length of a Maze2D observation: the particle's position and velocity `(x, y, vx, vy)`.
+pub const OBS_DIM: usize = 4;
+
+/// Length of a Maze2D action: the force on the particle `(fx, fy)`, each in
+/// `[-ACTION_BOUND, ACTION_BOUND]` ([`crate::ACTION_BOUND`]).
+pub const ACTION_DIM: usize = 2;
 /// D4RL clips each velocity component to this magnitude before every step.
 pub const MAX_VELOCITY: f64 = 5.0;
 /// Uniform jitter (half-width) added to a cell index by `reset` and `set_target`.
@@ -73,8 +80,9 @@ impl Maze2dEnv {
         let goal = grid.goal_cell().expect("built-in layouts have a goal cell");
         let spec = EnvSpec {
             name: layout.name().to_string(),
-            obs_dim: 4,
-            action_dim: 2,
+            obs_dim: OBS_DIM,
+            action_dim: ACTION_DIM,
+            action_bound: crate::ACTION_BOUND,
             goal_dim: 2,
             nq: 2,
             nv: 2,

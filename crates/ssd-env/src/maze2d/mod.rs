@@ -13,7 +13,8 @@ pub use controller::{
     ControllerConfig, GRID_ACTIONS, GridPlanner, WaypointController, free_cells_i64, gridify,
 };
 pub use env::{
-    CELL_JITTER, GOAL_RADIUS, INIT_VEL_STD, MAX_VELOCITY, Maze2dEnv, MazeTask, within_goal,
+    ACTION_DIM, CELL_JITTER, GOAL_RADIUS, INIT_VEL_STD, MAX_VELOCITY, Maze2dEnv, MazeTask, OBS_DIM,
+    within_goal,
 };
 pub use layout::{
     CELL_HALF, Cell, CellIdx, LARGE_MAZE, MEDIUM_MAZE, MazeGrid, MazeLayout, PARTICLE_OFFSET,

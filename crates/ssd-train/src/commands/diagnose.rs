@@ -48,8 +48,8 @@ pub struct RunArgs {
     /// Episodes whose first plans are checked against the walls, per protocol.
     #[arg(long, default_value_t = 50)]
     pub plans: usize,
-    /// Target value of those plans (default: the config's `eval.target_v`).
-    #[arg(long)]
+    /// Target value of those plans (default: the config's `eval.target_v`), in (0, 1].
+    #[arg(long, value_parser = super::target_value)]
     pub target_v: Option<f32>,
     /// Seed of those episodes and of the sampling noise.
     #[arg(long, default_value_t = 0)]

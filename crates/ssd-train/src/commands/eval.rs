@@ -21,7 +21,8 @@ pub struct Args {
     pub episodes: Option<usize>,
     /// Target value v of the plans (default: the config's `eval.target_v`; the paper's:
     /// umaze 0.2, medium 0.05, large 0.1, Reach 1.0, PickAndPlace 0.2, Push 0.025, Slide 0.05).
-    #[arg(long)]
+    /// In (0, 1].
+    #[arg(long, value_parser = super::target_value)]
     pub target_v: Option<f32>,
     /// Only the Multi2D protocol (a random goal per episode).
     #[arg(long, conflicts_with = "single")]

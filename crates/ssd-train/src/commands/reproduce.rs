@@ -504,6 +504,10 @@ fn slurm_script(
         format!("#SBATCH --mem={}G", r.memory_gb),
         format!("#SBATCH --time={}", r.time_minutes),
         format!("#SBATCH --output={}/logs/%x-%a.out", slurm.display()),
+        // A preempted task gets SIGTERM, checkpoints, and is queued again; it then resumes
+        // (every task trains with --resume), its log appended to.
+        "#SBATCH --requeue".to_string(),
+        "#SBATCH --open-mode=append".to_string(),
     ];
     if r.gpus > 0 {
         lines.push(format!("#SBATCH --gres=gpu:{}", r.gpus));

@@ -34,8 +34,9 @@ pub struct Args {
     /// --features wgpu`).
     #[arg(long, value_name = "NAME")]
     pub backend: Option<String>,
-    /// Run name: the run folder is `<runs>/<env>/<name>/`.
-    #[arg(long, default_value = "default")]
+    /// Run name: the run folder is `<runs>/<env>/<name>/` (letters, digits, `.`, `_` and `-`;
+    /// no path).
+    #[arg(long, default_value = "default", value_parser = run_name)]
     pub name: String,
     /// Folder of the run folders.
     #[arg(long, default_value = "runs")]
@@ -65,6 +66,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
 
     let run = RunDir::create(args.runs.join(&config.env).join(&args.name))?;
+    let command_line: Vec<String> = std::env::args().collect();
+    let _writer = run.lock(&command_line.join(" "))?;
     let bar = super::progress_bar(config.train.steps as u64, "train");
     if args.resume
         && let Some(latest) = run.latest_checkpoint()?
@@ -72,6 +75,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         let step = latest.file_name().and_then(|n| n.to_str()).unwrap_or_default();
         bar.set_position(step.trim_start_matches("step-").parse().unwrap_or(0));
     }
+    let terminated = sigterm::catch();
     let summary = ssd_train::trainer::train(&config, &prepared, &run, args.resume, |m| {
         bar.set_position(m.step as u64);
         if m.step.is_multiple_of(config.train.log_every) {
@@ -80,9 +84,24 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 m.diffusion_loss, m.critic_loss, m.q_mean
             ));
         }
+        if terminated.load(std::sync::atomic::Ordering::SeqCst) {
+            std::ops::ControlFlow::Break(())
+        } else {
+            std::ops::ControlFlow::Continue(())
+        }
     });
+    sigterm::release();
     bar.finish_and_clear();
     let summary = summary?;
+    if summary.stopped {
+        anyhow::bail!(
+            "stopped by SIGTERM after iteration {} of {}, its checkpoint written in {}; continue \
+             the run with --resume",
+            summary.steps,
+            config.train.steps,
+            run.root().display()
+        );
+    }
     println!(
         "{}: {} iterations in {} ({} new in {:.1} s, {:.2} it/s); last: {}",
         args.experiment,
@@ -227,6 +246,44 @@ pub fn prepare_dataset(
         prepared.repaired,
     );
     Ok(prepared)
+}
+
+/// SIGTERM (what Slurm and most schedulers send before they preempt or cancel a job) during
+/// training: a flag the training loop checks after each iteration, checkpointing and stopping.
+mod sigterm {
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    static TERMINATED: AtomicBool = AtomicBool::new(false);
+
+    extern "C" fn on_signal(_: libc::c_int) {
+        // A store to an atomic is async-signal-safe.
+        TERMINATED.store(true, Ordering::SeqCst);
+    }
+
+    /// Catches SIGTERM from now on; the flag it sets.
+    pub fn catch() -> &'static AtomicBool {
+        // SAFETY: the handler only stores to an atomic.
+        unsafe { libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t) };
+        &TERMINATED
+    }
+
+    /// SIGTERM ends the program again (after training: evaluations are not resumable).
+    pub fn release() {
+        // SAFETY: installs the default disposition.
+        unsafe { libc::signal(libc::SIGTERM, libc::SIG_DFL) };
+    }
+}
+
+/// A run name that stays inside the runs folder: a plain name, not a path.
+fn run_name(s: &str) -> Result<String, String> {
+    let plain = s.chars().all(|c| c.is_ascii_alphanumeric() || "._-".contains(c));
+    if s.is_empty() || !plain || s.starts_with('.') {
+        return Err(format!(
+            "{s:?} is not a run name: use letters, digits, '.', '_' and '-', not starting with \
+             '.' (the run folder is <runs>/<env>/<name>/)"
+        ));
+    }
+    Ok(s.to_string())
 }
 
 fn known_experiments() -> Vec<String> {
