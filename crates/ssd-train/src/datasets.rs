@@ -20,8 +20,8 @@ use crate::error::TrainError;
 mod fetch;
 
 pub use fetch::{
-    EpisodeDeviation, FetchReplayReport, fetch_attributes, fetch_dataset, guess_fetch_task,
-    replay_fetch,
+    EpisodeDeviation, FetchReplayReport, ObsGroup, SPREAD_PERTURBATION, fetch_attributes,
+    fetch_dataset, guess_fetch_task, replay_fetch,
 };
 
 /// The MuJoCo version our simulator runs (fixed by `mujoco-rs` 7.0.0).

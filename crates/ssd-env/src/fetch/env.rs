@@ -658,6 +658,49 @@ mod tests {
         assert!(e[0].abs() < 1e-15 && e[1].abs() < 1e-15 && (e[2] - a).abs() < 1e-15, "{e:?}");
     }
 
+    /// Rotation matrices at and near gimbal lock (pitch +-pi/2, where gymnasium-robotics takes
+    /// its other branch) and yaws of pi whose sign rests on a signed zero, with the angles
+    /// gymnasium-robotics' `rotations.mat2euler` gives for them (its formulas evaluated in
+    /// Python's float64; the matrices from its `euler2mat`).
+    #[test]
+    fn mat2euler_follows_gymnasium_robotics_near_gimbal_lock() {
+        let pi = std::f64::consts::PI;
+        #[rustfmt::skip]
+        let cases: [([f64; 9], [f64; 3]); 8] = [
+            // euler2mat([0.3, pi/2, 0.2]): the lock branch, x folded into z.
+            ([6.001176987522884e-17, -1.216498800234592e-17, 1.0, 0.479425538604203,
+              0.8775825618903728, -1.809539375855869e-17, -0.8775825618903728,
+              0.479425538604203, 5.849748867581718e-17], [0.0, pi / 2.0, 0.5]),
+            // euler2mat([0.3, pi/2 - 1e-9, 0.2]): just outside the lock.
+            ([9.800667189440837e-10, -1.9866935939802336e-10, 1.0, 0.479425538604203,
+              0.8775825618903728, -2.9552024920818483e-10, -0.8775825618903728,
+              0.479425538604203, 9.553366266679902e-10], [0.3, 1.5707963257948965, 0.2]),
+            // euler2mat([0.3, -pi/2, -0.7]).
+            ([4.683307682554046e-17, 3.944695643148745e-17, -1.0, -0.8414709848078965,
+              0.5403023058681398, -1.809539375855869e-17, 0.5403023058681398,
+              0.8414709848078965, 5.849748867581718e-17], [0.0, -pi / 2.0, -1.0]),
+            // euler2mat([pi, 0, 0]) and euler2mat([0, 0, pi]).
+            ([1.0, -0.0, 0.0, 0.0, -1.0, -1.2246467991473532e-16, 0.0, 1.2246467991473532e-16,
+              -1.0], [pi, 0.0, 0.0]),
+            ([-1.0, -1.2246467991473532e-16, 0.0, 1.2246467991473532e-16, -1.0, -0.0, 0.0, 0.0,
+              1.0], [0.0, 0.0, pi]),
+            // euler2mat([1, 1.5707963, 2]).
+            ([-1.1150611449467495e-08, -2.436453051682678e-08, 0.9999999999999997,
+              0.1411200080598674, -0.9899924966004453, -2.2547128017229786e-08,
+              0.9899924966004454, 0.14112000805986713, 1.4477344410389314e-08],
+             [0.9999999999999999, pi / 2.0 - 2.679_489_66e-8, 2.0]),
+            // A yaw of pi: the sign of a zero entry picks -pi or pi, as in numpy's arctan2.
+            ([-1.0, 0.0, 0.0, -0.0, -1.0, 0.0, 0.0, 0.0, 1.0], [-0.0, 0.0, -pi]),
+            ([-1.0, -0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 1.0], [-0.0, 0.0, pi]),
+        ];
+        for (mat, want) in cases {
+            let got = mat2euler(&mat);
+            for k in 0..3 {
+                assert!((got[k] - want[k]).abs() < 1e-12, "{mat:?}: {got:?} against {want:?}");
+            }
+        }
+    }
+
     #[test]
     fn missing_assets_say_to_run_setup() {
         let err = FetchEnv::with_assets(FetchTask::Push, Path::new("/nonexistent")).err().unwrap();

@@ -14,7 +14,8 @@ use ssd_data::{
 use ssd_env::fetch::DISTANCE_THRESHOLD;
 use ssd_env::{FetchTask, MazeLayout};
 use ssd_train::datasets::{
-    EpisodeDeviation, SegmentDeviation, guess_fetch_task, guess_layout, replay_fetch, replay_maze2d,
+    EpisodeDeviation, ObsGroup, SPREAD_PERTURBATION, SegmentDeviation, guess_fetch_task,
+    guess_layout, replay_fetch, replay_maze2d,
 };
 
 /// Flags of `ssd data inspect`.
@@ -43,8 +44,11 @@ pub struct VerifyArgs {
     ///
     /// Fetch: the open-loop deviation of the observations and achieved goals (the simulator
     /// reset to each episode's recorded object position and goal, then driven by its recorded
-    /// actions). Our own files replay to exactly 0; files made by another simulator differ by
-    /// its rounding, grown by contacts along the episode.
+    /// actions), per group (positions, angles compared on the circle, velocities). Our own
+    /// files replay to exactly 0; files made by another simulator differ by its rounding, grown
+    /// by contacts along the episode, so an episode also passes within the simulator's own
+    /// spread: how far a second replay from an object start moved by 1e-6 drifts (large where
+    /// contacts make the task chaotic, as in Slide).
     #[arg(long, default_value_t = 1e-4)]
     pub tolerance: f64,
     /// Worker threads [default: all cores].
@@ -287,7 +291,7 @@ fn verify_fetch(args: &VerifyArgs, attributes: &ssd_data::Attributes) -> anyhow:
     sorted.sort_by(f64::total_cmp);
     let pct = |p: f64| sorted[((sorted.len() as f64 - 1.0) * p).round() as usize];
     let initial = report.episodes.iter().map(|e| e.initial).fold(0.0, f64::max);
-    let over = report.episodes.iter().filter(|e| e.max > args.tolerance || e.max.is_nan()).count();
+    let over = report.episodes.iter().filter(|e| !e.within(args.tolerance)).count();
     let dim_name = |k: usize| {
         if k < data.obs_dim { format!("o[{k}]") } else { format!("ag[{}]", k - data.obs_dim) }
     };
@@ -304,6 +308,19 @@ fn verify_fetch(args: &VerifyArgs, attributes: &ssd_data::Attributes) -> anyhow:
         );
     }
     println!("per episode: median {:.3e}, 99% {:.3e}", pct(0.5), pct(0.99));
+    println!(
+        "per group (spread: the simulator's own, its object's start moved by \
+         {SPREAD_PERTURBATION:e}; over: episodes beyond both the tolerance and the spread):\n  \
+         {:>10} {:>10} {:>10} {:>6}",
+        "group", "largest", "spread", "over"
+    );
+    for (g, group) in ObsGroup::ALL.iter().enumerate() {
+        let largest = report.episodes.iter().map(|e| e.groups[g]).fold(0.0, f64::max);
+        let spread = report.episodes.iter().map(|e| e.spread[g]).fold(0.0, f64::max);
+        let tolerance = args.tolerance;
+        let over = report.episodes.iter().filter(|e| !e.group_within(g, tolerance)).count();
+        println!("  {:>10} {largest:>10.3e} {spread:>10.3e} {over:>6}", group.name());
+    }
     println!(
         "worst episodes:\n  {:>9} {:>10} {:>10} {:>6} {:>7}",
         "episode", "largest", "first obs", "obs", "dim"
@@ -326,10 +343,16 @@ fn verify_fetch(args: &VerifyArgs, attributes: &ssd_data::Attributes) -> anyhow:
         );
     }
     if over == 0 {
-        println!("PASS: every episode replays within {:e}", args.tolerance);
+        println!(
+            "PASS: every episode replays within {:e} or the simulator's own spread",
+            args.tolerance
+        );
         Ok(ExitCode::SUCCESS)
     } else {
-        println!("FAIL: {over} of {n} episodes deviate by more than {:e}", args.tolerance);
+        println!(
+            "FAIL: {over} of {n} episodes deviate by more than {:e} and the simulator's own spread",
+            args.tolerance
+        );
         Ok(ExitCode::from(1))
     }
 }
