@@ -227,11 +227,25 @@ fn test(root: &Path, tools: &setup::Tools, extra: &[String]) -> anyhow::Result<E
 /// (unless `--no-torch` is among the flags).
 fn bench(root: &Path, tools: &setup::Tools, args: &[String]) -> anyhow::Result<ExitCode> {
     let mut args = args.to_vec();
+    let everything = !args
+        .iter()
+        .any(|a| ["--smoke", "--help", "-h"].contains(&a.as_str()) || a.starts_with("--suite"));
     if !args.iter().any(|a| a == "--no-torch" || a == "--help" || a == "-h") {
         let python = setup::setup_bench_python(root)?;
         args.insert(0, format!("--python={}", python.display()));
     }
-    ssd(root, tools, "bench", &args)
+    let code = ssd(root, tools, "bench", &args)?;
+    if everything && code == ExitCode::SUCCESS {
+        // The input fuzzer at full strength (CI runs 300 cases per target in the tests).
+        eprintln!("==> fuzzing configs, --set and HDF5 readers: 10,000 cases each");
+        let mut cmd = cargo(root, tools);
+        cmd.args(["test", "--release", "--locked", "-p", "ssd-train", "--test", "fuzz"]);
+        cmd.env("SSD_FUZZ_CASES", "10000");
+        if !status(&mut cmd, "the fuzz run")? {
+            bail!("the fuzz run found a panic or a hang");
+        }
+    }
+    Ok(code)
 }
 
 /// `reproduce-tables --launcher slurm` against a real single-node Slurm (`tests/slurm/run.sh`):

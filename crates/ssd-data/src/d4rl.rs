@@ -180,6 +180,7 @@ impl D4rlDataset {
 pub fn read_attributes(path: impl AsRef<Path>) -> Result<Attributes> {
     let path = path.as_ref();
     let file = open(path)?;
+    crate::h5::check_global_heaps(path)?;
     let mut out = Attributes::new();
     for name in file.attr_names().map_err(|e| hdf5_err(path, "/", e))? {
         let attr = file.attr(&name).map_err(|e| hdf5_err(path, &format!("@{name}"), e))?;

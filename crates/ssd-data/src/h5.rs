@@ -49,6 +49,85 @@ pub(crate) fn open(path: &Path) -> Result<hdf5::File> {
     Ok(file)
 }
 
+/// Checks the file's global heap collections (where HDF5 keeps variable-length data, such as
+/// our string attributes) before HDF5 reads them. HDF5 1.14's reader loops forever on a
+/// collection whose free-space object has size 0, which a run of zeroed bytes produces (found
+/// by `tests/fuzz.rs`); this walks each collection's objects by the same rules and calls such
+/// a file damaged instead.
+pub(crate) fn check_global_heaps(path: &Path) -> Result<()> {
+    use std::io::{Seek, SeekFrom};
+    let io = |source| DataError::Io { path: path.into(), source };
+    let mut file = std::fs::File::open(path).map_err(io)?;
+    let mut buf = vec![0u8; 1 << 20];
+    let mut pos = 0u64; // the file offset of buf[0]
+    loop {
+        file.seek(SeekFrom::Start(pos)).map_err(io)?;
+        let n = read_up_to(&mut file, &mut buf).map_err(io)?;
+        let starts: Vec<u64> = (0..n.saturating_sub(3))
+            .filter(|&i| &buf[i..i + 4] == b"GCOL")
+            .map(|i| pos + i as u64)
+            .collect();
+        for start in starts {
+            if !collection_advances(&mut file, start).map_err(io)? {
+                return Err(DataError::Corrupt {
+                    path: path.into(),
+                    message: format!(
+                        "global heap collection at byte {start} has an object of size 0"
+                    ),
+                });
+            }
+        }
+        if n < buf.len() {
+            return Ok(());
+        }
+        pos += (n - 3) as u64; // a signature across the boundary is seen in the next block
+    }
+}
+
+/// Whether the objects of the global heap collection at `start` each move the walk on (false:
+/// HDF5's reader would loop forever). Not a collection (a chance "GCOL" in data): true.
+fn collection_advances(file: &mut std::fs::File, start: u64) -> std::io::Result<bool> {
+    use std::io::{Seek, SeekFrom};
+    // "GCOL", version 1, 3 reserved bytes, the collection's size (8 bytes, at least HDF5's
+    // minimum of 4096); then objects, each a 16-byte header (index, references, reserved, size)
+    // and its data padded to 8 bytes, the free space (index 0) last and unpadded.
+    let mut header = [0u8; 16];
+    file.seek(SeekFrom::Start(start))?;
+    if read_up_to(file, &mut header)? < 16 {
+        return Ok(true);
+    }
+    let size = u64::from_le_bytes(header[8..16].try_into().expect("8 bytes"));
+    if header[4] != 1 || !(4096..=1 << 26).contains(&size) {
+        return Ok(true);
+    }
+    let mut body = vec![0u8; size as usize];
+    file.seek(SeekFrom::Start(start))?;
+    let end = read_up_to(file, &mut body)?;
+    let mut p = 16;
+    while p + 16 <= end {
+        let index = u16::from_le_bytes([body[p], body[p + 1]]);
+        let object = u64::from_le_bytes(body[p + 8..p + 16].try_into().expect("8 bytes"));
+        let need = if index > 0 { 16 + object.div_ceil(8).saturating_mul(8) } else { object };
+        if need == 0 {
+            return Ok(false);
+        }
+        p = p.saturating_add(usize::try_from(need).unwrap_or(usize::MAX));
+    }
+    Ok(true)
+}
+
+/// Reads until `buf` is full or the file ends; the bytes read.
+fn read_up_to(file: &mut std::fs::File, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut n = 0;
+    while n < buf.len() {
+        match file.read(&mut buf[n..])? {
+            0 => break,
+            k => n += k,
+        }
+    }
+    Ok(n)
+}
+
 /// Marks the descriptor of a file HDF5 opened (with the POSIX `sec2` driver) close-on-exec.
 ///
 /// HDF5 opens files without `O_CLOEXEC`. A child process that any thread starts while the file

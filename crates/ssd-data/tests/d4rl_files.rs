@@ -229,3 +229,22 @@ fn failed_write_keeps_the_old_file() {
     let leftovers: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
     assert_eq!(leftovers.len(), 1, "no temporary files are left behind");
 }
+
+/// HDF5 1.14 loops forever reading a string attribute whose global heap collection was zeroed
+/// past its header (found by the fuzzer in ssd-train's tests); the read says the file is
+/// damaged instead, at once.
+#[test]
+fn a_zeroed_global_heap_is_damage_not_a_hang() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_sample(dir.path(), "a.hdf5", 100);
+    let mut bytes = std::fs::read(&path).unwrap();
+    let at = bytes.windows(4).position(|w| w == b"GCOL").expect("string attributes live there");
+    bytes[at + 16..at + 64].fill(0);
+    std::fs::write(&path, bytes).unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || tx.send(ssd_data::read_attributes(&path).map(|_| ())).unwrap());
+    let result = rx.recv_timeout(std::time::Duration::from_secs(20)).expect("no hang");
+    let e = result.unwrap_err();
+    assert!(matches!(e, DataError::Corrupt { .. }), "{e}");
+    assert!(e.to_string().contains("global heap collection"), "{e}");
+}
