@@ -501,6 +501,73 @@ fn runs_killed_at_ten_points_or_terminated_resume_to_the_uninterrupted_metrics()
     assert_eq!(metrics(dir.path(), "terminated"), whole);
 }
 
+/// A disk that fills during a checkpoint: the run stops with a clear error, keeps its earlier
+/// checkpoints, and once space is freed `--resume` ends with the uninterrupted metrics. The
+/// disk is a small tmpfs, which needs root (or CAP_SYS_ADMIN); without, the test says so and
+/// passes.
+#[test]
+fn a_full_disk_during_a_checkpoint_loses_nothing_and_resumes_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();
+    let sets = |runs: &str| {
+        let v = ["--set", "train.steps=6", "--set", "eval.at_end=false", "--runs", runs];
+        v.map(String::from).to_vec()
+    };
+    let args = |runs: &str, extra: &[&str]| {
+        let mut v: Vec<String> =
+            ["train", "maze2d-umaze", "--config", "tiny.toml"].map(String::from).to_vec();
+        v.extend(sets(runs));
+        v.extend(extra.iter().map(|s| s.to_string()));
+        v
+    };
+    let run = |a: Vec<String>| ssd(dir.path(), &a.iter().map(String::as_str).collect::<Vec<_>>());
+    let whole = run(args("runs", &[]));
+    assert!(whole.status.success(), "{}", text(&whole));
+    let checkpoint = dir.path().join("runs/maze2d-umaze/default/checkpoints/step-00000002");
+    let bytes: u64 = std::fs::read_dir(&checkpoint)
+        .unwrap()
+        .map(|e| e.unwrap().metadata().unwrap().len().div_ceil(4096) * 4096)
+        .sum();
+    // Room for two checkpoints and a half: the third (step 6) fills the disk.
+    let disk = dir.path().join("disk");
+    std::fs::create_dir(&disk).unwrap();
+    let size = format!("size={}k", bytes * 5 / 2 / 1024);
+    let mounted =
+        Command::new("mount").args(["-t", "tmpfs", "-o", &size, "tmpfs"]).arg(&disk).output();
+    if !mounted.as_ref().is_ok_and(|o| o.status.success()) {
+        eprintln!("skipped: mounting a tmpfs needs root ({mounted:?})");
+        return;
+    }
+    struct Unmount(std::path::PathBuf);
+    impl Drop for Unmount {
+        fn drop(&mut self) {
+            let _ = Command::new("umount").arg(&self.0).status();
+        }
+    }
+    let _unmount = Unmount(disk.clone());
+    let on_disk = disk.join("runs").display().to_string();
+    let full = run(args(&on_disk, &[]));
+    let t = text(&full);
+    assert!(!full.status.success(), "{t}");
+    assert!(t.contains("No space left on device") && !t.contains("panicked"), "{t}");
+    let kept = disk.join("runs/maze2d-umaze/default/checkpoints");
+    assert!(kept.join("step-00000004/state.json").exists(), "{t}");
+    assert!(!kept.join("step-00000006/state.json").exists(), "{t}");
+    // Space freed (the disk grown), the run resumes from step 4.
+    let grown = Command::new("mount").args(["-o", "remount,size=64m"]).arg(&disk).status().unwrap();
+    assert!(grown.success());
+    let resumed = run(args(&on_disk, &["--resume"]));
+    assert!(resumed.status.success(), "{}", text(&resumed));
+    let read = |root: &Path| {
+        std::fs::read_to_string(root.join("maze2d-umaze/default/metrics.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["metrics"].clone())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(read(&disk.join("runs")), read(&dir.path().join("runs")));
+}
+
 fn metrics_lines(run: &Path) -> usize {
     std::fs::read_to_string(run.join("metrics.jsonl")).map_or(0, |t| t.lines().count())
 }
