@@ -135,7 +135,10 @@ pub enum Suite {
     /// burn against the PyTorch reference (train step, Algorithm 1 iteration, plan latency,
     /// peak memory) and batched against sequential evaluation (results/bench/compare.*).
     Compare,
-    /// Env and compare.
+    /// Peak memory of a tiny training run after 2,000 and 20,000 iterations
+    /// (results/bench/memory.*).
+    Memory,
+    /// Env, compare and memory.
     All,
 }
 
@@ -327,6 +330,16 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         let md = super::bench_compare::run(&compare, command, &args.out)?;
         print!("\n{md}");
         tracing::info!("wrote {}", args.out.join("compare.json").display());
+    }
+    if matches!(args.suite, Suite::Memory | Suite::All) {
+        let steps = if args.smoke { (20, 200) } else { (2_000, 20_000) };
+        let command = if args.smoke {
+            "cargo xtask bench --smoke".to_string()
+        } else {
+            "cargo xtask bench -- --suite memory".to_string()
+        };
+        let md = super::bench_memory::run(steps, command, &args.out)?;
+        print!("\n{md}");
     }
     if args.suite == Suite::Model {
         let model_args = args.model_args()?;

@@ -259,7 +259,7 @@ pub(super) fn plan_ms(
 /// Algorithm 1 for `configs/maze2d-umaze.toml` under `profile` (none: quick) on a `samples`-step
 /// umaze stream generated here, with the EMA averaging from the first step (the steady state of
 /// training): the config, the learner and its data.
-fn bench_ssd(
+pub(super) fn bench_ssd(
     profile: Option<&str>,
     samples: usize,
     data_parallel: usize,

@@ -2,6 +2,7 @@
 
 pub mod bench;
 mod bench_compare;
+mod bench_memory;
 mod bench_model;
 pub mod data;
 pub mod diagnose;
