@@ -236,6 +236,7 @@ mod tests {
                 seed: 0,
                 target_v: 0.1,
                 main: true,
+                one_plan: false,
                 metric: Metric::MazeSingle,
                 value: 100.0,
             })

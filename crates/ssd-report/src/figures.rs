@@ -808,6 +808,7 @@ mod tests {
                         seed,
                         target_v: v,
                         main: false,
+                        one_plan: false,
                         metric,
                         value: base + k as f64 + 3.0 * seed as f64,
                     });
@@ -841,6 +842,7 @@ mod tests {
                 seed: 0,
                 target_v: v,
                 main: false,
+                one_plan: false,
                 metric: Metric::FetchSuccess,
                 value: if v > 0.5 { f64::NAN } else { 0.9 },
             })

@@ -30,6 +30,7 @@
 //!         seed,
 //!         target_v: 0.2,
 //!         main: true,
+//!         one_plan: false,
 //!         metric: Metric::MazeSingle,
 //!         value,
 //!     })
@@ -139,6 +140,11 @@ pub struct Observation {
     /// `true`: the run's main evaluation (the main tables); `false`: a point of a target-value
     /// sweep (the target-value tables and figures).
     pub main: bool,
+    /// With `main`: the main evaluation repeated with one plan per replanning, the paper's
+    /// protocol, where the main one chooses among several (the main tables show it in a row of
+    /// its own beside the main one, so that like is compared with like).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub one_plan: bool,
     /// What was measured.
     pub metric: Metric,
     /// Maze: normalised score x100 (mean over episodes); Fetch: success rate in [0, 1],

@@ -115,7 +115,9 @@ pub fn main_tables(obs: &[Observation]) -> Vec<Table> {
         format!(
             "{OURS_NOTE} v: the target value of our main evaluation (the paper's, from its \
              tab:hyperparam, where it differs or we have no value). {AVERAGE_NOTE} The paper \
-             prints its averages without error.{extra}"
+             prints its averages without error. A row marked \"one plan\" repeats the main \
+             evaluation above it with one plan per replanning (the paper's protocol) where ours \
+             chooses among several; the averages are of the main rows.{extra}"
         )
     };
     vec![
@@ -225,12 +227,20 @@ fn main_table(
     for group in groups {
         let mut cells = Vec::new();
         for &experiment in group.experiments {
-            let (ours, vs) = ours(obs, experiment, group.metric, |_| true);
+            let (main, vs) = ours(obs, experiment, group.metric, |o| !o.one_plan);
             let label = row_label(group, experiment, &vs, paper_target_v(experiment));
-            let cell =
-                Cell { ours, paper: paper_value(experiment, group.metric, None), average_of: None };
-            rows.push(Row { label, cells: vec![cell] });
+            let cell = Cell {
+                ours: main,
+                paper: paper_value(experiment, group.metric, None),
+                average_of: None,
+            };
+            rows.push(Row { label: label.clone(), cells: vec![cell] });
             cells.push(cell);
+            let (one_plan, _) = ours(obs, experiment, group.metric, |o| o.one_plan);
+            if one_plan.is_some() {
+                let cell = Cell { ours: one_plan, ..cell };
+                rows.push(Row { label: format!("{label}, one plan"), cells: vec![cell] });
+            }
         }
         let paper =
             paper_average(group.metric).map(|mean| Stat { mean, stderr: 0.0, n: PAPER_SEEDS });
@@ -546,11 +556,45 @@ mod tests {
         main: bool,
         value: f64,
     ) -> Observation {
-        Observation { experiment: experiment.into(), seed, target_v: v, main, metric, value }
+        Observation {
+            experiment: experiment.into(),
+            seed,
+            target_v: v,
+            main,
+            one_plan: false,
+            metric,
+            value,
+        }
     }
 
     fn table<'a>(tables: &'a [Table], id: &str) -> &'a Table {
         tables.iter().find(|t| t.id == id).unwrap()
+    }
+
+    #[test]
+    fn a_one_plan_repeat_gets_its_own_row_beside_the_main_one_and_not_in_the_average() {
+        let one_plan = |seed, value| Observation {
+            one_plan: true,
+            ..obs("maze2d-umaze", Metric::MazeSingle, seed, 1.0, true, value)
+        };
+        let o = [
+            obs("maze2d-umaze", Metric::MazeSingle, 0, 1.0, true, 120.0),
+            obs("maze2d-umaze", Metric::MazeSingle, 1, 1.0, true, 100.0),
+            one_plan(0, 60.0),
+            one_plan(1, 40.0),
+        ];
+        let tables = main_tables(&o);
+        let md = table(&tables, "table1-maze2d").to_markdown();
+        assert!(
+            md.contains("| Maze2D U-Maze (v = 1.0; paper v = 0.2) | 110.0 ± 10.0 (n=2) |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("| Maze2D U-Maze (v = 1.0; paper v = 0.2), one plan | 50.0 ± 10.0 (n=2) |"),
+            "{md}"
+        );
+        let average = md.lines().find(|l| l.starts_with("| Single-task average")).unwrap();
+        assert!(average.contains("110.0"), "the average is of the main rows: {md}");
     }
 
     #[test]

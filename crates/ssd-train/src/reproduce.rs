@@ -136,6 +136,11 @@ impl RunSpec {
         self.dir.join("reproduce.json")
     }
 
+    /// Where the main evaluation repeated with one plan per replanning is written.
+    pub fn one_plan_path(&self) -> PathBuf {
+        self.dir.join("eval").join("one-plan.json")
+    }
+
     /// Where an evaluation of the run at target value `v` is written (`main` for the main one).
     pub fn eval_path(&self, v: Option<f32>) -> PathBuf {
         match v {
@@ -196,6 +201,10 @@ pub struct RunRecord {
     pub episodes: usize,
     /// The target-value sweep.
     pub sweep: Vec<SweepPoint>,
+    /// Maze2D where the config plans with several candidates: the main evaluation repeated with
+    /// one plan per replanning, the paper's protocol.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub one_plan: Option<SweepPoint>,
     /// Seconds the run's last invocation spent in training (with its dataset loading).
     pub train_seconds: f64,
     /// Seconds spent evaluating.
@@ -205,7 +214,7 @@ pub struct RunRecord {
 impl RunRecord {
     /// The run's observations for the tables: the main evaluation and each sweep point.
     pub fn observations(&self) -> Vec<Observation> {
-        let point = |p: &SweepPoint, main: bool| -> Vec<Observation> {
+        let point = |p: &SweepPoint, main: bool, one_plan: bool| -> Vec<Observation> {
             p.values
                 .iter()
                 .map(|m| Observation {
@@ -213,14 +222,18 @@ impl RunRecord {
                     seed: self.seed,
                     target_v: decimal(p.target_v),
                     main,
+                    one_plan,
                     metric: m.metric,
                     value: m.value,
                 })
                 .collect()
         };
-        let mut obs = point(&self.main, true);
+        let mut obs = point(&self.main, true, false);
+        if let Some(p) = &self.one_plan {
+            obs.extend(point(p, true, true));
+        }
         for p in &self.sweep {
-            obs.extend(point(p, false));
+            obs.extend(point(p, false, false));
         }
         obs
     }
@@ -344,15 +357,21 @@ mod tests {
             main: point(0.8, 110.0),
             episodes: 4,
             sweep: vec![point(0.1, 90.0), point(0.2, 95.0)],
+            one_plan: Some(point(0.8, 60.0)),
             train_seconds: 1.0,
             eval_seconds: 1.0,
         };
         let obs = record.observations();
-        assert_eq!(obs.len(), 3);
-        assert!(obs[0].main && obs[0].target_v == 0.8 && obs[0].value == 110.0);
-        assert!(!obs[2].main && obs[2].seed == 2 && obs[2].value == 95.0);
+        assert_eq!(obs.len(), 4);
+        assert!(obs[0].main && !obs[0].one_plan && obs[0].target_v == 0.8 && obs[0].value == 110.0);
+        assert!(obs[1].main && obs[1].one_plan && obs[1].value == 60.0, "the paper's protocol");
+        assert!(!obs[3].main && obs[3].seed == 2 && obs[3].value == 95.0);
         let text = serde_json::to_string(&record).unwrap();
         assert_eq!(serde_json::from_str::<RunRecord>(&text).unwrap(), record);
+        // A record written before the one-plan evaluation existed still reads.
+        let old = text.replace(r#","one_plan":{"target_v":0.8,"values":[{"metric":"maze-single","value":60.0,"stderr":1.0}]}"#, "");
+        assert_ne!(old, text);
+        assert_eq!(serde_json::from_str::<RunRecord>(&old).unwrap().one_plan, None);
     }
 
     #[test]

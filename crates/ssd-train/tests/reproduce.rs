@@ -58,7 +58,10 @@ fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
     let obs = obs.as_array().unwrap();
     let maze = obs.iter().filter(|o| o["experiment"].as_str().unwrap().starts_with("maze")).count();
     let fetch = obs.len() - maze;
-    assert_eq!(maze, 3 * 2 * 8 * 2, "3 mazes x 2 seeds x 8 evaluations x 2 protocols");
+    // The smoke mazes plan with 2 candidates, so the main evaluation is also made with one plan
+    // per replanning (the paper's protocol), in a row of its own.
+    assert_eq!(maze, 3 * 2 * (8 + 1) * 2, "3 mazes x 2 seeds x (8 + 1) evaluations x 2 protocols");
+    assert!(md.contains("U-Maze (v = 1.0; paper v = 0.2), one plan |"), "{md}");
     assert_eq!(fetch, 4 * 2 * 8 * 3, "4 tasks x 2 seeds x 8 evaluations x 3 metrics");
     for stem in [
         "maze2d-target-value",
@@ -89,6 +92,19 @@ fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
     assert!(redo.status.success(), "{}", text(&redo));
     assert!(text(&redo).contains("13 complete, 1 to do"), "{}", text(&redo));
     assert!(run.join("reproduce.json").is_file());
+    assert_eq!(std::fs::read_to_string(results.join("tables.tex")).unwrap(), tex);
+
+    // A record from before the one-plan evaluation existed gets it, from its cached file.
+    let record = dir.path().join("runs/maze2d-umaze/smoke-seed0/reproduce.json");
+    let mut r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&record).unwrap()).unwrap();
+    let one_plan = r.as_object_mut().unwrap().remove("one_plan").expect("a one-plan evaluation");
+    std::fs::write(&record, r.to_string()).unwrap();
+    let upgrade = ssd(dir.path(), &flags);
+    assert!(text(&upgrade).contains("13 complete, 1 to do"), "{}", text(&upgrade));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&record).unwrap()).unwrap();
+    assert_eq!(r["one_plan"], one_plan);
     assert_eq!(std::fs::read_to_string(results.join("tables.tex")).unwrap(), tex);
 }
 

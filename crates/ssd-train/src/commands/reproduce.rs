@@ -104,7 +104,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if !args.collect {
         let mut pending = Vec::new();
         for spec in &runs {
-            if spec.record()?.is_none() {
+            if !is_done(&grid, spec)? {
                 pending.push(spec.clone());
             }
         }
@@ -272,11 +272,18 @@ struct EvalFile {
 
 /// Trains, evaluates and records one run. Evaluations already on disk are reused.
 fn run_task(grid: &Grid, spec: &RunSpec, args: &Args) -> anyhow::Result<()> {
-    if spec.record()?.is_some() {
+    let config = grid.config(spec)?;
+    if let Some(mut record) = spec.record()? {
+        // A record from before the one-plan evaluation existed gets it now.
+        if record.one_plan.is_none()
+            && let Some(point) = one_plan_point(spec, &config)?
+        {
+            record.one_plan = Some(point);
+            write_reports(&spec.record_path(), &record)?;
+        }
         tracing::info!("{} is complete", spec.dir.display());
         return Ok(());
     }
-    let config = grid.config(spec)?;
     let env = config.env_kind(&spec.config_path)?;
     let started = Instant::now();
     super::train::run(train_args(grid, spec, false))
@@ -355,12 +362,49 @@ fn run_task(grid: &Grid, spec: &RunSpec, args: &Args) -> anyhow::Result<()> {
         main,
         episodes,
         sweep,
+        one_plan: one_plan_point(spec, &config)?,
         train_seconds,
         eval_seconds: started.elapsed().as_secs_f64(),
     };
     write_reports(&spec.record_path(), &record)?;
     tracing::info!("{} is complete", spec.dir.display());
     Ok(())
+}
+
+/// Whether a run is complete: its record written, with the one-plan evaluation where its
+/// config needs one (records from before that evaluation existed get it as a task).
+fn is_done(grid: &Grid, spec: &RunSpec) -> anyhow::Result<bool> {
+    let Some(record) = spec.record()? else { return Ok(false) };
+    let config = grid.config(spec)?;
+    let several = config.eval.plan_candidates.unwrap_or(1) > 1;
+    let maze = matches!(config.env_kind(&spec.config_path)?, EnvKind::Maze2d(_));
+    Ok(record.one_plan.is_some() || !(maze && several))
+}
+
+/// Maze2D where `config` plans with several candidates: its main evaluation with one plan per
+/// replanning (the paper's protocol), on the newest checkpoint; `None` otherwise.
+fn one_plan_point(spec: &RunSpec, config: &ExperimentConfig) -> anyhow::Result<Option<SweepPoint>> {
+    let env = config.env_kind(&spec.config_path)?;
+    if !matches!(env, EnvKind::Maze2d(_)) || config.eval.plan_candidates.unwrap_or(1) <= 1 {
+        return Ok(None);
+    }
+    let checkpoint = RunDir::create(&spec.dir)?
+        .latest_checkpoint()?
+        .with_context(|| format!("{} has no complete checkpoint", spec.dir.display()))?;
+    let mut one = config.clone();
+    one.eval.plan_candidates = Some(1);
+    let planner = MazePlanner::load(&checkpoint, &one)?;
+    let (v, seed) = (config.eval.target_v, config.train.seed);
+    let tasks = [MazeTask::SingleGoal, MazeTask::MultiGoal];
+    cached(&spec.one_plan_path(), || {
+        let reports =
+            planner.evaluate(&tasks, config.eval.episodes, v, planner.replan_every, seed)?;
+        for r in &reports {
+            tracing::info!("one plan: {}", r.summary());
+        }
+        Ok(EvalFile { point: maze_point(v, &reports), reports: serde_json::to_value(&reports)? })
+    })
+    .map(Some)
 }
 
 /// The point in `path` if an earlier attempt wrote it, else `make`'s, written there.
