@@ -276,8 +276,9 @@ pub fn prepare_fetch_data(
     task: FetchTask,
     path: &Path,
 ) -> Result<PreparedData, TrainError> {
-    let u_cols = data.u.len() / (data.n_episodes * (data.obs_per_episode - 1)).max(1);
-    Spaces::of(EnvKind::Fetch(task)).check(path, data.obs_dim, u_cols, Some(data.u.as_slice()))?;
+    // The layout fixes the action length (FetchDataset::read checks `u` against it).
+    let spaces = Spaces::of(EnvKind::Fetch(task));
+    spaces.check(path, data.obs_dim, ssd_data::FETCH_ACTION_DIM, Some(data.u.as_slice()))?;
     let store =
         EpisodeStore::from_fetch(data, config.dataset.keep_obs_dims, fetch_goal_map(task), path)?;
     let what = format!("{} episodes of {} steps", data.n_episodes, data.obs_per_episode - 1);
