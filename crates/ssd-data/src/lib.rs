@@ -92,6 +92,7 @@ pub use fetch::{FETCH_ACTION_DIM, FETCH_GOAL_DIM, FetchDataset};
 pub use h5::{CHUNK_ROWS, GZIP_LEVEL};
 pub use normalizer::{Normalizer, NormalizerKind};
 pub use sampler::{
-    Batch, FutureGoal, NOT_IN_WINDOW, SamplerConfig, SamplerError, WindowMode, WindowSampler,
+    Batch, DiffusionGoals, FutureGoal, NOT_IN_WINDOW, SamplerConfig, SamplerError, WindowMode,
+    WindowSampler,
 };
 pub use segment::{Segmentation, StaleObservations, fix_stale_observations};

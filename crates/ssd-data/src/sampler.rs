@@ -13,6 +13,12 @@
 //!   [`SamplerConfig::future_goal_prob`] (ours, off by default), such a `j` comes instead from
 //!   later in the same episode with that probability ([`FutureGoal`]).
 //!
+//! The diffusion model trains on the same batch as the critic (the paper), or, with
+//! [`DiffusionGoals::LastAndDesired`] (the SSD authors' code), on a batch of its own from
+//! [`WindowSampler::sample_diffusion`]: half its windows have the goal `psi(s_{t+h})`, their own
+//! last step, half the goal `psi` of their episode's last step, the desired goal of the window
+//! under the authors' segmentation.
+//!
 //! Every sample draws from its own generator, seeded by `(seed, batch index, row in batch)`, so a
 //! batch is a pure function of those numbers: the same on every machine and for any number of
 //! threads.
@@ -25,6 +31,10 @@ use crate::episodes::EpisodeStore;
 
 /// `goal_step` of a sample whose goal was drawn outside its window.
 pub const NOT_IN_WINDOW: i32 = -1;
+
+/// The batch numbers of [`WindowSampler::sample_diffusion`]'s own batches start here, far above
+/// any iteration count (and below the trainer's extra critic batches at 2^48).
+const DIFFUSION_BATCHES: u64 = 1 << 47;
 
 /// Where windows may start.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -52,6 +62,20 @@ pub enum FutureGoal {
     EpisodeEnd,
 }
 
+/// Which goals the diffusion model trains on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DiffusionGoals {
+    /// The critic's relabelled batch (the paper: both learners share `g'`).
+    #[default]
+    Relabelled,
+    /// A batch of its own (the authors' code): even rows `psi(s_{t+h})`, the window's last
+    /// step; odd rows `psi` of the episode's last step (with the authors' segmentation, the goal
+    /// its controller drove to). The authors feed each of the two halves as a full batch; here
+    /// they share one, so an iteration costs the same as with the paper's goals.
+    LastAndDesired,
+}
+
 /// Settings of the sampler.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -76,6 +100,9 @@ pub struct SamplerConfig {
     /// Which later step such a goal is.
     #[serde(default)]
     pub future_goal: FutureGoal,
+    /// Which goals the diffusion model trains on.
+    #[serde(default)]
+    pub diffusion_goals: DiffusionGoals,
 }
 
 impl Default for SamplerConfig {
@@ -91,6 +118,7 @@ impl Default for SamplerConfig {
             seed: 0,
             future_goal_prob: 0.0,
             future_goal: FutureGoal::Later,
+            diffusion_goals: DiffusionGoals::Relabelled,
         }
     }
 }
@@ -205,6 +233,23 @@ impl<'a> WindowSampler<'a> {
     /// [`WindowSampler::sample_into`] with the windows split over `threads` threads. The result
     /// does not depend on `threads`.
     pub fn sample_into_threads(&self, index: u64, batch: &mut Batch, threads: usize) {
+        self.fill_batch(index, batch, threads, GoalRule::Relabelled);
+    }
+
+    /// The diffusion model's batch of iteration `index`: [`WindowSampler::sample`]`(index)`
+    /// with the paper's goals, or a batch of its own with [`DiffusionGoals::LastAndDesired`].
+    pub fn sample_diffusion(&self, index: u64) -> Batch {
+        match self.config.diffusion_goals {
+            DiffusionGoals::Relabelled => self.sample(index),
+            DiffusionGoals::LastAndDesired => {
+                let mut batch = Batch::default();
+                self.fill_batch(DIFFUSION_BATCHES + index, &mut batch, 1, GoalRule::LastAndDesired);
+                batch
+            }
+        }
+    }
+
+    fn fill_batch(&self, index: u64, batch: &mut Batch, threads: usize, rule: GoalRule) {
         let (b, steps) = (self.config.batch_size, self.config.horizon + 1);
         let (od, ad, gd) =
             (self.store.obs_dim(), self.store.act_dim(), self.store.goal_map().goal_dim());
@@ -226,7 +271,12 @@ impl<'a> WindowSampler<'a> {
             let meta = goals.chunks_exact_mut(gd).zip(ks.iter_mut().zip(starts.iter_mut()));
             for (i, ((obs, act), (goal, (k, start)))) in rows.zip(meta).enumerate() {
                 let mut rng = sample_rng(self.config.seed, index, (first + i) as u64);
-                (*start, *k) = self.sample_one(&mut rng, obs, act, goal);
+                let rule = match rule {
+                    GoalRule::LastAndDesired if (first + i) % 2 == 1 => GoalRule::Desired,
+                    GoalRule::LastAndDesired => GoalRule::Last,
+                    other => other,
+                };
+                (*start, *k) = self.sample_one(&mut rng, obs, act, goal, rule);
             }
         };
         if per >= b {
@@ -261,6 +311,7 @@ impl<'a> WindowSampler<'a> {
         obs: &mut [f32],
         act: &mut [f32],
         goal: &mut [f32],
+        rule: GoalRule,
     ) -> (usize, i32) {
         let h = self.config.horizon;
         let (od, ad) = (self.store.obs_dim(), self.store.act_dim());
@@ -276,12 +327,19 @@ impl<'a> WindowSampler<'a> {
 
         // The relabelled goal.
         let max_k = h.min(last - t);
-        let k = if max_k >= 1 && rng.random_bool(self.config.in_window_prob) {
-            rng.random_range(1..=max_k)
-        } else {
-            0
+        let k = match rule {
+            GoalRule::Last => max_k,
+            GoalRule::Desired if last - t <= h => last - t,
+            GoalRule::Desired => 0,
+            _ if max_k >= 1 && rng.random_bool(self.config.in_window_prob) => {
+                rng.random_range(1..=max_k)
+            }
+            _ => 0,
         };
-        if k > 0 {
+        if matches!(rule, GoalRule::Last | GoalRule::Desired) {
+            let row = if rule == GoalRule::Last { t + max_k } else { last };
+            self.store.goal_map().apply(self.store.observation(row), goal);
+        } else if k > 0 {
             self.store.goal_map().apply(self.store.observation(t + k), goal);
         } else {
             let j = self
@@ -330,6 +388,19 @@ impl<'a> WindowSampler<'a> {
         }
         row
     }
+}
+
+/// How one window's goal is chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum GoalRule {
+    /// Strategy G: in the window with `in_window_prob`, else outside it.
+    Relabelled,
+    /// The window's last step.
+    Last,
+    /// The episode's last step.
+    Desired,
+    /// `Last` on even rows, `Desired` on odd ones.
+    LastAndDesired,
 }
 
 /// The generator of sample `row` of batch `batch` under `seed`.

@@ -5,8 +5,8 @@ use std::path::Path;
 
 use rand::{RngExt, SeedableRng};
 use ssd_data::{
-    Batch, EpisodeStore, GoalMap, NOT_IN_WINDOW, SamplerConfig, SamplerError, WindowMode,
-    WindowSampler,
+    Batch, DiffusionGoals, EpisodeStore, GoalMap, NOT_IN_WINDOW, SamplerConfig, SamplerError,
+    WindowMode, WindowSampler,
 };
 
 /// Observations `[episode, step in episode, row, 0]`, actions `[row, -row]`; goal = dims 0..2,
@@ -263,4 +263,42 @@ fn future_goals_lie_later_in_the_windows_episode() {
     assert!(
         matches!(WindowSampler::new(&st, bad), Err(SamplerError::Config(m)) if m.contains("future_goal_prob"))
     );
+}
+
+#[test]
+fn diffusion_batches_head_for_the_windows_end_and_the_episodes_end() {
+    for windows in [WindowMode::Inside, WindowMode::PadEnd] {
+        let lengths = random_lengths(11);
+        let st = store(&lengths);
+        let h = 16;
+        let paper = config(h, windows, true, 5);
+        let sampler = WindowSampler::new(&st, paper.clone()).unwrap();
+        assert_eq!(sampler.sample_diffusion(3), sampler.sample(3), "the paper: the same batch");
+        let authors = SamplerConfig { diffusion_goals: DiffusionGoals::LastAndDesired, ..paper };
+        let sampler = WindowSampler::new(&st, authors).unwrap();
+        let (a, b) = (sampler.sample_diffusion(3), sampler.sample_diffusion(3));
+        assert_eq!(a, b, "a pure function of the index");
+        assert_ne!(a.start_rows, sampler.sample(3).start_rows, "windows of its own");
+        for i in 0..a.batch_size {
+            let first = step(&a, i, 0);
+            let (episode, t) = (first[0], first[1] as usize);
+            let last = lengths[episode as usize] - 1;
+            let goal = (a.goals[2 * i], a.goals[2 * i + 1] as usize);
+            let k = a.goal_step[i];
+            if i % 2 == 0 {
+                assert_eq!(goal, (episode, (t + h).min(last)), "row {i}: the window's last step");
+            } else {
+                assert_eq!(goal, (episode, last), "row {i}: the episode's last step");
+                let expected =
+                    if last - t <= h && last > t { (last - t) as i32 } else { NOT_IN_WINDOW };
+                if last > t {
+                    assert_eq!(k, expected, "row {i}: where the goal lies");
+                }
+            }
+            // Nothing after the goal: the last step is the goal's row, padded where needed.
+            if k != NOT_IN_WINDOW {
+                assert_eq!(step(&a, i, h)[1] as usize, t + k as usize, "row {i}: PAD");
+            }
+        }
+    }
 }

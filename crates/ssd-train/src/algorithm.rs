@@ -7,6 +7,8 @@
 //!                                           a' = a_{t+1} (authors) or a' ~ pi_theta (paper)
 //!     if g' = psi(s_{t+k}): PAD after t+k   the sub-trajectory stays at the goal
 //!     diffusion step on x, conditioned on (g', Q(s_t, a_t, g'))
+//!                                           (authors: x, g' of a batch of their own,
+//!                                           sampler.diffusion_goals = "last-and-desired")
 //!     EMA of the diffusion weights
 //! ```
 //!
@@ -24,7 +26,7 @@ use serde::Serialize;
 use ssd_critic::{
     Critic, CriticBatch, CriticDims, CriticMetrics, NextActionSource, RelabelledGoal,
 };
-use ssd_data::{Batch, Normalizer, WindowSampler};
+use ssd_data::{Batch, DiffusionGoals, Normalizer, WindowSampler};
 use ssd_model::{ConditionPromptedUnet, Conditions, Diffusion, Ema, TrajectoryShape, reinitialize};
 
 use crate::config::ExperimentConfig;
@@ -161,11 +163,20 @@ impl Ssd {
         }
         let critic = self.critic_step(&batch, &mut rng, step)?;
 
-        // Train the diffusion model on x conditioned on (g', Q(s_t, a_t, g')).
-        let (s_t, a_t) = first_steps(&batch);
+        // Train the diffusion model on x conditioned on (g', Q(s_t, a_t, g')): the critic's
+        // batch (the paper), or one of its own with the authors' goals.
+        let own;
+        let batch = match sampler.config().diffusion_goals {
+            DiffusionGoals::Relabelled => &batch,
+            DiffusionGoals::LastAndDesired => {
+                own = sampler.sample_diffusion(self.step as u64);
+                &own
+            }
+        };
+        let (s_t, a_t) = first_steps(batch);
         let value = self.critic.value(&s_t, &a_t, &batch.goals)?;
         let train_device = self.device.clone().autodiff();
-        let (x0, conditions) = diffusion_inputs(&batch, &value, &self.normalizers, &train_device)?;
+        let (x0, conditions) = diffusion_inputs(batch, &value, &self.normalizers, &train_device)?;
         let (diffusion_loss, grads) = self.diffusion.loss_and_grads(
             &self.model,
             x0,
