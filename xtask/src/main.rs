@@ -42,9 +42,9 @@ enum Task {
         args: Vec<String>,
     },
     /// Benchmarks, written to results/bench/ (JSON and Markdown), with the PyTorch reference
-    /// (installed into .tools/bench-venv first). Extra flags go to `ssd bench`.
+    /// (installed into .tools/bench-venv first). Extra flags go to the `ssd-bench` program.
     Bench {
-        /// Flags for `ssd bench` (see `cargo xtask bench -- --help`).
+        /// Flags for `ssd-bench` (see `cargo xtask bench -- --help`).
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
     },
@@ -223,7 +223,7 @@ fn test(root: &Path, tools: &setup::Tools, extra: &[String]) -> anyhow::Result<E
     Ok(ExitCode::SUCCESS)
 }
 
-/// `ssd bench` with the PyTorch reference's Python (`SSD_BENCH_PYTHON`), made first when missing
+/// `ssd-bench` with the PyTorch reference's Python (`SSD_BENCH_PYTHON`), made first when missing
 /// (unless `--no-torch` is among the flags).
 fn bench(root: &Path, tools: &setup::Tools, args: &[String]) -> anyhow::Result<ExitCode> {
     let mut args = args.to_vec();
@@ -234,7 +234,7 @@ fn bench(root: &Path, tools: &setup::Tools, args: &[String]) -> anyhow::Result<E
         let python = setup::setup_bench_python(root)?;
         args.insert(0, format!("--python={}", python.display()));
     }
-    let code = ssd(root, tools, "bench", &args)?;
+    let code = program(root, tools, ("ssd-bench", "ssd-bench"), &args)?;
     if everything && code == ExitCode::SUCCESS {
         // The input fuzzer at full strength (CI runs 300 cases per target in the tests).
         eprintln!("==> fuzzing configs, --set and HDF5 readers: 10,000 cases each");
@@ -290,16 +290,29 @@ fn ssd(
     command: &str,
     args: &[String],
 ) -> anyhow::Result<ExitCode> {
+    let args: Vec<String> =
+        std::iter::once(command.to_string()).chain(args.iter().cloned()).collect();
+    program(root, tools, ("ssd-train", "ssd"), &args)
+}
+
+/// Builds release binary `bin` of package `package` and runs it with `args` in the project
+/// folder, with the tools' environment.
+fn program(
+    root: &Path,
+    tools: &setup::Tools,
+    (package, bin): (&str, &str),
+    args: &[String],
+) -> anyhow::Result<ExitCode> {
     let mut build = cargo(root, tools);
-    build.args(["build", "--release", "--locked", "-p", "ssd-train", "--bin", "ssd"]);
+    build.args(["build", "--release", "--locked", "-p", package, "--bin", bin]);
     if !status(&mut build, "cargo build")? {
-        bail!("building the ssd binary failed");
+        bail!("building the {bin} binary failed");
     }
     let target =
         std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root.join("target"), PathBuf::from);
-    let exe = target.join("release").join("ssd");
+    let exe = target.join("release").join(bin);
     let mut cmd = Command::new(&exe);
-    cmd.current_dir(root).arg(command).args(args);
+    cmd.current_dir(root).args(args);
     tools.apply_env(&mut cmd);
     let st = cmd.status().with_context(|| format!("could not start {}", exe.display()))?;
     Ok(match st.code() {

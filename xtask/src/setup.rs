@@ -272,7 +272,7 @@ pub fn setup_test_python(root: &Path) -> anyhow::Result<PathBuf> {
     Ok(dir)
 }
 
-/// PyTorch for the reference side of `ssd bench --suite compare` (`benches/torch_ssd.py`):
+/// PyTorch for the reference side of `ssd-bench --suite compare` (`benches/torch_ssd.py`):
 /// PyPI's Linux wheel, which is the CUDA build (its NVIDIA libraries come along, ~5 GB; the
 /// benchmark runs it on the CPU).
 pub const BENCH_TORCH: &str = "torch==2.15.0";

@@ -1,4 +1,4 @@
-//! `ssd bench --suite compare`: our burn networks against the PyTorch reference
+//! `ssd-bench --suite compare`: our burn networks against the PyTorch reference
 //! (`benches/torch_ssd.py`), the same architecture, batch and step, timed in the same invocation;
 //! and batched evaluation against the sequential batch-1 protocol of the reference code.
 //!
@@ -23,10 +23,8 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use ssd_model::{BackendKind, Diffusion, DiffusionConfig, TrajectoryShape, UnetPreset};
 
-use super::bench::{mib, rss};
-use super::bench_model::{
-    ModelBenchArgs, median_ms, plan_ms, slices, time_ssd_iterations, train_steps,
-};
+use crate::model::{ModelBenchArgs, median_ms, plan_ms, slices, time_ssd_iterations, train_steps};
+use crate::suites::{mib, rss};
 
 /// What to compare.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -174,7 +172,7 @@ struct ChildTask {
     case: Case,
 }
 
-/// The variable that makes `ssd bench` run one case (a JSON file holding a [`ChildTask`]) and
+/// The variable that makes `ssd-bench` run one case (a JSON file holding a [`ChildTask`]) and
 /// write its [`CaseResult`] next to it (`<file>.out`).
 pub const CHILD_VAR: &str = "SSD_BENCH_CASE";
 
@@ -297,7 +295,7 @@ fn run_case(args: &CompareArgs, case: Case) -> anyhow::Result<CaseResult> {
     })
 }
 
-/// Runs `case` in a child process (this program, `ssd bench` with [`CHILD_VAR`] set).
+/// Runs `case` in a child process (this program with [`CHILD_VAR`] set).
 fn run_in_child(
     args: &CompareArgs,
     case: Case,
@@ -308,9 +306,9 @@ fn run_in_child(
     let task = ChildTask { args: args.clone(), case };
     std::fs::write(&task_file, serde_json::to_string(&task)?)
         .with_context(|| format!("writing {}", task_file.display()))?;
-    let exe = std::env::current_exe().context("locating the ssd program")?;
+    let exe = std::env::current_exe().context("locating the ssd-bench program")?;
     let st = Command::new(&exe)
-        .args(["bench", "--suite", "compare", "--no-torch"])
+        .args(["--suite", "compare", "--no-torch"])
         .env(CHILD_VAR, &task_file)
         .status()
         .with_context(|| format!("could not run {}", exe.display()))?;

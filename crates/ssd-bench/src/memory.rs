@@ -1,4 +1,4 @@
-//! The memory suite of `ssd bench`: whether long training grows memory. One tiny training run
+//! The memory suite of `ssd-bench`: whether long training grows memory. One tiny training run
 //! (the umaze config's smoke profile: the tiny network, 5 diffusion steps, batch 8), with its
 //! metrics lines and checkpoints, in this process; the peak resident memory (`VmHWM`) after a
 //! short stretch and at the end, and their ratio (the bar: within 10%).
@@ -8,7 +8,7 @@ use std::path::Path;
 use anyhow::Context;
 use serde::Serialize;
 
-use super::bench::rss;
+use crate::suites::rss;
 
 /// The peaks of one run.
 #[derive(Debug, Serialize)]
@@ -24,7 +24,7 @@ pub struct MemoryRow {
 /// Trains `steps.1` tiny iterations on a 20,000-step umaze stream, checkpointing every tenth,
 /// and reads the peak after `steps.0` and at the end; writes `memory.{json,md}` under `out`.
 pub fn run(steps: (usize, usize), command: String, out: &Path) -> anyhow::Result<String> {
-    let (mut config, _, prepared) = super::bench_model::bench_ssd(Some("smoke"), 20_000, 1)?;
+    let (mut config, _, prepared) = crate::model::bench_ssd(Some("smoke"), 20_000, 1)?;
     config.train.steps = steps.1;
     config.train.log_every = (steps.0 / 10).max(1);
     config.train.checkpoint_every = (steps.1 / 10).max(1);

@@ -1,4 +1,4 @@
-//! `ssd bench --suite model`: the diffusion model's train step and 50-step planning latency per
+//! `ssd-bench --suite model`: the diffusion model's train step and 50-step planning latency per
 //! preset on the CPU backend (the paper's Maze2D shape: h = 64, obs 4, act 2, goal 2).
 
 use std::path::Path;
@@ -39,7 +39,7 @@ fn one() -> usize {
 }
 
 /// `", N data-parallel slices"` where there is more than one, for a row's name.
-pub(super) fn slices(n: usize) -> String {
+pub(crate) fn slices(n: usize) -> String {
     if n > 1 { format!(", {n} data-parallel slices") } else { String::new() }
 }
 
@@ -63,7 +63,7 @@ struct Report {
     rows: Vec<Row>,
 }
 
-pub(super) fn median_ms(mut ms: Vec<f64>) -> (f64, f64, f64) {
+pub(crate) fn median_ms(mut ms: Vec<f64>) -> (f64, f64, f64) {
     ms.sort_by(f64::total_cmp);
     (ms[ms.len() / 2], ms[0], ms[ms.len() - 1])
 }
@@ -73,13 +73,13 @@ const LONG_MS: f64 = 10_000.0;
 
 /// Items per repetition: `wanted`, or 1 where the first item (started at `first`) took over a
 /// second (a large preset on a slow machine).
-pub(super) fn items_per_run(wanted: usize, first: Instant) -> usize {
+pub(crate) fn items_per_run(wanted: usize, first: Instant) -> usize {
     if first.elapsed().as_secs_f64() > 1.0 { 1 } else { wanted.max(1) }
 }
 
 /// Runs `f` once to warm up, then `repeats` times; returns the milliseconds of the measured runs
 /// (only the warm-up's when it was longer than [`LONG_MS`]: a slow preset on a slow machine).
-pub(super) fn measure(
+pub(crate) fn measure(
     repeats: usize,
     mut f: impl FnMut() -> anyhow::Result<f64>,
 ) -> anyhow::Result<Vec<f64>> {
@@ -183,7 +183,7 @@ pub fn run(args: &ModelBenchArgs, command: String, out: &Path) -> anyhow::Result
 /// of `batch` trajectories; returns the trained network, its parameter count and the
 /// milliseconds per step of each repetition (see [`measure`]).
 #[allow(clippy::too_many_arguments)]
-pub(super) fn train_steps(
+pub(crate) fn train_steps(
     unet: &ssd_model::UnetConfig,
     shape: &TrajectoryShape,
     diffusion: &Diffusion,
@@ -233,7 +233,7 @@ pub(super) fn train_steps(
 
 /// Times one plan (the full sampling chain) of `planner` for `batch` random conditions at
 /// target value 0.2; milliseconds of each repetition (see [`measure`]).
-pub(super) fn plan_ms(
+pub(crate) fn plan_ms(
     planner: &ssd_model::ConditionPromptedUnet,
     diffusion: &Diffusion,
     batch: usize,
@@ -259,7 +259,7 @@ pub(super) fn plan_ms(
 /// Algorithm 1 for `configs/maze2d-umaze.toml` under `profile` (none: quick) on a `samples`-step
 /// umaze stream generated here, with the EMA averaging from the first step (the steady state of
 /// training): the config, the learner and its data.
-pub(super) fn bench_ssd(
+pub(crate) fn bench_ssd(
     profile: Option<&str>,
     samples: usize,
     data_parallel: usize,
@@ -294,7 +294,7 @@ pub(super) fn bench_ssd(
 /// `repeats` repetitions of `steps` iterations (one each where the first took over a second;
 /// see [`measure`]). Returns the config, the learner after them and the milliseconds per
 /// iteration of each repetition.
-pub(super) fn time_ssd_iterations(
+pub(crate) fn time_ssd_iterations(
     profile: Option<&str>,
     samples: usize,
     (steps, repeats, data_parallel): (usize, usize, usize),

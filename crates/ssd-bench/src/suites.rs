@@ -1,4 +1,4 @@
-//! `ssd bench`: throughput of the environments (Maze2D, each Fetch task) and of dataset
+//! `ssd-bench`: throughput of the environments (Maze2D, each Fetch task) and of dataset
 //! generation, each beside the raw MuJoCo step rate measured in the same run.
 
 use std::path::{Path, PathBuf};
@@ -13,7 +13,7 @@ use ssd_env::{
 };
 use ssd_train::datasets::{maze2d_attributes, maze2d_dataset, replay_maze2d};
 
-/// Flags of `ssd bench`.
+/// Flags of `ssd-bench`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Samples per dataset-generation measurement.
@@ -89,8 +89,8 @@ pub struct Args {
 
 impl Args {
     /// The model measurements' arguments (`--presets` parsed).
-    fn model_args(&self) -> anyhow::Result<super::bench_model::ModelBenchArgs> {
-        Ok(super::bench_model::ModelBenchArgs {
+    fn model_args(&self) -> anyhow::Result<crate::model::ModelBenchArgs> {
+        Ok(crate::model::ModelBenchArgs {
             presets: self.presets.iter().map(|p| p.parse()).collect::<Result<Vec<_>, _>>()?,
             repeats: self.repeats,
             train_steps: self.train_steps,
@@ -213,7 +213,7 @@ struct BackendMeasurement {
 }
 
 /// Peak resident memory per measurement, from the kernel's high-water mark.
-pub(super) mod rss {
+pub(crate) mod rss {
     /// Resets the kernel's high-water mark of this process; false where it is refused.
     pub fn reset() -> bool {
         std::fs::write("/proc/self/clear_refs", "5").is_ok()
@@ -266,9 +266,9 @@ fn rates(
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    if let Some(task) = std::env::var_os(super::bench_compare::CHILD_VAR) {
-        // One case of the compare suite, for a parent `ssd bench`.
-        super::bench_compare::run_child(Path::new(&task))?;
+    if let Some(task) = std::env::var_os(crate::compare::CHILD_VAR) {
+        // One case of the compare suite, for a parent `ssd-bench`.
+        crate::compare::run_child(Path::new(&task))?;
         return Ok(ExitCode::SUCCESS);
     }
     let args = args.resolved();
@@ -301,7 +301,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         tracing::info!("wrote {}", args.out.join("fetch-env.json").display());
     }
     if matches!(args.suite, Suite::Compare | Suite::All) {
-        let compare = super::bench_compare::CompareArgs {
+        let compare = crate::compare::CompareArgs {
             model: args.model_args()?,
             ssd_profiles: args.ssd_profiles.clone(),
             ssd_samples: if args.smoke { 20_000 } else { 200_000 },
@@ -327,7 +327,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 args.data_parallel
             )
         };
-        let md = super::bench_compare::run(&compare, command, &args.out)?;
+        let md = crate::compare::run(&compare, command, &args.out)?;
         print!("\n{md}");
         tracing::info!("wrote {}", args.out.join("compare.json").display());
     }
@@ -338,7 +338,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         } else {
             "cargo xtask bench -- --suite memory".to_string()
         };
-        let md = super::bench_memory::run(steps, command, &args.out)?;
+        let md = crate::memory::run(steps, command, &args.out)?;
         print!("\n{md}");
     }
     if args.suite == Suite::Model {
@@ -352,7 +352,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             args.plan_batches.iter().map(|b| b.to_string()).collect::<Vec<_>>().join(","),
             args.data_parallel
         );
-        let md = super::bench_model::run(&model_args, command, &args.out)?;
+        let md = crate::model::run(&model_args, command, &args.out)?;
         print!("\n{md}");
         tracing::info!("wrote {}", args.out.join("model.json").display());
     }
@@ -521,7 +521,7 @@ fn run_env(args: &Args) -> anyhow::Result<()> {
 }
 
 /// A peak in MiB for a table cell.
-pub(super) fn mib(mb: Option<f64>) -> String {
+pub(crate) fn mib(mb: Option<f64>) -> String {
     mb.map_or_else(|| "–".into(), |m| format!("{m:.0} MiB"))
 }
 

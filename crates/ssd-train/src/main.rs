@@ -47,8 +47,6 @@ enum Command {
     /// and over the paper's target values, and write tables (Markdown, LaTeX) and figures (PNG,
     /// SVG) under results/<profile>/.
     ReproduceTables(commands::reproduce::Args),
-    /// Measure throughput (env steps, dataset generation) next to the raw MuJoCo bound.
-    Bench(commands::bench::Args),
     /// Why a Maze2D run plans as it does: its critic's value toward the goal per maze cell and
     /// against the geodesic distance (figures under <RUN>/diagnostics/), or the same for a
     /// critic trained alone in minutes under any settings (`critic-fit`).
@@ -93,7 +91,6 @@ fn main() -> ExitCode {
         Command::GenData(args) => commands::gen_data::run(args),
         Command::Data(DataCommand::Inspect(args)) => commands::data::inspect(args),
         Command::Data(DataCommand::Verify(args)) => commands::data::verify(args),
-        Command::Bench(args) => commands::bench::run(args),
         Command::Eval(args) => commands::eval::run(args),
         Command::ReproduceTables(args) => commands::reproduce::run(args),
         Command::Diagnose(command) => commands::diagnose::run(command),

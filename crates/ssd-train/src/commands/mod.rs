@@ -1,9 +1,5 @@
 //! One file per subcommand, plus the helpers they share (progress bar, flag parsers).
 
-pub mod bench;
-mod bench_compare;
-mod bench_memory;
-mod bench_model;
 pub mod data;
 pub mod diagnose;
 pub mod eval;
