@@ -1,6 +1,6 @@
-//! The crate graph of docs/ARCHITECTURE.md, checked against the crates' manifests: each library
-//! crate stands alone (no other `ssd-*` crate, none of the command line's crates), and no crate
-//! depends on the benchmarks.
+//! The crate graph of docs/ARCHITECTURE.md, checked against the crates' manifests: each crate
+//! depends only on the `ssd-*` crates drawn below it, the libraries on none of the command
+//! line's crates, and no crate on the benchmarks.
 
 use std::collections::BTreeSet;
 use std::path::Path;
@@ -9,14 +9,15 @@ use std::path::Path;
 const PROGRAM_ONLY: [&str; 5] = ["clap", "indicatif", "anyhow", "mimalloc", "libmimalloc-sys"];
 
 /// The `ssd-*` crates each crate may depend on (normal dependencies), as drawn in ARCHITECTURE.md.
-const ALLOWED: [(&str, &[&str]); 7] = [
+const ALLOWED: [(&str, &[&str]); 8] = [
     ("ssd-env", &[]),
     ("ssd-data", &[]),
     ("ssd-model", &[]),
     ("ssd-critic", &[]),
     ("ssd-report", &[]),
-    ("ssd-train", &["ssd-env", "ssd-data", "ssd-model", "ssd-critic", "ssd-report"]),
-    ("ssd-bench", &["ssd-env", "ssd-data", "ssd-model", "ssd-train"]),
+    ("ssd-plan", &["ssd-env", "ssd-data", "ssd-model", "ssd-critic"]),
+    ("ssd-train", &["ssd-env", "ssd-data", "ssd-model", "ssd-critic", "ssd-plan", "ssd-report"]),
+    ("ssd-bench", &["ssd-env", "ssd-data", "ssd-model", "ssd-plan", "ssd-train"]),
 ];
 
 fn dependencies(krate: &str) -> BTreeSet<String> {
@@ -46,7 +47,7 @@ fn every_crate_depends_only_on_what_the_architecture_allows() {
             deps.iter().map(String::as_str).filter(|d| d.starts_with("ssd-")).collect();
         let extra: Vec<_> = ours.difference(&allowed.iter().copied().collect()).copied().collect();
         assert!(extra.is_empty(), "{krate} depends on {extra:?}, outside the drawn graph");
-        if allowed.is_empty() {
+        if krate != "ssd-train" && krate != "ssd-bench" {
             let cli: Vec<_> = PROGRAM_ONLY.iter().filter(|d| deps.contains(**d)).collect();
             assert!(cli.is_empty(), "library {krate} depends on the program crates {cli:?}");
         }

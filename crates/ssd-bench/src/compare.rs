@@ -491,19 +491,11 @@ fn evaluation(
             .replan_every(ssd_train::config::EnvKind::Maze2d(MazeLayout::Umaze), shape.horizon),
         task: MazeTask::SingleGoal,
         seed: 0,
-        candidates: 1,
-        slices: config.eval.data_parallel,
     };
+    let planner = ssd_plan::Planner::new(ssd.ema.model(), &ssd.diffusion, &ssd.normalizers)
+        .with_slices(config.eval.data_parallel);
     let run = |config: EvalConfig| {
-        evaluate_maze2d(
-            ssd.ema.model(),
-            &ssd.diffusion,
-            &ssd.normalizers,
-            MazeLayout::Umaze,
-            config,
-            &Follower::Waypoint,
-            None,
-        )
+        evaluate_maze2d(&planner, MazeLayout::Umaze, config, &Follower::Waypoint)
     };
     let (batched, peak) = rss::during(|| Ok(run(eval)?))?;
     let mut sequential = 0.0;
@@ -519,7 +511,7 @@ fn evaluation(
             config.model.preset.name(),
             config.diffusion.n_timesteps,
             eval.replan_every,
-            slices(eval.slices)
+            slices(config.eval.data_parallel)
         ),
         episodes: n,
         batched_episodes_per_s: b,

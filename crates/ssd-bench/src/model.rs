@@ -269,7 +269,7 @@ pub(crate) fn bench_ssd(
     ssd_train::datasets::PreparedData,
 )> {
     use ssd_env::{Maze2dCollectConfig, MazeLayout, collect_maze2d};
-    use ssd_train::algorithm::{Normalizers, Ssd};
+    use ssd_train::algorithm::Ssd;
     use ssd_train::config::ExperimentConfig;
     use ssd_train::datasets::{maze2d_dataset, prepare_data};
     use ssd_train::trainer::trajectory_shape;
@@ -283,7 +283,7 @@ pub(crate) fn bench_ssd(
         Maze2dCollectConfig { n_samples: samples, ..Maze2dCollectConfig::d4rl(MazeLayout::Umaze) };
     let data = maze2d_dataset(collect_maze2d(&collect, usize::MAX, |_| {})?);
     let prepared = prepare_data(&config, data, "memory".as_ref())?;
-    let normalizers = Normalizers::from_prepared(&prepared);
+    let normalizers = prepared.normalizers();
     let shape = trajectory_shape(&config, &prepared);
     let device = BackendKind::Flex.device()?;
     let ssd = Ssd::new(&config, shape, normalizers, &device)?;
@@ -352,20 +352,13 @@ fn ssd_iteration_rows(args: &ModelBenchArgs) -> anyhow::Result<Vec<Row>> {
             .replan_every(ssd_train::config::EnvKind::Maze2d(MazeLayout::Umaze), shape.horizon),
         task: ssd_env::MazeTask::SingleGoal,
         seed: 0,
-        candidates: 1,
-        slices: config.eval.data_parallel,
     };
     let follower = ssd_train::eval::Follower::Waypoint;
+    let planner = ssd_plan::Planner::new(ssd.ema.model(), &ssd.diffusion, &ssd.normalizers)
+        .with_slices(config.eval.data_parallel);
     let ms = measure(args.repeats, || {
-        let report = ssd_train::eval::evaluate_maze2d(
-            ssd.ema.model(),
-            &ssd.diffusion,
-            &ssd.normalizers,
-            MazeLayout::Umaze,
-            eval,
-            &follower,
-            None,
-        )?;
+        let report =
+            ssd_train::eval::evaluate_maze2d(&planner, MazeLayout::Umaze, eval, &follower)?;
         Ok(1e3 * report.seconds / episodes as f64)
     })?;
     let (ms_median, ms_min, ms_max) = median_ms(ms);

@@ -90,7 +90,7 @@ pub use episodes::{EpisodeStore, GoalMap};
 pub use error::{DataError, Result};
 pub use fetch::{FETCH_ACTION_DIM, FETCH_GOAL_DIM, FetchDataset};
 pub use h5::{CHUNK_ROWS, GZIP_LEVEL};
-pub use normalizer::{Normalizer, NormalizerKind};
+pub use normalizer::{Normalizer, NormalizerKind, Normalizers};
 pub use sampler::{
     Batch, DiffusionGoals, FutureGoal, NOT_IN_WINDOW, SamplerConfig, SamplerError, WindowMode,
     WindowSampler,

@@ -197,3 +197,22 @@ mod tests {
         );
     }
 }
+
+/// The normalisers of a diffusion model's inputs: observations, actions, and goals (the
+/// observation normaliser restricted to the goal's dimensions). The critic sees raw values.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Normalizers {
+    /// Observations.
+    pub obs: Normalizer,
+    /// Actions.
+    pub act: Normalizer,
+    /// Goals.
+    pub goal: Normalizer,
+}
+
+impl Normalizers {
+    /// The triple of `obs` and `act`, goals by `obs` restricted to `goal_map`'s dimensions.
+    pub fn new(obs: Normalizer, act: Normalizer, goal_map: &crate::GoalMap) -> Self {
+        Normalizers { goal: obs.select(&goal_map.dims), obs, act }
+    }
+}

@@ -26,7 +26,7 @@ use serde::Serialize;
 use ssd_critic::{
     Critic, CriticBatch, CriticDims, CriticMetrics, NextActionSource, RelabelledGoal,
 };
-use ssd_data::{Batch, DiffusionGoals, Normalizer, WindowSampler};
+use ssd_data::{Batch, DiffusionGoals, WindowSampler};
 use ssd_model::{ConditionPromptedUnet, Conditions, Diffusion, Ema, TrajectoryShape, reinitialize};
 
 use crate::config::ExperimentConfig;
@@ -45,28 +45,7 @@ pub fn critic_batch_indices(step: usize, n: usize) -> impl Iterator<Item = u64> 
 }
 
 /// The normalisers of the diffusion model's inputs (the critic sees raw values).
-#[derive(Debug, Clone)]
-pub struct Normalizers {
-    /// Observations.
-    pub obs: Normalizer,
-    /// Actions.
-    pub act: Normalizer,
-    /// Goals: the observation normaliser restricted to the goal dimensions.
-    pub goal: Normalizer,
-}
-
-impl Normalizers {
-    /// The normalisers fitted by [`prepare_data`](crate::datasets::prepare_data); the goal's
-    /// is the observation normaliser restricted to the goal dimensions.
-    pub fn from_prepared(prepared: &crate::datasets::PreparedData) -> Self {
-        let obs = prepared.obs_normalizer.clone();
-        Normalizers {
-            goal: obs.select(&prepared.store.goal_map().dims),
-            obs,
-            act: prepared.act_normalizer.clone(),
-        }
-    }
-}
+pub use ssd_data::Normalizers;
 
 /// What one iteration measured.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -234,7 +213,7 @@ impl Ssd {
         let rows = next_states.len() / shape.obs_dim.max(1);
         let values = vec![self.config.eval.target_v; rows];
         let (mut states, mut goals) = (next_states.to_vec(), goals.to_vec());
-        let x = crate::eval::sample_plans(
+        let x = ssd_plan::sample_plans(
             self.ema.model(),
             &self.diffusion,
             &self.normalizers,

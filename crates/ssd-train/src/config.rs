@@ -149,7 +149,7 @@ pub struct EvalSection {
     pub plan_candidates: Option<usize>,
     /// How the inverse dynamics model is fitted (used by `follower = "inverse-dynamics"`).
     #[serde(default)]
-    pub inverse_dynamics: crate::inverse::InverseDynamicsConfig,
+    pub inverse_dynamics: ssd_plan::InverseDynamicsConfig,
     /// Slices of each batched sampling call that are sampled at once, each on its own share of
     /// the cores (data parallelism; 1: one call). The plans are the same up to rounding.
     #[serde(default = "one")]

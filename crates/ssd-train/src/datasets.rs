@@ -247,6 +247,18 @@ pub struct PreparedData {
     pub n_windows: u64,
 }
 
+impl PreparedData {
+    /// The normalisers of the diffusion model's inputs; the goal's is the observation
+    /// normaliser restricted to the goal dimensions.
+    pub fn normalizers(&self) -> ssd_data::Normalizers {
+        ssd_data::Normalizers::new(
+            self.obs_normalizer.clone(),
+            self.act_normalizer.clone(),
+            self.store.goal_map(),
+        )
+    }
+}
+
 /// From a D4RL file's arrays to the training data of a Maze2D `config`: stale rows,
 /// segmentation, normalisers, and a check that the sampler has windows to draw.
 pub fn prepare_data(

@@ -19,6 +19,9 @@ pub enum TrainError {
     /// From the critic.
     #[error(transparent)]
     Critic(#[from] ssd_critic::CriticError),
+    /// From planning or evaluating.
+    #[error(transparent)]
+    Plan(#[from] ssd_plan::PlanError),
     /// A NaN or infinite loss: the run stops, keeping its last checkpoint.
     #[error("the {what} is {value} at iteration {step}; stopping (the last checkpoint is kept)")]
     NonFinite {

@@ -1,7 +1,7 @@
 //! SSD's composition crate: it joins `ssd-env` (physics), `ssd-data` (storage), `ssd-model`
-//! (the diffusion model) and `ssd-critic` (the critic) into the trainer (and, next, the planner
-//! and evaluation), and it ships the `ssd` command-line program that `cargo xtask` builds and
-//! calls.
+//! (the diffusion model), `ssd-critic` (the critic) and `ssd-plan` (the planner and its
+//! evaluations) into the trainer and run folders, and it ships the `ssd` command-line program
+//! that `cargo xtask` builds and calls.
 //!
 //! - [`algorithm::Ssd`], Algorithm 1 of the paper, one iteration per
 //!   [`algorithm::Ssd::train_step`]; [`trainer::train`], the outer loop; [`run::RunDir`], run
@@ -11,6 +11,7 @@
 //! - [`datasets::maze2d_dataset`], from a collected stream to D4RL's arrays, and
 //!   [`datasets::maze2d_attributes`], the provenance written beside them;
 //! - [`datasets::replay_maze2d`], the replay check of `ssd data verify`;
+//! - [`eval`], a checkpoint folder loaded into a planner and evaluated;
 //! - [`diagnose`], how far a critic's value reaches toward a goal in a maze (`ssd diagnose`);
 //! - [`datasets::fetch_dataset`] and [`datasets::fetch_attributes`], the same for Fetch episodes
 //!   in GoFAR's layout, and [`datasets::replay_fetch`], their replay check.
@@ -37,7 +38,6 @@ pub mod datasets;
 pub mod diagnose;
 mod error;
 pub mod eval;
-pub mod inverse;
 pub mod reproduce;
 pub mod run;
 pub mod trainer;

@@ -6,7 +6,7 @@ use std::time::Instant;
 use ssd_data::WindowSampler;
 use ssd_model::{BackendKind, TrajectoryShape};
 
-use crate::algorithm::{Normalizers, Ssd, StepMetrics};
+use crate::algorithm::{Ssd, StepMetrics};
 use crate::config::ExperimentConfig;
 use crate::datasets::PreparedData;
 use crate::error::TrainError;
@@ -96,7 +96,7 @@ pub fn train(
             });
         }
         (_, None) => {
-            let normalizers = Normalizers::from_prepared(prepared);
+            let normalizers = prepared.normalizers();
             std::fs::write(&saved_config, config.to_toml()).map_err(|e| TrainError::Run {
                 path: saved_config.clone(),
                 message: e.to_string(),
@@ -140,7 +140,7 @@ pub fn train(
             let env = config.env_kind(run.root())?;
             if follower.is_none() && matches!(env, crate::config::EnvKind::Maze2d(_)) {
                 follower =
-                    Some(crate::eval::Follower::from_config(config, Some(prepared), &device)?);
+                    Some(crate::eval::follower_from_config(config, Some(prepared), &device)?);
             }
             let reports = evaluate_during_training(&ssd, config, env, follower.as_ref())?;
             for (summary, _) in &reports {
@@ -186,9 +186,13 @@ fn evaluate_during_training(
     use crate::config::EnvKind;
     let shape = *ssd.diffusion.shape();
     let replan_every = config.eval.replan_every(env, shape.horizon);
+    let planner = ssd_plan::Planner::new(ssd.ema.model(), &ssd.diffusion, &ssd.normalizers)
+        .with_slices(config.eval.data_parallel);
     match env {
         EnvKind::Maze2d(layout) => {
             let follower = follower.expect("a follower is fitted for Maze2D");
+            let candidates = config.eval.plan_candidates.unwrap_or(1);
+            let planner = planner.with_candidates(candidates, Some(&ssd.critic))?;
             [ssd_env::MazeTask::SingleGoal, ssd_env::MazeTask::MultiGoal]
                 .into_iter()
                 .map(|task| {
@@ -198,18 +202,8 @@ fn evaluate_during_training(
                         replan_every,
                         task,
                         seed: config.train.seed,
-                        candidates: config.eval.plan_candidates.unwrap_or(1),
-                        slices: config.eval.data_parallel,
                     };
-                    let r = crate::eval::evaluate_maze2d(
-                        ssd.ema.model(),
-                        &ssd.diffusion,
-                        &ssd.normalizers,
-                        layout,
-                        eval,
-                        follower,
-                        Some(&ssd.critic),
-                    )?;
+                    let r = crate::eval::evaluate_maze2d(&planner, layout, eval, follower)?;
                     Ok((r.summary(), to_json(&r)))
                 })
                 .collect()
@@ -220,15 +214,8 @@ fn evaluate_during_training(
                 target_v: config.eval.target_v,
                 replan_every,
                 seed: config.train.seed,
-                slices: config.eval.data_parallel,
             };
-            let r = crate::eval::evaluate_fetch(
-                ssd.ema.model(),
-                &ssd.diffusion,
-                &ssd.normalizers,
-                task,
-                eval,
-            )?;
+            let r = crate::eval::evaluate_fetch(&planner, task, eval)?;
             Ok(vec![(r.summary(), to_json(&r))])
         }
     }

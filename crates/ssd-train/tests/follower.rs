@@ -4,8 +4,7 @@
 
 use ssd_data::{D4rlDataset, EpisodeStore, Normalizer, NormalizerKind, Segmentation};
 use ssd_env::{GoalEnv, Maze2dCollectConfig, Maze2dEnv, MazeLayout, MazeTask, collect_maze2d};
-use ssd_train::eval::waypoint_action;
-use ssd_train::inverse::{InverseDynamics, InverseDynamicsConfig};
+use ssd_plan::{InverseDynamics, InverseDynamicsConfig, waypoint_action};
 
 fn dataset(seed: u64) -> D4rlDataset {
     let config = Maze2dCollectConfig {

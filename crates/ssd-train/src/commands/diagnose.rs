@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, bail};
 use ssd_env::{CellIdx, MazeGrid, MazeTask};
-use ssd_report::figures::{MazeDrawing, PlanPath, ValueMap, maze_plans_figure, value_map_figure};
+use ssd_report::figures::{MazeDrawing, ValueMap, maze_plans_figure, value_map_figure};
 use ssd_train::config::{EnvKind, ExperimentConfig};
 use ssd_train::diagnose::{
     CriticFit, GoalProfile, ValueProfile, check_plans, fit_critic, sample_states,
@@ -160,15 +160,8 @@ fn check_first_plans(
     let mut checks = Vec::new();
     for (task, name) in [(MazeTask::SingleGoal, "single-task"), (MazeTask::MultiGoal, "multi-task")]
     {
-        let plans = sample_first_plans(
-            &model,
-            &diffusion,
-            &normalizers,
-            (layout, task),
-            args.plans,
-            v,
-            args.seed,
-        )?;
+        let planner = ssd_plan::Planner::new(&model, &diffusion, &normalizers);
+        let plans = sample_first_plans(&planner, (layout, task), args.plans, v, args.seed)?;
         let check = check_plans(grid, &plans);
         println!(
             "{name} first plans (v = {v}, {} episodes, seed {}): {:.0}% cross a wall, {:.0}% end \
@@ -183,7 +176,7 @@ fn check_first_plans(
         let drawing = MazeDrawing {
             name: format!("{title}, {name} first plans, v = {v}"),
             walls: grid.wall_mask(),
-            plans: plans.iter().take(12).cloned().map(PlanPath::from).collect(),
+            plans: plans.iter().take(12).cloned().map(ssd_train::eval::plan_path).collect(),
         };
         maze_plans_figure(&drawing, &out.join(format!("plans-{name}")))?;
         checks.push((name, check));

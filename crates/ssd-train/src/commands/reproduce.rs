@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use ssd_env::MazeTask;
-use ssd_report::{MazeDrawing, Observation, PlanPath};
+use ssd_report::{MazeDrawing, Observation};
 use ssd_train::config::{EnvKind, ExperimentConfig};
 use ssd_train::eval::{MazePlanner, SampledPlan, evaluate_fetch_checkpoint, write_reports};
 use ssd_train::reproduce::{
@@ -650,7 +650,7 @@ fn collect(grid: &Grid, runs: &[RunSpec], results: &Path, args: &Args) -> anyhow
                     spec.experiment, spec.seed, record.main.target_v
                 ),
                 walls,
-                plans: plans.into_iter().map(PlanPath::from).collect(),
+                plans: plans.into_iter().map(ssd_train::eval::plan_path).collect(),
             });
         }
         records.push(record);

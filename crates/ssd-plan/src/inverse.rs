@@ -2,7 +2,7 @@
 //! on the dataset's consecutive states, which turns a plan's next state into an action.
 //!
 //! The authors' code follows the plan with a waypoint PD controller instead
-//! ([`crate::eval::waypoint_action`]); `eval.follower` chooses between the two.
+//! ([`crate::waypoint_action`]); `eval.follower` chooses between the two.
 
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use ssd_data::{EpisodeStore, Normalizer};
 use ssd_model::reinitialize;
 
-use crate::error::TrainError;
+use crate::error::PlanError;
 
 /// How the inverse dynamics model is fitted.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -80,19 +80,15 @@ impl InverseDynamics {
         config: &InverseDynamicsConfig,
         seed: u64,
         device: &Device,
-    ) -> Result<Self, TrainError> {
+    ) -> Result<Self, PlanError> {
         let (od, ad) = (store.obs_dim(), store.act_dim());
         // Rows whose next row is in the same episode.
         let rows: Vec<usize> = store.episodes().iter().flat_map(|e| e.start..e.end - 1).collect();
         if rows.is_empty() || config.steps == 0 || config.batch_size == 0 {
-            return Err(TrainError::Config {
-                path: "eval.inverse_dynamics".into(),
-                message: format!(
-                    "cannot fit an inverse dynamics model: {} transitions, {} steps, batch {}",
-                    rows.len(),
-                    config.steps,
-                    config.batch_size
-                ),
+            return Err(PlanError::InverseDynamicsSettings {
+                transitions: rows.len(),
+                steps: config.steps,
+                batch_size: config.batch_size,
             });
         }
         let train_device = device.clone().autodiff();
@@ -125,10 +121,9 @@ impl InverseDynamics {
             let loss = (net.forward(x) - y).powi_scalar(2).mean();
             final_loss = loss.clone().detach().into_scalar::<f32>();
             if !final_loss.is_finite() {
-                return Err(TrainError::NonFinite {
+                return Err(PlanError::NonFinite {
                     what: "inverse dynamics loss",
                     value: final_loss,
-                    step: 0,
                 });
             }
             let grads = GradientsParams::from_grads(loss.backward(), &net);

@@ -16,11 +16,10 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use ssd_env::fetch::{MAX_EPISODE_STEPS, goal_distance};
 use ssd_env::{FetchEnv, FetchTask, GoalEnv};
-use ssd_model::{ConditionPromptedUnet, Diffusion};
 
-use super::{mean_and_stderr, sample_plans};
-use crate::algorithm::Normalizers;
-use crate::error::TrainError;
+use crate::error::PlanError;
+use crate::planner::Planner;
+use crate::{episode_seed, mean_and_stderr};
 
 /// Discount of the paper's Fetch return.
 pub const FETCH_RETURN_DISCOUNT: f64 = 0.98;
@@ -40,8 +39,6 @@ pub struct FetchEvalConfig {
     pub replan_every: usize,
     /// Seed of the episodes' starts and goals and of the sampling noise.
     pub seed: u64,
-    /// Data-parallel slices of each batched sampling call (`eval.data_parallel`; 1: none).
-    pub slices: usize,
 }
 
 /// The outcome of a Fetch evaluation.
@@ -101,34 +98,28 @@ impl FetchEvalReport {
     }
 }
 
-/// Evaluates the planning network `model` (on a device without autodiff) on `task`. The
-/// model's observation size may be smaller than the task's: plans see the first `obs_dim` dims.
+/// Evaluates `planner` on `task`, one plan per replanning. The model's observation size may be
+/// smaller than the task's: plans see the first `obs_dim` dims.
 pub fn evaluate_fetch(
-    model: &ConditionPromptedUnet,
-    diffusion: &Diffusion,
-    normalizers: &Normalizers,
+    planner: &Planner,
     task: FetchTask,
     config: FetchEvalConfig,
-) -> Result<FetchEvalReport, TrainError> {
+) -> Result<FetchEvalReport, PlanError> {
     let started = std::time::Instant::now();
     let n = config.episodes;
-    let shape = *diffusion.shape();
+    let shape = planner.shape();
     let (obs_dim, act_dim) = (shape.obs_dim, shape.action_dim);
     if obs_dim > task.obs_dim() || act_dim != 4 || shape.goal_dim != 3 {
-        return Err(TrainError::Run {
-            path: task.name().into(),
-            message: format!(
-                "the model's sizes (obs {obs_dim}, action {act_dim}, goal {}) do not fit {task} \
-                 (obs {}, action 4, goal 3)",
-                shape.goal_dim,
-                task.obs_dim()
-            ),
+        return Err(PlanError::Sizes {
+            env: task.name().into(),
+            model: format!("obs {obs_dim}, action {act_dim}, goal {}", shape.goal_dim),
+            expected: format!("obs {}, action 4, goal 3", task.obs_dim()),
         });
     }
     let mut envs = Vec::with_capacity(n);
     for i in 0..n {
         let mut env = FetchEnv::new(task)?;
-        env.reset(config.seed.wrapping_mul(1_000_003).wrapping_add(i as u64));
+        env.reset(episode_seed(config.seed, i));
         envs.push(env);
     }
     let at_goal = |env: &FetchEnv| goal_distance(&env.achieved_goal(), &env.target()) <= 0.05;
@@ -154,15 +145,10 @@ pub fn evaluate_fetch(
                 goals.extend(envs[i].target().map(|x| x as f32));
             }
             let values = vec![config.target_v; need.len()];
-            let inputs = (&mut states[..], &mut goals[..], &values[..]);
-            let x = sample_plans(model, diffusion, normalizers, inputs, (&mut rng, config.slices))?;
+            let x = planner.sample((&mut states[..], &mut goals[..], &values[..]), &mut rng)?;
             planned += need.len();
-            let (tokens, width) = (shape.tokens(), shape.token_dim());
             for (row, &i) in need.iter().enumerate() {
-                let mut actions: Vec<f32> = (0..tokens)
-                    .flat_map(|t| x[(row * tokens + t) * width + obs_dim..][..act_dim].to_vec())
-                    .collect();
-                normalizers.act.unnormalize(&mut actions);
+                let actions = planner.actions(&x, row);
                 let actions: Vec<[f64; 4]> = actions
                     .chunks_exact(4)
                     .map(|a| [a[0], a[1], a[2], a[3]].map(|v| (v as f64).clamp(-1.0, 1.0)))

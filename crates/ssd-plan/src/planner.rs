@@ -1,0 +1,222 @@
+//! The planner: sub-trajectories sampled by the diffusion model from the current state toward a
+//! goal at a target value, and, with several candidates per episode, the one the critic values
+//! most.
+
+use rand_chacha::ChaCha8Rng;
+use ssd_critic::Critic;
+use ssd_data::Normalizers;
+use ssd_model::{ConditionPromptedUnet, Conditions, Diffusion, TrajectoryShape};
+
+use crate::error::PlanError;
+
+/// What plans: a planning network (on a device without autodiff, usually the EMA weights), its
+/// diffusion process and normalisers, and optionally a critic that picks the best of several
+/// candidate plans. Borrowed, so that a trainer evaluates its own networks without copies.
+#[derive(Clone, Copy)]
+pub struct Planner<'a> {
+    model: &'a ConditionPromptedUnet,
+    diffusion: &'a Diffusion,
+    normalizers: &'a Normalizers,
+    critic: Option<&'a Critic>,
+    candidates: usize,
+    slices: usize,
+}
+
+impl<'a> Planner<'a> {
+    /// One plan per replanning (the paper), each batched call sampled at once.
+    pub fn new(
+        model: &'a ConditionPromptedUnet,
+        diffusion: &'a Diffusion,
+        normalizers: &'a Normalizers,
+    ) -> Self {
+        Planner { model, diffusion, normalizers, critic: None, candidates: 1, slices: 1 }
+    }
+
+    /// `candidates` plans per replanning, the episode following the one whose last step
+    /// `(s_h, a_h)` the critic values most toward the goal (ours; 1 = the paper). More than
+    /// one needs a critic.
+    pub fn with_candidates(
+        self,
+        candidates: usize,
+        critic: Option<&'a Critic>,
+    ) -> Result<Self, PlanError> {
+        let candidates = candidates.max(1);
+        if candidates > 1 && critic.is_none() {
+            return Err(PlanError::NeedsCritic { candidates });
+        }
+        Ok(Planner { critic, candidates, ..self })
+    }
+
+    /// Each batched sampling call cut into `slices` data-parallel slices (1: none).
+    pub fn with_slices(self, slices: usize) -> Self {
+        Planner { slices: slices.max(1), ..self }
+    }
+
+    /// Plans sampled per replanning.
+    pub fn candidates(&self) -> usize {
+        self.candidates
+    }
+
+    /// The shape of a plan.
+    pub fn shape(&self) -> TrajectoryShape {
+        *self.diffusion.shape()
+    }
+
+    /// The normalisers of the model's inputs.
+    pub fn normalizers(&self) -> &Normalizers {
+        self.normalizers
+    }
+
+    /// The planning network, its diffusion process and normalisers.
+    pub fn parts(&self) -> (&'a ConditionPromptedUnet, &'a Diffusion, &'a Normalizers) {
+        (self.model, self.diffusion, self.normalizers)
+    }
+
+    /// Plans `[B, h + 1, obs + act]` (normalised, row-major) for the raw `states` and `goals`
+    /// rows (normalised in place) and target `values`, from one batched sampling call.
+    pub fn sample(
+        &self,
+        (states, goals, values): (&mut [f32], &mut [f32], &[f32]),
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Vec<f32>, PlanError> {
+        sample_plans(
+            self.model,
+            self.diffusion,
+            self.normalizers,
+            (states, goals, values),
+            (rng, self.slices),
+        )
+    }
+
+    /// For each of `goals.len()` episodes whose `candidates` plans are consecutive rows of the
+    /// sampled `x`, the row of the plan it follows: the first, or the one the critic values
+    /// most at its last step.
+    pub fn choose(&self, x: &[f32], goals: &[Vec<f32>]) -> Result<Vec<usize>, PlanError> {
+        let k = self.candidates;
+        match self.critic {
+            Some(critic) if k > 1 => {
+                choose_by_critic(x, goals, k, self.normalizers, &self.shape(), critic)
+            }
+            _ => Ok((0..goals.len()).map(|row| row * k).collect()),
+        }
+    }
+
+    /// The observations of plan `row` of the sampled `x`, unnormalised: `h + 1` rows of
+    /// `obs_dim`, the first the inpainted current state.
+    pub fn observations(&self, x: &[f32], row: usize) -> Vec<f32> {
+        let shape = self.shape();
+        let (tokens, width) = (shape.tokens(), shape.token_dim());
+        let mut obs: Vec<f32> = (0..tokens)
+            .flat_map(|t| x[(row * tokens + t) * width..][..shape.obs_dim].to_vec())
+            .collect();
+        self.normalizers.obs.unnormalize(&mut obs);
+        obs
+    }
+
+    /// The actions of plan `row` of the sampled `x`, unnormalised: `h + 1` rows of `act_dim`.
+    pub fn actions(&self, x: &[f32], row: usize) -> Vec<f32> {
+        let shape = self.shape();
+        let (tokens, width) = (shape.tokens(), shape.token_dim());
+        let mut actions: Vec<f32> = (0..tokens)
+            .flat_map(|t| {
+                x[(row * tokens + t) * width + shape.obs_dim..][..shape.action_dim].to_vec()
+            })
+            .collect();
+        self.normalizers.act.unnormalize(&mut actions);
+        actions
+    }
+}
+
+/// [`Planner::sample`] without a planner: plans for raw `states` and `goals` (normalised in
+/// place) at target `values`, one batched call cut into `slices` data-parallel slices. The
+/// trainer samples the paper's `a' ~ pi_theta` with it.
+pub fn sample_plans(
+    model: &ConditionPromptedUnet,
+    diffusion: &Diffusion,
+    normalizers: &Normalizers,
+    (states, goals, values): (&mut [f32], &mut [f32], &[f32]),
+    (rng, slices): (&mut ChaCha8Rng, usize),
+) -> Result<Vec<f32>, PlanError> {
+    normalizers.obs.normalize(states);
+    normalizers.goal.normalize(goals);
+    let device = model_device(model);
+    let conditions = Conditions::from_rows(states, goals, values, diffusion.shape(), &device)?;
+    let x = diffusion.sample_sliced(model, &conditions, rng, slices)?;
+    x.into_data().try_to_vec::<f32>().map_err(|e| PlanError::Tensor(format!("{e:?}")))
+}
+
+/// For each episode (whose `k` candidate plans are consecutive rows of the sampled, normalised
+/// `x`, its raw goal in `goals`), the row of the candidate whose last step `(s_h, a_h)` has the
+/// highest critic value toward the goal.
+fn choose_by_critic(
+    x: &[f32],
+    goals: &[Vec<f32>],
+    k: usize,
+    normalizers: &Normalizers,
+    shape: &TrajectoryShape,
+    critic: &Critic,
+) -> Result<Vec<usize>, PlanError> {
+    let (tokens, width, obs_dim) = (shape.tokens(), shape.token_dim(), shape.obs_dim);
+    let rows = goals.len() * k;
+    let (mut s, mut a, mut g) = (Vec::new(), Vec::new(), Vec::new());
+    for row in 0..rows {
+        let last = &x[(row * tokens + tokens - 1) * width..][..width];
+        s.extend_from_slice(&last[..obs_dim]);
+        a.extend_from_slice(&last[obs_dim..]);
+        g.extend_from_slice(&goals[row / k]);
+    }
+    normalizers.obs.unnormalize(&mut s);
+    normalizers.act.unnormalize(&mut a);
+    let q = critic.value(&s, &a, &g)?;
+    Ok((0..goals.len())
+        .map(|e| (e * k..(e + 1) * k).max_by(|&p, &r| q[p].total_cmp(&q[r])).expect("k >= 1"))
+        .collect())
+}
+
+fn model_device(model: &ConditionPromptedUnet) -> burn::tensor::Device {
+    use burn::module::Module;
+    model.devices().into_iter().next().expect("a model lives on a device")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ssd_critic::{CriticConfig, CriticDims};
+    use ssd_data::Normalizer;
+
+    #[test]
+    fn the_critic_picks_the_best_last_step_of_each_episode() {
+        let device = ssd_model::BackendKind::Flex.device().unwrap();
+        let dims = CriticDims { state_dim: 4, action_dim: 2, goal_dim: 2 };
+        let config = CriticConfig { hidden: vec![16], ..CriticConfig::default() };
+        let critic = Critic::new(config, dims, 7, &device).unwrap();
+        let shape = TrajectoryShape { obs_dim: 4, action_dim: 2, goal_dim: 2, horizon: 3 };
+        let minmax = |dim: usize| Normalizer::MinMax { min: vec![-2.0; dim], max: vec![2.0; dim] };
+        let n = Normalizers { obs: minmax(4), act: minmax(2), goal: minmax(2) };
+        // Two episodes with three candidates each, in normalised units.
+        let (k, tokens, width) = (3, shape.tokens(), shape.token_dim());
+        let goals = vec![vec![1.0, 0.5], vec![-1.0, 1.5]];
+        let x: Vec<f32> = (0..goals.len() * k * tokens * width)
+            .map(|i| ((i * 37 % 19) as f32 / 9.5) - 1.0)
+            .collect();
+        let chosen = choose_by_critic(&x, &goals, k, &n, &shape, &critic).unwrap();
+        // The same values computed directly from the raw last steps.
+        let q: Vec<f32> = (0..goals.len() * k)
+            .map(|row| {
+                let last = &x[(row * tokens + tokens - 1) * width..][..width];
+                let (mut s, mut a) = (last[..4].to_vec(), last[4..].to_vec());
+                n.obs.unnormalize(&mut s);
+                n.act.unnormalize(&mut a);
+                critic.value(&s, &a, &goals[row / k]).unwrap()[0]
+            })
+            .collect();
+        for (e, &row) in chosen.iter().enumerate() {
+            assert!((e * k..(e + 1) * k).contains(&row), "{chosen:?}");
+            assert!((e * k..(e + 1) * k).all(|r| q[r] <= q[row]), "{q:?} {chosen:?}");
+        }
+        let best: Vec<usize> = (0..goals.len())
+            .map(|e| (e * k..(e + 1) * k).max_by(|&p, &r| q[p].total_cmp(&q[r])).unwrap())
+            .collect();
+        assert_eq!(chosen, best);
+    }
+}

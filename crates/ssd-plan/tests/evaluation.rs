@@ -1,0 +1,62 @@
+//! The planner and its evaluations as a library: seeded evaluations repeat exactly, settings
+//! that cannot work are errors before any episode runs.
+
+use ssd_data::{Normalizer, Normalizers};
+use ssd_env::{FetchTask, MazeLayout, MazeTask};
+use ssd_model::{
+    BackendKind, ConditionPromptedUnet, Diffusion, DiffusionConfig, TrajectoryShape, UnetPreset,
+};
+use ssd_plan::{
+    EvalConfig, FetchEvalConfig, Follower, PlanError, Planner, evaluate_fetch, evaluate_maze2d,
+};
+
+fn boxes(obs: usize, act: usize, goal: usize) -> Normalizers {
+    let b = |lo: f32, hi: f32, d: usize| Normalizer::MinMax { min: vec![lo; d], max: vec![hi; d] };
+    Normalizers { obs: b(-1.0, 4.0, obs), act: b(-1.0, 1.0, act), goal: b(-1.0, 4.0, goal) }
+}
+
+fn network(shape: TrajectoryShape) -> (ConditionPromptedUnet, Diffusion) {
+    let device = BackendKind::Flex.device().unwrap();
+    let model = UnetPreset::Tiny.config().init(&shape, &device).unwrap();
+    let config = DiffusionConfig { n_timesteps: 3, ..DiffusionConfig::default() };
+    (model, Diffusion::new(config, shape).unwrap())
+}
+
+#[test]
+fn a_seeded_maze_evaluation_repeats_exactly_and_another_seed_differs() {
+    let shape = TrajectoryShape { obs_dim: 4, action_dim: 2, goal_dim: 2, horizon: 8 };
+    let (model, diffusion) = network(shape);
+    let normalizers = boxes(4, 2, 2);
+    let planner = Planner::new(&model, &diffusion, &normalizers);
+    let config = EvalConfig {
+        episodes: 3,
+        target_v: 0.2,
+        replan_every: 4,
+        task: MazeTask::MultiGoal,
+        seed: 5,
+    };
+    let run =
+        |config| evaluate_maze2d(&planner, MazeLayout::Umaze, config, &Follower::Waypoint).unwrap();
+    let (a, b) = (run(config), run(config));
+    assert_eq!((a.scores.clone(), a.plans, a.first_step), (b.scores, b.plans, b.first_step));
+    assert_eq!(a.candidates, 1);
+    assert!(a.plans >= 3, "every episode plans at least once: {}", a.plans);
+    let other = run(EvalConfig { seed: 6, ..config });
+    assert_ne!(a.first_step, other.first_step, "another seed, other episodes and noise");
+}
+
+#[test]
+fn candidates_without_a_critic_and_a_model_of_the_wrong_size_are_errors() {
+    let shape = TrajectoryShape { obs_dim: 4, action_dim: 2, goal_dim: 2, horizon: 8 };
+    let (model, diffusion) = network(shape);
+    let normalizers = boxes(4, 2, 2);
+    let planner = Planner::new(&model, &diffusion, &normalizers);
+    let err = planner.with_candidates(4, None).err().expect("no critic to choose");
+    assert!(matches!(err, PlanError::NeedsCritic { candidates: 4 }), "{err}");
+    assert!(planner.with_candidates(1, None).is_ok(), "one plan needs no critic");
+    // A Maze2D-sized model cannot plan for Fetch: said before any episode runs.
+    let config = FetchEvalConfig { episodes: 2, target_v: 1.0, replan_every: 1, seed: 0 };
+    let err = evaluate_fetch(&planner, FetchTask::Reach, config).err().expect("wrong sizes");
+    assert!(matches!(err, PlanError::Sizes { .. }), "{err}");
+    assert!(err.to_string().contains("fetch-reach"), "{err}");
+}
