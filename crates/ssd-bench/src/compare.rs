@@ -23,8 +23,8 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use ssd_model::{BackendKind, Diffusion, DiffusionConfig, TrajectoryShape, UnetPreset};
 
+use crate::memory_mark::{mib, rss};
 use crate::model::{ModelBenchArgs, median_ms, plan_ms, slices, time_ssd_iterations, train_steps};
-use crate::suites::{mib, rss};
 
 /// What to compare.
 #[derive(Debug, Clone, Serialize, Deserialize)]

@@ -13,6 +13,7 @@ use clap::Parser;
 
 mod compare;
 mod memory;
+mod memory_mark;
 mod model;
 mod suites;
 

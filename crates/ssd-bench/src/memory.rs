@@ -8,7 +8,7 @@ use std::path::Path;
 use anyhow::Context;
 use serde::Serialize;
 
-use crate::suites::rss;
+use crate::memory_mark::rss;
 
 /// The peaks of one run.
 #[derive(Debug, Serialize)]

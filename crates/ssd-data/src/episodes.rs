@@ -37,6 +37,11 @@ impl GoalMap {
         GoalMap { dims: vec![0, 1, 2] }
     }
 
+    /// A Fetch task's: the object position for the object tasks, else the gripper's.
+    pub fn fetch(has_object: bool) -> Self {
+        if has_object { GoalMap::fetch_object() } else { GoalMap::fetch_gripper() }
+    }
+
     /// Goal size.
     pub fn goal_dim(&self) -> usize {
         self.dims.len()

@@ -56,7 +56,7 @@ fn candidates_without_a_critic_and_a_model_of_the_wrong_size_are_errors() {
     assert!(planner.with_candidates(1, None).is_ok(), "one plan needs no critic");
     // A Maze2D-sized model cannot plan for Fetch: said before any episode runs.
     let config = FetchEvalConfig { episodes: 2, target_v: 1.0, replan_every: 1, seed: 0 };
-    let err = evaluate_fetch(&planner, FetchTask::Reach, config).err().expect("wrong sizes");
+    let err = evaluate_fetch(&planner, FetchTask::Reach, config).expect_err("wrong sizes");
     assert!(matches!(err, PlanError::Sizes { .. }), "{err}");
     assert!(err.to_string().contains("fetch-reach"), "{err}");
 }

@@ -29,7 +29,9 @@ use crate::paper::{
 use crate::tables::{fmt_v, ours};
 use crate::{Metric, Observation, ReportError, Stat};
 
-pub use crate::value_map::{ValueMap, value_map_figure};
+mod value_map;
+
+pub use value_map::{ValueMap, value_map_figure};
 
 /// Where [`load_font`] looks when `SSD_FONT` is not set, in order.
 pub const FONT_CANDIDATES: [&str; 10] = [

@@ -53,7 +53,6 @@ pub mod figures;
 pub mod paper;
 mod stats;
 mod tables;
-mod value_map;
 
 use std::path::Path;
 

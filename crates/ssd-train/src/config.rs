@@ -565,7 +565,7 @@ impl ExperimentConfig {
                 if let Err(e) = c.validate() {
                     return bad(format!("dataset: {e}"));
                 }
-                let goal = crate::datasets::fetch_goal_map(task).dims;
+                let goal = ssd_data::GoalMap::fetch(task.has_object()).dims;
                 let least = goal.iter().max().map_or(1, |d| d + 1);
                 if let Some(keep) = d.keep_obs_dims
                     && !(least..=task.obs_dim()).contains(&keep)

@@ -281,7 +281,7 @@ pub fn prepare_data(
 
 /// From a Fetch file's episodes to the training data of a Fetch `config`: each episode's 49
 /// (observation, action) steps, the first `dataset.keep_obs_dims` observation dims, goals by
-/// [`fetch_goal_map`], normalisers, and a check that the sampler has windows to draw.
+/// `GoalMap::fetch`, normalisers, and a check that the sampler has windows to draw.
 pub fn prepare_fetch_data(
     config: &ExperimentConfig,
     data: &FetchDataset,
@@ -291,8 +291,12 @@ pub fn prepare_fetch_data(
     // The layout fixes the action length (FetchDataset::read checks `u` against it).
     let spaces = Spaces::of(EnvKind::Fetch(task));
     spaces.check(path, data.obs_dim, ssd_data::FETCH_ACTION_DIM, Some(data.u.as_slice()))?;
-    let store =
-        EpisodeStore::from_fetch(data, config.dataset.keep_obs_dims, fetch_goal_map(task), path)?;
+    let store = EpisodeStore::from_fetch(
+        data,
+        config.dataset.keep_obs_dims,
+        GoalMap::fetch(task.has_object()),
+        path,
+    )?;
     let what = format!("{} episodes of {} steps", data.n_episodes, data.obs_per_episode - 1);
     finish_prepared(config, store, 0, path, &what)
 }
@@ -370,11 +374,6 @@ impl Spaces {
         }
         Ok(())
     }
-}
-
-/// psi for Fetch: the object's position (observation dims 3..6), the gripper's for Reach (0..3).
-pub fn fetch_goal_map(task: FetchTask) -> GoalMap {
-    if task.has_object() { GoalMap::fetch_object() } else { GoalMap::fetch_gripper() }
 }
 
 fn finish_prepared(

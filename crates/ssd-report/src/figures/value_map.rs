@@ -7,11 +7,11 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::ReportError;
-use crate::figures::{
+use super::{
     DrawResult, FONT_FAMILY, Figure, MAZE_MARGIN, MAZE_TITLE, MAZE_X_LABELS, MAZE_Y_LABELS,
     maze_chart, maze_point, maze_square, write_figure,
 };
+use crate::ReportError;
 
 /// Values below this are drawn at it on the log axis (a critic's value can be ~0 or negative).
 const LOG_FLOOR: f64 = 1e-4;
