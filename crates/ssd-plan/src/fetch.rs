@@ -18,6 +18,7 @@ use ssd_env::fetch::{MAX_EPISODE_STEPS, goal_distance};
 use ssd_env::{FetchEnv, FetchTask, GoalEnv};
 
 use crate::error::PlanError;
+use crate::lockstep::{self, Item, Protocol};
 use crate::planner::Planner;
 use crate::{episode_seed, mean_and_stderr};
 
@@ -98,8 +99,9 @@ impl FetchEvalReport {
     }
 }
 
-/// Evaluates `planner` on `task`, one plan per replanning. The model's observation size may be
-/// smaller than the task's: plans see the first `obs_dim` dims.
+/// Evaluates `planner` on `task` (with the planner's candidates, the critic choosing among
+/// them). The model's observation size may be smaller than the task's: plans see the first
+/// `obs_dim` dims.
 pub fn evaluate_fetch(
     planner: &Planner,
     task: FetchTask,
@@ -122,56 +124,15 @@ pub fn evaluate_fetch(
         env.reset(episode_seed(config.seed, i));
         envs.push(env);
     }
-    let at_goal = |env: &FetchEnv| goal_distance(&env.achieved_goal(), &env.target()) <= 0.05;
-    // Per episode: the current plan's actions and how many of them were executed.
-    let mut plans: Vec<Option<(Vec<[f64; 4]>, usize)>> = vec![None; n];
-    let mut returns = vec![0.0f64; n];
-    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-    let mut planned = 0;
-    let mut discount = 1.0;
-    for _ in 0..MAX_EPISODE_STEPS {
-        let need: Vec<usize> = (0..n)
-            .filter(|&i| {
-                !at_goal(&envs[i])
-                    && plans[i].as_ref().is_none_or(|(a, k)| *k >= config.replan_every.min(a.len()))
-            })
-            .collect();
-        if !need.is_empty() {
-            let mut states = Vec::with_capacity(need.len() * obs_dim);
-            let mut goals = Vec::with_capacity(need.len() * 3);
-            for &i in &need {
-                let obs = envs[i].observation();
-                states.extend(obs[..obs_dim].iter().map(|&x| x as f32));
-                goals.extend(envs[i].target().map(|x| x as f32));
-            }
-            let values = vec![config.target_v; need.len()];
-            let x = planner.sample((&mut states[..], &mut goals[..], &values[..]), &mut rng)?;
-            planned += need.len();
-            for (row, &i) in need.iter().enumerate() {
-                let actions = planner.actions(&x, row);
-                let actions: Vec<[f64; 4]> = actions
-                    .chunks_exact(4)
-                    .map(|a| [a[0], a[1], a[2], a[3]].map(|v| (v as f64).clamp(-1.0, 1.0)))
-                    .collect();
-                tracing::trace!(episode = i, first = ?actions[0], "plan");
-                plans[i] = Some((actions, 0));
-            }
-        }
-        for i in 0..n {
-            let action = if at_goal(&envs[i]) {
-                plans[i] = None;
-                HOLD_ACTION
-            } else {
-                let (actions, k) = plans[i].as_mut().expect("planned above");
-                let a = actions[(*k).min(actions.len() - 1)];
-                *k += 1;
-                a
-            };
-            let t = envs[i].step(&action)?;
-            returns[i] += discount * (t.reward + 1.0);
-        }
-        discount *= FETCH_RETURN_DISCOUNT;
+    let mut discounts = vec![1.0f64; MAX_EPISODE_STEPS];
+    for t in 1..MAX_EPISODE_STEPS {
+        discounts[t] = discounts[t - 1] * FETCH_RETURN_DISCOUNT;
     }
+    let mut protocol = Fetch { obs_dim, discounts, returns: vec![0.0; n] };
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    let loop_settings = (MAX_EPISODE_STEPS, config.replan_every, config.target_v);
+    let planned = lockstep::run(&mut protocol, planner, &mut envs, loop_settings, &mut rng)?;
+    let returns = protocol.returns;
     let successes: Vec<f64> = envs.iter().map(|e| f64::from(u8::from(e.is_success()))).collect();
     let distances: Vec<f64> =
         envs.iter().map(|e| goal_distance(&e.achieved_goal(), &e.target())).collect();
@@ -195,4 +156,52 @@ pub fn evaluate_fetch(
         plans: planned,
         seconds: started.elapsed().as_secs_f64(),
     })
+}
+
+/// Fetch in the lockstep loop: plans are actions, executed from the first; at the goal the arm
+/// holds still; the return is `sum_t 0.98^t (r_t + 1)`.
+struct Fetch {
+    /// The observation dims the model plans with.
+    obs_dim: usize,
+    /// `0.98^t`, by repeated multiplication.
+    discounts: Vec<f64>,
+    returns: Vec<f64>,
+}
+
+impl Protocol for Fetch {
+    type Env = FetchEnv;
+
+    fn at_goal(&self, env: &FetchEnv) -> bool {
+        goal_distance(&env.achieved_goal(), &env.target()) <= 0.05
+    }
+
+    fn condition(&self, env: &FetchEnv) -> (Vec<f32>, Vec<f32>) {
+        let obs = env.observation();
+        let state = obs[..self.obs_dim].iter().map(|&x| x as f32).collect();
+        (state, env.target().map(|x| x as f32).to_vec())
+    }
+
+    fn items(
+        &mut self,
+        (planner, x, row): (&Planner, &[f32], usize),
+        _env: &FetchEnv,
+        i: usize,
+        _first: bool,
+    ) -> Vec<Item> {
+        let actions: Vec<Item> = planner
+            .actions(x, row)
+            .chunks_exact(4)
+            .map(|a| [a[0], a[1], a[2], a[3]].map(|v| (v as f64).clamp(-1.0, 1.0)))
+            .collect();
+        tracing::trace!(episode = i, first = ?actions[0], "plan");
+        actions
+    }
+
+    fn actions(&self, _envs: &[FetchEnv], current: &[Option<Item>]) -> Vec<Vec<f64>> {
+        current.iter().map(|item| item.unwrap_or(HOLD_ACTION).to_vec()).collect()
+    }
+
+    fn record(&mut self, i: usize, t: usize, reward: f64) {
+        self.returns[i] += self.discounts[t] * (reward + 1.0);
+    }
 }

@@ -44,6 +44,7 @@ mod error;
 pub mod fetch;
 mod follower;
 mod inverse;
+mod lockstep;
 mod maze;
 mod planner;
 

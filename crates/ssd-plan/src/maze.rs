@@ -18,6 +18,7 @@ use ssd_env::{GoalEnv, Maze2dEnv, MazeLayout, MazeTask, within_goal};
 
 use crate::error::PlanError;
 use crate::follower::{Follower, goal_hold_action, waypoint_action};
+use crate::lockstep::{self, Item, Protocol};
 use crate::planner::{Planner, sample_plans};
 use crate::{episode_seed, mean_and_stderr};
 
@@ -74,9 +75,6 @@ pub struct EvalReport {
     pub seconds: f64,
 }
 
-/// Per episode: its waypoints and how many of them it has followed.
-type Plan = Option<(Vec<[f64; 4]>, usize)>;
-
 /// Evaluates `planner` on `layout`, its plans followed by `follower`.
 pub fn evaluate_maze2d(
     planner: &Planner,
@@ -87,39 +85,18 @@ pub fn evaluate_maze2d(
     let started = std::time::Instant::now();
     let n = config.episodes;
     let mut envs = Vec::with_capacity(n);
-    let mut goals = Vec::with_capacity(n);
     for i in 0..n {
         let mut env = Maze2dEnv::new(layout, config.task)?;
         env.reset(episode_seed(config.seed, i));
-        goals.push(env.target());
         envs.push(env);
     }
-    let mut plans: Vec<Plan> = vec![None; n];
-    let mut returns = vec![0.0f64; n];
+    let mut protocol = Maze { follower, returns: vec![0.0; n], first_step: 0.0 };
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-    let (mut planned, mut first_step) = (0, 0.0);
-    for _ in 0..layout.max_episode_steps() {
-        // Which episodes need a plan now: not holding the goal, and out of waypoints.
-        let need: Vec<usize> = (0..n)
-            .filter(|&i| {
-                !within_goal(envs[i].xy(), goals[i])
-                    && plans[i].as_ref().is_none_or(|(_, k)| *k >= config.replan_every)
-            })
-            .collect();
-        if !need.is_empty() {
-            let lengths =
-                replan(planner, &need, (&envs, &goals), config.target_v, &mut rng, &mut plans)?;
-            first_step = lengths.iter().fold(first_step, |sum, l| sum + l);
-            planned += need.len();
-        }
-        let actions = follow(&envs, &goals, &mut plans, follower);
-        for i in 0..n {
-            returns[i] += envs[i].step(&actions[i])?.reward;
-        }
-    }
-    let scores: Vec<f64> = returns.iter().map(|&r| layout.normalized_score(r)).collect();
+    let loop_settings = (layout.max_episode_steps(), config.replan_every, config.target_v);
+    let planned = lockstep::run(&mut protocol, planner, &mut envs, loop_settings, &mut rng)?;
+    let scores: Vec<f64> = protocol.returns.iter().map(|&r| layout.normalized_score(r)).collect();
     let (mean, stderr) = mean_and_stderr(&scores);
-    let success = (0..n).filter(|&i| within_goal(envs[i].xy(), goals[i])).count();
+    let success = envs.iter().filter(|e| protocol.at_goal(e)).count();
     Ok(EvalReport {
         env: layout.name().to_string(),
         protocol: protocol_name(config.task),
@@ -134,7 +111,7 @@ pub fn evaluate_maze2d(
         stderr,
         success: success as f64 / n as f64,
         plans: planned,
-        first_step: first_step / planned.max(1) as f64,
+        first_step: protocol.first_step / planned.max(1) as f64,
         seconds: started.elapsed().as_secs_f64(),
     })
 }
@@ -147,97 +124,92 @@ pub fn protocol_name(task: MazeTask) -> &'static str {
     }
 }
 
-/// New plans for the episodes of `need`, from one batched call with `candidates` rows each;
-/// returns the length of each new plan's first step.
-fn replan(
-    planner: &Planner,
-    need: &[usize],
-    (envs, goals): (&[Maze2dEnv], &[[f64; 2]]),
-    target_v: f32,
-    rng: &mut ChaCha8Rng,
-    plans: &mut [Plan],
-) -> Result<Vec<f64>, PlanError> {
-    let (k, shape) = (planner.candidates(), planner.shape());
-    let mut states = Vec::with_capacity(need.len() * k * shape.obs_dim);
-    let mut goal_rows = Vec::with_capacity(need.len() * k * shape.goal_dim);
-    for &i in need {
-        let (xy, v) = (envs[i].xy(), envs[i].velocity());
-        for _ in 0..k {
-            states.extend([xy[0], xy[1], v[0], v[1]].map(|x| x as f32));
-            goal_rows.extend(goals[i].map(|x| x as f32));
-        }
+/// Maze2D in the lockstep loop: plans are waypoints, followed by the follower; within 0.5 of
+/// the goal the particle holds it; the return is the summed sparse reward.
+struct Maze<'f> {
+    follower: &'f Follower,
+    returns: Vec<f64>,
+    /// Summed xy length of the plans' first steps.
+    first_step: f64,
+}
+
+impl Protocol for Maze<'_> {
+    type Env = Maze2dEnv;
+
+    fn at_goal(&self, env: &Maze2dEnv) -> bool {
+        within_goal(env.xy(), env.target())
     }
-    let values = vec![target_v; need.len() * k];
-    let x = planner.sample((&mut states, &mut goal_rows, &values), rng)?;
-    let need_goals: Vec<Vec<f32>> =
-        need.iter().map(|&i| goals[i].map(|v| v as f32).to_vec()).collect();
-    let chosen = planner.choose(&x, &need_goals)?;
-    let mut first_steps = Vec::with_capacity(need.len());
-    for (&row, &i) in chosen.iter().zip(need) {
-        let obs = planner.observations(&x, row);
-        let (dx, dy) = (obs[shape.obs_dim] - obs[0], obs[shape.obs_dim + 1] - obs[1]);
-        first_steps.push((dx as f64).hypot(dy as f64));
-        let waypoints: Vec<[f64; 4]> = obs
-            .chunks_exact(shape.obs_dim)
+
+    fn condition(&self, env: &Maze2dEnv) -> (Vec<f32>, Vec<f32>) {
+        let (xy, v) = (env.xy(), env.velocity());
+        (
+            [xy[0], xy[1], v[0], v[1]].map(|x| x as f32).to_vec(),
+            env.target().map(|x| x as f32).to_vec(),
+        )
+    }
+
+    fn items(
+        &mut self,
+        (planner, x, row): (&Planner, &[f32], usize),
+        env: &Maze2dEnv,
+        i: usize,
+        first: bool,
+    ) -> Vec<Item> {
+        let obs_dim = planner.shape().obs_dim;
+        let obs = planner.observations(x, row);
+        let (dx, dy) = (obs[obs_dim] - obs[0], obs[obs_dim + 1] - obs[1]);
+        self.first_step += (dx as f64).hypot(dy as f64);
+        let waypoints: Vec<Item> = obs
+            .chunks_exact(obs_dim)
             .skip(1) // the first token is the inpainted current state
             .map(|o| [o[0] as f64, o[1] as f64, o[2] as f64, o[3] as f64])
             .collect();
         // `RUST_LOG=ssd_plan=trace` shows every 4th waypoint of every plan.
         tracing::trace!(
             episode = i,
-            from = ?envs[i].xy(),
+            from = ?env.xy(),
             plan = ?waypoints.iter().step_by(4).map(|w| [w[0], w[1]]).collect::<Vec<_>>(),
             "plan"
         );
-        if row == chosen[0] {
+        if first {
             // `RUST_LOG=ssd_plan=debug` shows every 8th waypoint of one plan per call.
-            let every_8th: Vec<[f64; 4]> = waypoints.iter().step_by(8).copied().collect();
-            tracing::debug!(from = ?envs[i].xy(), goal = ?goals[i], ?every_8th, "plan");
+            let every_8th: Vec<Item> = waypoints.iter().step_by(8).copied().collect();
+            tracing::debug!(from = ?env.xy(), goal = ?env.target(), ?every_8th, "plan");
         }
-        plans[i] = Some((waypoints, 0));
+        waypoints
     }
-    Ok(first_steps)
-}
 
-/// This step's action of every episode: the goal hold within the goal, else the next waypoint
-/// of its plan by `follower` (the inverse dynamics model in one batched call).
-fn follow(
-    envs: &[Maze2dEnv],
-    goals: &[[f64; 2]],
-    plans: &mut [Plan],
-    follower: &Follower,
-) -> Vec<[f64; 2]> {
-    let n = envs.len();
-    let mut actions = vec![[0.0f64; 2]; n];
-    let (mut follow, mut states, mut targets) = (Vec::new(), Vec::new(), Vec::new());
-    for i in 0..n {
-        let (xy, vel) = (envs[i].xy(), envs[i].velocity());
-        if within_goal(xy, goals[i]) {
-            plans[i] = None;
-            actions[i] = goal_hold_action(xy, vel, goals[i]);
-            continue;
-        }
-        let (waypoints, k) = plans[i].as_mut().expect("planned before following");
-        let wp = waypoints[(*k).min(waypoints.len() - 1)];
-        *k += 1;
-        match follower {
-            Follower::Waypoint => actions[i] = waypoint_action(xy, vel, wp),
-            Follower::InverseDynamics(_) => {
-                follow.push(i);
-                states.extend([xy[0], xy[1], vel[0], vel[1]].map(|x| x as f32));
-                targets.extend(wp.map(|x| x as f32));
+    fn actions(&self, envs: &[Maze2dEnv], current: &[Option<Item>]) -> Vec<Vec<f64>> {
+        let mut actions = vec![vec![0.0; 2]; envs.len()];
+        let (mut follow, mut states, mut targets) = (Vec::new(), Vec::new(), Vec::new());
+        for (i, (env, item)) in envs.iter().zip(current).enumerate() {
+            let (xy, vel) = (env.xy(), env.velocity());
+            match (item, self.follower) {
+                (None, _) => actions[i] = goal_hold_action(xy, vel, env.target()).to_vec(),
+                (Some(wp), Follower::Waypoint) => {
+                    actions[i] = waypoint_action(xy, vel, *wp).to_vec()
+                }
+                (Some(wp), Follower::InverseDynamics(_)) => {
+                    follow.push(i);
+                    states.extend([xy[0], xy[1], vel[0], vel[1]].map(|x| x as f32));
+                    targets.extend(wp.map(|x| x as f32));
+                }
             }
         }
-    }
-    if let Follower::InverseDynamics(f) = follower
-        && !follow.is_empty()
-    {
-        let a = f.actions(&states, &targets);
-        for (row, &i) in follow.iter().enumerate() {
-            actions[i] = [a[2 * row] as f64, a[2 * row + 1] as f64];
+        if let Follower::InverseDynamics(f) = self.follower
+            && !follow.is_empty()
+        {
+            let a = f.actions(&states, &targets);
+            for (row, &i) in follow.iter().enumerate() {
+                actions[i] = vec![a[2 * row] as f64, a[2 * row + 1] as f64];
+            }
         }
+        actions
     }
-    actions
+
+    fn record(&mut self, i: usize, _t: usize, reward: f64) {
+        self.returns[i] += reward;
+    }
 }
 
 /// One plan sampled from an episode's start toward its goal, in world xy: for drawing.
