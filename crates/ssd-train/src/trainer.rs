@@ -55,14 +55,67 @@ pub fn train(
 ) -> Result<TrainSummary, TrainError> {
     let backend: BackendKind = config.train.backend.parse()?;
     let device = backend.device()?;
-    let shape = trajectory_shape(config, prepared);
     let sampler = WindowSampler::new(&prepared.store, config.sampler.clone()).map_err(|e| {
         TrainError::Run { path: run.root().to_path_buf(), message: format!("sampler: {e}") }
     })?;
+    let mut ssd = start_or_resume(config, prepared, run, resume, &device)?;
+    let mut metrics = MetricsLog::open(run, resume.then_some(ssd.step))?;
+    let (start_step, started) = (ssd.step, Instant::now());
+    let (mut last, mut follower, mut stopped) = (None, None, false);
+    while ssd.step < config.train.steps {
+        let m = ssd.train_step(&sampler)?;
+        let stop = on_step(&m).is_break();
+        if m.step.is_multiple_of(config.train.log_every) {
+            let rate = (m.step - start_step) as f64 / started.elapsed().as_secs_f64().max(1e-9);
+            metrics.write(serde_json::json!({ "metrics": m, "steps_per_s": rate }))?;
+        }
+        if config.eval.every > 0 && m.step.is_multiple_of(config.eval.every) {
+            let env = config.env_kind(run.root())?;
+            if follower.is_none() && matches!(env, crate::config::EnvKind::Maze2d(_)) {
+                follower =
+                    Some(crate::eval::follower_from_config(config, Some(prepared), &device)?);
+            }
+            let reports = evaluate_during_training(&ssd, config, env, follower.as_ref())?;
+            for (summary, _) in &reports {
+                tracing::info!("iteration {}: {summary}", m.step);
+            }
+            let reports: Vec<serde_json::Value> = reports.into_iter().map(|(_, r)| r).collect();
+            metrics.write(serde_json::json!({ "eval": { "step": m.step, "reports": reports } }))?;
+        }
+        let end = m.step == config.train.steps;
+        if m.step.is_multiple_of(config.train.checkpoint_every) || end || stop {
+            // Metrics up to here are on disk before the checkpoint that covers them.
+            metrics.flush();
+            run.save_checkpoint(&ssd)?;
+            run.prune_checkpoints(KEEP_CHECKPOINTS)?;
+        }
+        last = Some(m);
+        if stop && !end {
+            stopped = true;
+            break;
+        }
+    }
+    let (steps, seconds) = (ssd.step, started.elapsed().as_secs_f64());
+    Ok(TrainSummary { steps, new_steps: steps - start_step, seconds, last, stopped })
+}
 
+/// A fresh [`Ssd`] for a run without checkpoints, or (with `resume`) the run's last checkpoint
+/// when the run was started with the same config up to its number of iterations; the config is
+/// saved into the run either way.
+fn start_or_resume(
+    config: &ExperimentConfig,
+    prepared: &PreparedData,
+    run: &RunDir,
+    resume: bool,
+    device: &burn::tensor::Device,
+) -> Result<Ssd, TrainError> {
+    let shape = trajectory_shape(config, prepared);
     let saved_config = run.config_path();
-    let latest = run.latest_checkpoint()?;
-    let mut ssd = match (resume, latest) {
+    let save_config = || {
+        std::fs::write(&saved_config, config.to_toml())
+            .map_err(|e| TrainError::Run { path: saved_config.clone(), message: e.to_string() })
+    };
+    match (resume, run.latest_checkpoint()?) {
         (true, Some(dir)) => {
             // Only the number of iterations may change on resume.
             let saved = std::fs::read_to_string(&saved_config).unwrap_or_default();
@@ -79,100 +132,57 @@ pub fn train(
                 });
             }
             tracing::info!("resuming from {}", dir.display());
-            std::fs::write(&saved_config, config.to_toml()).map_err(|e| TrainError::Run {
-                path: saved_config.clone(),
-                message: e.to_string(),
-            })?;
-            load_checkpoint(&dir, config, shape, &device)?
+            save_config()?;
+            load_checkpoint(&dir, config, shape, device)
         }
-        (false, Some(dir)) => {
-            return Err(TrainError::Run {
-                path: run.root().to_path_buf(),
-                message: format!(
-                    "the run already has checkpoints (latest {}); pass --resume to continue it, \
-                     or --name for a new run",
-                    dir.display()
-                ),
-            });
-        }
+        (false, Some(dir)) => Err(TrainError::Run {
+            path: run.root().to_path_buf(),
+            message: format!(
+                "the run already has checkpoints (latest {}); pass --resume to continue it, or \
+                 --name for a new run",
+                dir.display()
+            ),
+        }),
         (_, None) => {
-            let normalizers = prepared.normalizers();
-            std::fs::write(&saved_config, config.to_toml()).map_err(|e| TrainError::Run {
-                path: saved_config.clone(),
-                message: e.to_string(),
-            })?;
+            save_config()?;
             if run.metrics_path().exists() {
                 std::fs::remove_file(run.metrics_path()).ok(); // from a run that never checkpointed
             }
-            Ssd::new(config, shape, normalizers, &device)?
+            Ssd::new(config, shape, prepared.normalizers(), device)
         }
-    };
+    }
+}
 
-    let metrics_path = run.metrics_path();
-    if resume {
-        keep_metrics_up_to(&metrics_path, ssd.step)?;
+/// A run's `metrics.jsonl`, appended to one JSON line at a time.
+struct MetricsLog {
+    path: std::path::PathBuf,
+    file: std::fs::File,
+}
+
+impl MetricsLog {
+    /// Opens the run's metrics file for appending, first dropping the lines after iteration
+    /// `resumed_at` (a resumed run's file then reads as an uninterrupted one's).
+    fn open(run: &RunDir, resumed_at: Option<usize>) -> Result<Self, TrainError> {
+        let path = run.metrics_path();
+        if let Some(step) = resumed_at {
+            keep_metrics_up_to(&path, step)?;
+        }
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .map_err(|e| TrainError::Run { path: path.clone(), message: e.to_string() })?;
+        Ok(MetricsLog { path, file })
     }
-    let mut metrics = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&metrics_path)
-        .map_err(|e| TrainError::Run { path: metrics_path.clone(), message: e.to_string() })?;
-    let start_step = ssd.step;
-    let started = Instant::now();
-    let mut last = None;
-    let mut follower = None;
-    let mut stopped = false;
-    while ssd.step < config.train.steps {
-        let m = ssd.train_step(&sampler)?;
-        let stop = on_step(&m).is_break();
-        if m.step.is_multiple_of(config.train.log_every) {
-            let elapsed = started.elapsed().as_secs_f64();
-            let line = serde_json::json!({
-                "metrics": m,
-                "steps_per_s": (m.step - start_step) as f64 / elapsed.max(1e-9),
-            });
-            writeln!(metrics, "{line}").map_err(|e| TrainError::Run {
-                path: metrics_path.clone(),
-                message: e.to_string(),
-            })?;
-        }
-        if config.eval.every > 0 && m.step.is_multiple_of(config.eval.every) {
-            let env = config.env_kind(run.root())?;
-            if follower.is_none() && matches!(env, crate::config::EnvKind::Maze2d(_)) {
-                follower =
-                    Some(crate::eval::follower_from_config(config, Some(prepared), &device)?);
-            }
-            let reports = evaluate_during_training(&ssd, config, env, follower.as_ref())?;
-            for (summary, _) in &reports {
-                tracing::info!("iteration {}: {summary}", m.step);
-            }
-            let reports: Vec<serde_json::Value> = reports.into_iter().map(|(_, r)| r).collect();
-            let line = serde_json::json!({ "eval": { "step": m.step, "reports": reports } });
-            writeln!(metrics, "{line}").map_err(|e| TrainError::Run {
-                path: metrics_path.clone(),
-                message: e.to_string(),
-            })?;
-        }
-        let end = m.step == config.train.steps;
-        if m.step.is_multiple_of(config.train.checkpoint_every) || end || stop {
-            // Metrics up to here are on disk before the checkpoint that covers them.
-            metrics.flush().ok();
-            run.save_checkpoint(&ssd)?;
-            run.prune_checkpoints(KEEP_CHECKPOINTS)?;
-        }
-        last = Some(m);
-        if stop && !end {
-            stopped = true;
-            break;
-        }
+
+    fn write(&mut self, line: serde_json::Value) -> Result<(), TrainError> {
+        writeln!(self.file, "{line}")
+            .map_err(|e| TrainError::Run { path: self.path.clone(), message: e.to_string() })
     }
-    Ok(TrainSummary {
-        steps: ssd.step,
-        new_steps: ssd.step - start_step,
-        seconds: started.elapsed().as_secs_f64(),
-        last,
-        stopped,
-    })
+
+    fn flush(&mut self) {
+        self.file.flush().ok();
+    }
 }
 
 /// The evaluation of the end of training on the EMA network (Maze2D: both protocols; Fetch:
