@@ -36,12 +36,45 @@ pub fn save_weights<M: ModuleSnapshot>(
     path: &Path,
     metadata: &Metadata,
 ) -> Result<(), ModelError> {
+    let tmp = path.with_extension("safetensors.tmp");
     let mut store =
-        SafetensorsStore::from_file(path).overwrite(true).metadata("ssd.format", FORMAT);
+        SafetensorsStore::from_file(&tmp).overwrite(true).metadata("ssd.format", FORMAT);
     for (key, value) in metadata {
         store = store.metadata(key.clone(), value.clone());
     }
-    module.save_into(&mut store).map_err(|e| checkpoint_error(path, e.to_string()))
+    module.save_into(&mut store).map_err(|e| checkpoint_error(path, e.to_string()))?;
+    // The store writes its header from hash maps, in a different order each time: sorted, the
+    // same weights give the same file, byte for byte.
+    let io = |e: std::io::Error| checkpoint_error(path, e.to_string());
+    let bytes = canonical_header(&std::fs::read(&tmp).map_err(io)?)
+        .ok_or_else(|| checkpoint_error(path, "the written file is not safetensors".into()))?;
+    std::fs::write(&tmp, bytes).map_err(io)?;
+    std::fs::rename(&tmp, path).map_err(io)
+}
+
+/// A safetensors file with its JSON header's keys sorted (at every level) and padded with
+/// spaces to a multiple of 8 bytes, as the format asks; the tensor bytes are unchanged (the
+/// header's offsets are relative to them). None if `bytes` is not a safetensors file.
+fn canonical_header(bytes: &[u8]) -> Option<Vec<u8>> {
+    fn sorted(v: serde_json::Value) -> serde_json::Value {
+        match v {
+            serde_json::Value::Object(map) => {
+                let map: BTreeMap<String, serde_json::Value> =
+                    map.into_iter().map(|(k, v)| (k, sorted(v))).collect();
+                serde_json::to_value(map).expect("a map of JSON values serialises")
+            }
+            other => other,
+        }
+    }
+    let n = u64::from_le_bytes(bytes.get(..8)?.try_into().ok()?) as usize;
+    let header: serde_json::Value = serde_json::from_slice(bytes.get(8..8 + n)?).ok()?;
+    let mut text = serde_json::to_vec(&sorted(header)).ok()?;
+    text.resize(text.len().div_ceil(8) * 8, b' ');
+    let mut out = Vec::with_capacity(8 + text.len() + bytes.len() - 8 - n);
+    out.extend_from_slice(&(text.len() as u64).to_le_bytes());
+    out.extend_from_slice(&text);
+    out.extend_from_slice(&bytes[8 + n..]);
+    Some(out)
 }
 
 /// Loads the weights in `path` into `module`, which must have exactly the stored tensors with

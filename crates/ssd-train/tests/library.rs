@@ -1,0 +1,144 @@
+//! The trainer as a library (without the `ssd` program): a run resumed from a checkpoint ends
+//! exactly as an uninterrupted one, and a trained checkpoint plans through `ssd-plan`.
+
+use std::ops::ControlFlow;
+use std::path::Path;
+
+use ssd_env::{Maze2dCollectConfig, MazeLayout, MazeTask, collect_maze2d};
+use ssd_train::config::ExperimentConfig;
+use ssd_train::datasets::{PreparedData, maze2d_dataset, prepare_data};
+use ssd_train::eval::{MazePlanner, evaluate_checkpoint};
+use ssd_train::run::RunDir;
+use ssd_train::trainer::train;
+
+const CONFIG: &str = r#"
+env = "maze2d-umaze"
+[dataset]
+path = "memory"
+samples = 3000
+seed = 1
+action_noise = 0.5
+segmentation = { rule = "ssd-authors", radius = 0.5, max_len = 250 }
+stale_observations = "repair"
+normalizer = "min-max"
+[sampler]
+horizon = 16
+batch_size = 8
+in_window_prob = 0.5
+pad_after_goal = true
+windows = "inside"
+seed = 0
+[model]
+preset = "tiny"
+[diffusion]
+n_timesteps = 5
+action_weight = 1.0
+action_weight_steps = "first"
+mask_inpainted_loss = true
+init_noise_scale = 1.0
+step_noise_scale = 1.0
+clip_denoised = true
+[ema]
+decay = 0.995
+every = 2
+start_step = 2
+[critic]
+hidden = [32, 32]
+learning_rate = 2e-4
+gamma = 0.98
+tau = 0.005
+target_every = 2
+target = "goal-chaining"
+next_action = "dataset"
+target_heads = "min"
+[train]
+steps = 6
+learning_rate = 2e-4
+seed = 0
+backend = "flex"
+log_every = 1
+checkpoint_every = 2
+[eval]
+episodes = 2
+target_v = 0.2
+at_end = false
+plan_candidates = 2
+[profiles.quick]
+[profiles.paper]
+"#;
+
+fn setup() -> (ExperimentConfig, PreparedData) {
+    let config = ExperimentConfig::parse(CONFIG, Path::new("library.toml")).unwrap();
+    let collect = Maze2dCollectConfig {
+        n_samples: 3000,
+        seed: 1,
+        ..Maze2dCollectConfig::d4rl(MazeLayout::Umaze)
+    };
+    let data = maze2d_dataset(collect_maze2d(&collect, usize::MAX, |_| {}).unwrap());
+    let prepared = prepare_data(&config, data, Path::new("memory")).unwrap();
+    (config, prepared)
+}
+
+fn read(path: &Path) -> Vec<u8> {
+    std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+#[test]
+fn a_resumed_run_ends_exactly_as_an_uninterrupted_one() {
+    let (config, prepared) = setup();
+    let dir = tempfile::tempdir().unwrap();
+    let whole = RunDir::create(dir.path().join("whole")).unwrap();
+    let summary = train(&config, &prepared, &whole, false, |_| ControlFlow::Continue(())).unwrap();
+    assert_eq!((summary.steps, summary.stopped), (6, false));
+
+    // The same run stopped by its caller after iteration 3, then resumed.
+    let split = RunDir::create(dir.path().join("split")).unwrap();
+    let stop_at_3 = |m: &ssd_train::algorithm::StepMetrics| {
+        if m.step == 3 { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+    };
+    let first = train(&config, &prepared, &split, false, stop_at_3).unwrap();
+    assert_eq!((first.steps, first.stopped), (3, true));
+    let refused = train(&config, &prepared, &split, false, |_| ControlFlow::Continue(()));
+    assert!(refused.unwrap_err().to_string().contains("--resume"), "no silent restart");
+    let rest = train(&config, &prepared, &split, true, |_| ControlFlow::Continue(())).unwrap();
+    assert_eq!((rest.steps, rest.new_steps), (6, 3));
+
+    let last = |run: &RunDir| run.latest_checkpoint().unwrap().unwrap();
+    // The planning network byte for byte (burn's .bpk files of the optimiser states order
+    // their headers differently each time; the metrics below, every loss after the resume,
+    // show that those states carried over).
+    for file in ["ema.safetensors", "state.json"] {
+        assert!(read(&last(&whole).join(file)) == read(&last(&split).join(file)), "{file} differs");
+    }
+    let metrics = |run: &RunDir| {
+        let text = String::from_utf8(read(&run.metrics_path())).unwrap();
+        let lines: Vec<serde_json::Value> =
+            text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+        lines.into_iter().map(|v| v["metrics"].clone()).collect::<Vec<_>>()
+    };
+    assert_eq!(metrics(&whole), metrics(&split));
+    assert_eq!(metrics(&whole).len(), 6);
+}
+
+#[test]
+fn a_trained_checkpoint_plans_and_its_evaluation_repeats() {
+    let (config, prepared) = setup();
+    let dir = tempfile::tempdir().unwrap();
+    let run = RunDir::create(dir.path().join("run")).unwrap();
+    train(&config, &prepared, &run, false, |_| ControlFlow::Continue(())).unwrap();
+    let checkpoint = run.latest_checkpoint().unwrap().unwrap();
+    let tasks = [MazeTask::SingleGoal, MazeTask::MultiGoal];
+    let reports = evaluate_checkpoint(&checkpoint, &config, &tasks, 2, None, None, 0).unwrap();
+    assert_eq!(reports.len(), 2);
+    assert_eq!((reports[0].protocol, reports[1].protocol), ("single-task", "multi-task"));
+    assert!(
+        reports.iter().all(|r| r.candidates == 2 && r.episodes == 2 && r.plans >= 2),
+        "{reports:?}"
+    );
+    // Loaded once, the planner gives the same reports again.
+    let planner = MazePlanner::load(&checkpoint, &config).unwrap();
+    let again = planner.evaluate(&tasks, 2, config.eval.target_v, planner.replan_every, 0).unwrap();
+    for (a, b) in reports.iter().zip(&again) {
+        assert_eq!((&a.scores, a.plans, a.first_step), (&b.scores, b.plans, b.first_step));
+    }
+}
