@@ -14,8 +14,11 @@ use burn::tensor::Device;
 
 use crate::error::ModelError;
 
-/// A burn backend this crate can run on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+/// A burn backend this crate can run on (in configs: `"flex"`, `"ndarray"`, `"wgpu"`).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
 pub enum BackendKind {
     /// burn-flex, burn's pure-Rust CPU backend: the default (faster than ndarray here; see the
     /// README's measurement).

@@ -231,7 +231,7 @@ pub struct TrainConfig {
     /// Seed of the weights and of every iteration's noise.
     pub seed: u64,
     /// `flex` (CPU, default), `ndarray` or `wgpu`.
-    pub backend: String,
+    pub backend: ssd_model::BackendKind,
     /// Write a metrics line every this many iterations.
     pub log_every: usize,
     /// Write a checkpoint every this many iterations (and at the end).
@@ -254,7 +254,7 @@ impl Default for TrainConfig {
             steps: 1_000_000,
             learning_rate: 2e-4,
             seed: 0,
-            backend: "flex".into(),
+            backend: ssd_model::BackendKind::Flex,
             log_every: 100,
             checkpoint_every: 10_000,
             data_parallel: 1,
@@ -470,12 +470,6 @@ impl ExperimentConfig {
         }
         if let Err(e) = config.critic.validate() {
             return bad(format!("critic: {e}"));
-        }
-        if ssd_model::BackendKind::from_str(&config.train.backend).is_err() {
-            return bad(format!(
-                "train.backend {:?}: known backends are flex, ndarray, wgpu",
-                config.train.backend
-            ));
         }
         if config.train.steps == 0
             || config.train.log_every == 0

@@ -23,7 +23,6 @@ use serde::Serialize;
 use ssd_critic::{Critic, CriticDims, NextActionSource};
 use ssd_data::{EpisodeStore, WindowSampler};
 use ssd_env::{CellIdx, MazeGrid};
-use ssd_model::BackendKind;
 
 use crate::algorithm::{critic_batch, critic_batch_indices};
 use crate::config::ExperimentConfig;
@@ -269,7 +268,7 @@ pub fn fit_critic(
                 .into(),
         });
     }
-    let device = config.train.backend.parse::<BackendKind>()?.device()?;
+    let device = config.train.backend.device()?;
     let dims = CriticDims {
         state_dim: store.obs_dim(),
         action_dim: store.act_dim(),

@@ -194,8 +194,7 @@ pub fn load_planner(
     config: &ExperimentConfig,
 ) -> Result<(ConditionPromptedUnet, Diffusion, Normalizers, burn::tensor::Device), TrainError> {
     let normalizers = CheckpointState::read(checkpoint)?.into_normalizers();
-    let backend: ssd_model::BackendKind = config.train.backend.parse()?;
-    let device = backend.device()?;
+    let device = config.train.backend.device()?;
     let (model, _) = ConditionPromptedUnet::load(&checkpoint.join("ema.safetensors"), &device)?;
     let diffusion = Diffusion::new(config.diffusion.clone(), model.shape())?;
     Ok((model, diffusion, normalizers, device))

@@ -4,7 +4,7 @@ use std::io::Write;
 use std::time::Instant;
 
 use ssd_data::WindowSampler;
-use ssd_model::{BackendKind, TrajectoryShape};
+use ssd_model::TrajectoryShape;
 
 use crate::algorithm::{Ssd, StepMetrics};
 use crate::config::ExperimentConfig;
@@ -53,8 +53,7 @@ pub fn train(
     resume: bool,
     mut on_step: impl FnMut(&StepMetrics) -> std::ops::ControlFlow<()>,
 ) -> Result<TrainSummary, TrainError> {
-    let backend: BackendKind = config.train.backend.parse()?;
-    let device = backend.device()?;
+    let device = config.train.backend.device()?;
     let sampler = WindowSampler::new(&prepared.store, config.sampler.clone()).map_err(|e| {
         TrainError::Run { path: run.root().to_path_buf(), message: format!("sampler: {e}") }
     })?;

@@ -182,7 +182,7 @@ pub fn resolve_experiment(
     let mut sets = sets.to_vec();
     sets.extend(backend.iter().map(|b| format!("train.backend={b}")));
     let config = ExperimentConfig::load(&config_path)?.resolve(profile, &sets, &config_path)?;
-    config.train.backend.parse::<ssd_model::BackendKind>()?.device()?;
+    config.train.backend.device()?;
     Ok((config, config_path))
 }
 
