@@ -18,8 +18,8 @@ use crate::error::TrainError;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ExperimentConfig {
-    /// Environment name, e.g. `maze2d-umaze`.
-    pub env: String,
+    /// The environment, e.g. `maze2d-umaze`.
+    pub env: EnvKind,
     /// The offline dataset.
     pub dataset: DatasetConfig,
     /// Windows, goal relabelling and padding for Algorithm 1.
@@ -313,8 +313,9 @@ pub struct Maze2dDatasetConfig {
     pub stale_observations: StaleObservations,
 }
 
-/// The environment an experiment names.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// The environment an experiment names (in configs by its name, e.g. `"maze2d-umaze"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
 pub enum EnvKind {
     /// A D4RL Maze2D maze.
     Maze2d(MazeLayout),
@@ -365,6 +366,20 @@ impl FromStr for EnvKind {
         }
         let known: Vec<&str> = EnvKind::all().into_iter().map(EnvKind::name).collect();
         Err(format!("unknown environment {s:?}; known environments: {}", known.join(", ")))
+    }
+}
+
+impl TryFrom<String> for EnvKind {
+    type Error = String;
+
+    fn try_from(s: String) -> Result<Self, Self::Error> {
+        s.parse()
+    }
+}
+
+impl From<EnvKind> for String {
+    fn from(env: EnvKind) -> String {
+        env.name().to_string()
     }
 }
 
@@ -501,7 +516,7 @@ impl ExperimentConfig {
                 config.sampler.horizon
             ));
         }
-        let env = config.env_kind(path)?;
+        let env = config.env_kind();
         let d = &config.dataset;
         type Given<'a> = &'a [(&'a str, bool)];
         let (maze, fetch): (Given, Given) = (
@@ -582,11 +597,8 @@ impl ExperimentConfig {
     }
 
     /// The environment named by `env`.
-    pub fn env_kind(&self, path: &Path) -> Result<EnvKind, TrainError> {
-        self.env.parse().map_err(|message: String| TrainError::Config {
-            path: path.into(),
-            message: format!("env: {message}"),
-        })
+    pub fn env_kind(&self) -> EnvKind {
+        self.env
     }
 
     /// The Maze2D dataset settings (an error for a Fetch experiment).
@@ -628,7 +640,7 @@ impl ExperimentConfig {
 
     /// The Maze2D layout named by `env` (an error for a Fetch experiment).
     pub fn layout(&self, path: &Path) -> Result<MazeLayout, TrainError> {
-        match self.env_kind(path)? {
+        match self.env_kind() {
             EnvKind::Maze2d(layout) => Ok(layout),
             EnvKind::Fetch(task) => Err(TrainError::Config {
                 path: path.into(),
@@ -688,7 +700,7 @@ seed = 0
         for entry in std::fs::read_dir(&dir).unwrap() {
             let path = entry.unwrap().path();
             let c = ExperimentConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
-            let env = c.env_kind(&path).unwrap();
+            let env = c.env_kind();
             for profile in ["quick", "paper", "smoke"] {
                 c.resolve(Some(profile), &[], &path).unwrap_or_else(|e| panic!("{e}"));
             }
@@ -754,9 +766,9 @@ follower = "plan-actions"
     fn fetch_configs_take_fetch_dataset_fields_only() {
         let path = Path::new("f.toml");
         let c = ExperimentConfig::parse(FETCH, path).unwrap();
-        assert_eq!(c.env_kind(path).unwrap(), EnvKind::Fetch(FetchTask::Push));
+        assert_eq!(c.env_kind(), EnvKind::Fetch(FetchTask::Push));
         assert_eq!(c.fetch_collect_config(FetchTask::Push, path).unwrap().n_episodes, 100);
-        assert_eq!(c.eval.replan_every(c.env_kind(path).unwrap(), 16), 1);
+        assert_eq!(c.eval.replan_every(c.env_kind(), 16), 1);
         assert!(c.layout(path).unwrap_err().to_string().contains("not a Maze2D"));
         let err = |text: &str| ExperimentConfig::parse(text, path).unwrap_err().to_string();
         let e = err(&FETCH.replace("seed = 0\nnormalizer", "seed = 0\nsamples = 5\nnormalizer"));

@@ -267,7 +267,7 @@ pub fn prepare_data(
     path: &Path,
 ) -> Result<PreparedData, TrainError> {
     let maze = config.maze2d_dataset(path)?;
-    let spaces = Spaces::of(config.env_kind(path)?);
+    let spaces = Spaces::of(config.env_kind());
     spaces.check(path, data.observations.ncols(), data.actions.ncols(), data.actions.as_slice())?;
     let repaired = fix_stale_observations(&mut data, maze.stale_observations, path)?;
     let store = EpisodeStore::from_d4rl(
@@ -303,7 +303,7 @@ pub fn prepare_fetch_data(
 
 /// Reads the dataset of `config` (D4RL layout for Maze2D, GoFAR's for Fetch) and prepares it.
 pub fn load_prepared(config: &ExperimentConfig, path: &Path) -> Result<PreparedData, TrainError> {
-    match config.env_kind(path)? {
+    match config.env_kind() {
         EnvKind::Maze2d(_) => prepare_data(config, D4rlDataset::read(path)?, path),
         EnvKind::Fetch(task) => prepare_fetch_data(config, &FetchDataset::read(path)?, task, path),
     }

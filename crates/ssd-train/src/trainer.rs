@@ -69,7 +69,7 @@ pub fn train(
             metrics.write(serde_json::json!({ "metrics": m, "steps_per_s": rate }))?;
         }
         if config.eval.every > 0 && m.step.is_multiple_of(config.eval.every) {
-            let env = config.env_kind(run.root())?;
+            let env = config.env_kind();
             if follower.is_none() && matches!(env, crate::config::EnvKind::Maze2d(_)) {
                 follower =
                     Some(crate::eval::follower_from_config(config, Some(prepared), &device)?);

@@ -98,7 +98,7 @@ fn diagnose_run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let dir = RunDir::create(&args.run)?;
     let config_path = dir.config_path();
     let config = ExperimentConfig::load(&config_path)?;
-    let grid = maze_grid(&config, &config_path)?;
+    let grid = maze_grid(&config)?;
     let checkpoint = match &args.checkpoint {
         Some(name) => {
             let all = dir.checkpoints()?;
@@ -195,7 +195,7 @@ fn critic_fit(args: FitArgs) -> anyhow::Result<ExitCode> {
         &args.sets,
         None,
     )?;
-    let grid = maze_grid(&config, &config_path)?;
+    let grid = maze_grid(&config)?;
     let prepared = super::train::prepare_dataset(&config, &config_path)?;
     let updates = args.updates.unwrap_or(config.train.steps * config.critic.updates_per_step);
     let fit = CriticFit {
@@ -232,8 +232,9 @@ fn critic_fit(args: FitArgs) -> anyhow::Result<ExitCode> {
             p.seconds
         );
     })?;
-    let out =
-        args.out.unwrap_or_else(|| PathBuf::from("runs").join(&config.env).join("critic-fit"));
+    let out = args
+        .out
+        .unwrap_or_else(|| PathBuf::from("runs").join(config.env.name()).join("critic-fit"));
     report(
         &config,
         &grid,
@@ -245,8 +246,8 @@ fn critic_fit(args: FitArgs) -> anyhow::Result<ExitCode> {
 }
 
 /// The maze of a Maze2D config (the diagnostics are Maze2D's for now).
-fn maze_grid(config: &ExperimentConfig, path: &Path) -> anyhow::Result<MazeGrid> {
-    match config.env_kind(path)? {
+fn maze_grid(config: &ExperimentConfig) -> anyhow::Result<MazeGrid> {
+    match config.env_kind() {
         EnvKind::Maze2d(layout) => Ok(layout.grid()),
         EnvKind::Fetch(task) => bail!(
             "ssd diagnose measures the critic against geodesic distances in a maze; {task} has no \

@@ -63,7 +63,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     println!("{}", checkpoint.display());
     let episodes = args.episodes.unwrap_or(config.eval.episodes);
     let out = args.out.clone().unwrap_or_else(|| checkpoint.join("eval.json"));
-    if let EnvKind::Fetch(task) = config.env_kind(&run.config_path())? {
+    if let EnvKind::Fetch(task) = config.env_kind() {
         if args.multi || args.single {
             anyhow::bail!("--single and --multi are the Maze2D protocols; {task} has one");
         }

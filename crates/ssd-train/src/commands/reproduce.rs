@@ -284,7 +284,7 @@ fn run_task(grid: &Grid, spec: &RunSpec, args: &Args) -> anyhow::Result<()> {
         tracing::info!("{} is complete", spec.dir.display());
         return Ok(());
     }
-    let env = config.env_kind(&spec.config_path)?;
+    let env = config.env_kind();
     let started = Instant::now();
     super::train::run(train_args(grid, spec, false))
         .with_context(|| format!("training {}", spec.dir.display()))?;
@@ -377,14 +377,14 @@ fn is_done(grid: &Grid, spec: &RunSpec) -> anyhow::Result<bool> {
     let Some(record) = spec.record()? else { return Ok(false) };
     let config = grid.config(spec)?;
     let several = config.eval.plan_candidates.unwrap_or(1) > 1;
-    let maze = matches!(config.env_kind(&spec.config_path)?, EnvKind::Maze2d(_));
+    let maze = matches!(config.env_kind(), EnvKind::Maze2d(_));
     Ok(record.one_plan.is_some() || !(maze && several))
 }
 
 /// Maze2D where `config` plans with several candidates: its main evaluation with one plan per
 /// replanning (the paper's protocol), on the newest checkpoint; `None` otherwise.
 fn one_plan_point(spec: &RunSpec, config: &ExperimentConfig) -> anyhow::Result<Option<SweepPoint>> {
-    let env = config.env_kind(&spec.config_path)?;
+    let env = config.env_kind();
     if !matches!(env, EnvKind::Maze2d(_)) || config.eval.plan_candidates.unwrap_or(1) <= 1 {
         return Ok(None);
     }

@@ -57,7 +57,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         &args.sets,
         args.backend.as_deref(),
     )?;
-    let env = config.env_kind(&config_path)?;
+    let env = config.env_kind();
     let path = &config.dataset.path;
     let prepared = prepare_dataset(&config, &config_path)?;
     if args.prepare_only {
@@ -65,7 +65,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::SUCCESS);
     }
 
-    let run = RunDir::create(args.runs.join(&config.env).join(&args.name))?;
+    let run = RunDir::create(args.runs.join(config.env.name()).join(&args.name))?;
     let command_line: Vec<String> = std::env::args().collect();
     let _writer = run.lock(&command_line.join(" "))?;
     let bar = super::progress_bar(config.train.steps as u64, "train");
@@ -192,7 +192,7 @@ pub fn prepare_dataset(
     config: &ExperimentConfig,
     config_path: &std::path::Path,
 ) -> anyhow::Result<ssd_train::datasets::PreparedData> {
-    let env = config.env_kind(config_path)?;
+    let env = config.env_kind();
     let path = &config.dataset.path;
     if !path.exists() {
         match env {
