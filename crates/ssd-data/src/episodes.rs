@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::d4rl::D4rlDataset;
 use crate::error::{DataError, Result};
-use crate::fetch::{FETCH_ACTION_DIM, FetchDataset};
+use crate::fetch::{FETCH_ACTION_DIM, FETCH_GOAL_DIM, FetchDataset};
 use crate::segment::{Segmentation, StaleObservations, fix_stale_observations};
 
 /// psi, the state-to-goal map: the goal a state achieves is a fixed subset of its observation.
@@ -65,6 +65,9 @@ pub struct EpisodeStore {
     actions: Vec<f32>,
     episodes: Vec<Range<usize>>,
     goal_map: GoalMap,
+    /// Per episode, the goal the data's controller was commanded toward (Fetch's `g`), where
+    /// the data record one: `[n_episodes, goal_dim]`.
+    desired_goals: Option<Vec<f32>>,
 }
 
 impl EpisodeStore {
@@ -119,7 +122,15 @@ impl EpisodeStore {
         if episodes.is_empty() {
             return Err(DataError::Empty { path: source.into() });
         }
-        Ok(EpisodeStore { obs_dim, act_dim, observations, actions, episodes, goal_map })
+        Ok(EpisodeStore {
+            obs_dim,
+            act_dim,
+            observations,
+            actions,
+            episodes,
+            goal_map,
+            desired_goals: None,
+        })
     }
 
     /// A store from a D4RL file's arrays: stale rows handled by `stale`, episodes cut by
@@ -172,7 +183,11 @@ impl EpisodeStore {
             }
         }
         let episodes = (0..data.n_episodes).map(|e| e * steps..(e + 1) * steps).collect();
-        EpisodeStore::new(
+        // Each episode's commanded goal: `g` of its first step (GoFAR holds it for the episode).
+        let desired: Vec<f32> = (0..data.n_episodes)
+            .flat_map(|e| data.g[e * steps * FETCH_GOAL_DIM..][..FETCH_GOAL_DIM].to_vec())
+            .collect();
+        let store = EpisodeStore::new(
             keep,
             FETCH_ACTION_DIM,
             observations,
@@ -180,7 +195,8 @@ impl EpisodeStore {
             episodes,
             goal_map,
             source,
-        )
+        )?;
+        Ok(EpisodeStore { desired_goals: Some(desired), ..store })
     }
 
     /// Observation size.
@@ -196,6 +212,13 @@ impl EpisodeStore {
     /// The state-to-goal map.
     pub fn goal_map(&self) -> &GoalMap {
         &self.goal_map
+    }
+
+    /// The goal episode `e`'s controller was commanded toward, where the data record one
+    /// (Fetch's `g`; Maze2D's files do not, per episode).
+    pub fn desired_goal(&self, e: usize) -> Option<&[f32]> {
+        let d = self.goal_map.goal_dim();
+        self.desired_goals.as_ref().map(|g| &g[e * d..(e + 1) * d])
     }
 
     /// Episodes as row ranges.

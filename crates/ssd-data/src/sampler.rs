@@ -16,8 +16,9 @@
 //! The diffusion model trains on the same batch as the critic (the paper), or, with
 //! [`DiffusionGoals::LastAndDesired`] (the SSD authors' code), on a batch of its own from
 //! [`WindowSampler::sample_diffusion`]: half its windows have the goal `psi(s_{t+h})`, their own
-//! last step, half the goal `psi` of their episode's last step, the desired goal of the window
-//! under the authors' segmentation.
+//! last step, half their episode's desired goal (Fetch: the recorded commanded goal `g`; Maze2D:
+//! `psi` of the episode's last step, the goal its controller drove to under the authors'
+//! segmentation).
 //!
 //! Every sample draws from its own generator, seeded by `(seed, batch index, row in batch)`, so a
 //! batch is a pure function of those numbers: the same on every machine and for any number of
@@ -70,8 +71,10 @@ pub enum DiffusionGoals {
     #[default]
     Relabelled,
     /// A batch of its own (the authors' code): even rows `psi(s_{t+h})`, the window's last
-    /// step; odd rows `psi` of the episode's last step (with the authors' segmentation, the goal
-    /// its controller drove to). The authors feed each of the two halves as a full batch; here
+    /// step; odd rows the episode's desired goal: the commanded goal where the data record one
+    /// ([`EpisodeStore::desired_goal`], Fetch's `g`; the goal does not count as reached in the
+    /// window), else `psi` of the episode's last step (Maze2D: with the authors' segmentation,
+    /// the goal its controller drove to). The authors feed each of the two halves as a full batch; here
     /// they share one, so an iteration costs the same as with the paper's goals.
     LastAndDesired,
 }
@@ -327,8 +330,10 @@ impl<'a> WindowSampler<'a> {
 
         // The relabelled goal.
         let max_k = h.min(last - t);
+        let recorded = self.store.desired_goal(e).filter(|_| rule == GoalRule::Desired);
         let k = match rule {
             GoalRule::Last => max_k,
+            GoalRule::Desired if recorded.is_some() => 0,
             GoalRule::Desired if last - t <= h => last - t,
             GoalRule::Desired => 0,
             _ if max_k >= 1 && rng.random_bool(self.config.in_window_prob) => {
@@ -336,7 +341,9 @@ impl<'a> WindowSampler<'a> {
             }
             _ => 0,
         };
-        if matches!(rule, GoalRule::Last | GoalRule::Desired) {
+        if let Some(desired) = recorded {
+            goal.copy_from_slice(desired);
+        } else if matches!(rule, GoalRule::Last | GoalRule::Desired) {
             let row = if rule == GoalRule::Last { t + max_k } else { last };
             self.store.goal_map().apply(self.store.observation(row), goal);
         } else if k > 0 {
@@ -397,7 +404,7 @@ enum GoalRule {
     Relabelled,
     /// The window's last step.
     Last,
-    /// The episode's last step.
+    /// The episode's desired goal: its recorded one, else its last step.
     Desired,
     /// `Last` on even rows, `Desired` on odd ones.
     LastAndDesired,

@@ -302,3 +302,41 @@ fn diffusion_batches_head_for_the_windows_end_and_the_episodes_end() {
         }
     }
 }
+
+#[test]
+fn recorded_desired_goals_are_the_goals_of_the_desired_half() {
+    // Three Fetch episodes of 6 steps with commanded goals (10 + e, 20 + e, 30 + e).
+    let (n, t) = (3, 6);
+    let obs_dim = 25;
+    let data = ssd_data::FetchDataset {
+        n_episodes: n,
+        obs_per_episode: t + 1,
+        obs_dim,
+        o: (0..n * (t + 1) * obs_dim).map(|i| (i % 7) as f32).collect(),
+        ag: vec![0.0; n * (t + 1) * 3],
+        g: (0..n)
+            .flat_map(|e| (0..t).flat_map(move |_| [10.0, 20.0, 30.0].map(|v| v + e as f32)))
+            .collect(),
+        u: vec![0.1; n * t * 4],
+    };
+    let store =
+        EpisodeStore::from_fetch(&data, None, GoalMap::fetch_object(), Path::new("test")).unwrap();
+    assert_eq!(store.desired_goal(2), Some(&[12.0, 22.0, 32.0][..]));
+    let config = SamplerConfig {
+        horizon: 2,
+        batch_size: 16,
+        diffusion_goals: DiffusionGoals::LastAndDesired,
+        ..SamplerConfig::default()
+    };
+    let sampler = WindowSampler::new(&store, config).unwrap();
+    let batch = sampler.sample_diffusion(0);
+    for i in (1..batch.batch_size).step_by(2) {
+        let e = batch.start_rows[i] / t;
+        let g = &batch.goals[3 * i..3 * i + 3];
+        assert_eq!(g, store.desired_goal(e).unwrap(), "row {i}: its episode's commanded goal");
+        assert_eq!(
+            batch.goal_step[i], NOT_IN_WINDOW,
+            "a commanded goal is not reached in the window"
+        );
+    }
+}
