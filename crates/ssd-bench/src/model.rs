@@ -182,7 +182,6 @@ pub fn run(args: &ModelBenchArgs, command: String, out: &Path) -> anyhow::Result
 /// Times diffusion train steps (loss + backward + Adam) of a fresh `unet` on a fixed random batch
 /// of `batch` trajectories; returns the trained network, its parameter count and the
 /// milliseconds per step of each repetition (see [`measure`]).
-#[allow(clippy::too_many_arguments)]
 pub(crate) fn train_steps(
     unet: &ssd_model::UnetConfig,
     shape: &TrajectoryShape,

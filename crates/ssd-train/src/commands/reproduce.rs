@@ -503,8 +503,8 @@ fn submit_slurm(
         let tasks: Vec<&RunSpec> = pending.iter().filter(|s| &s.experiment == experiment).collect();
         let Some(first) = tasks.first() else { continue };
         let config = grid.config(first)?;
-        let script =
-            slurm_script(&config, experiment, grid, &tasks, &flags, (&exe, &root), &slurm, args);
+        let places = SlurmPlaces { exe: &exe, root: &root, slurm: &slurm };
+        let script = slurm_script(&config, (experiment, grid), &tasks, &flags, &places, args);
         let path = slurm.join(format!("{experiment}.sbatch"));
         std::fs::write(&path, script).with_context(|| format!("writing {}", path.display()))?;
         let out = Command::new("sbatch")
@@ -527,17 +527,24 @@ fn submit_slurm(
     Ok(jobs)
 }
 
-#[allow(clippy::too_many_arguments)]
+/// Where a Slurm job runs from: the `ssd` program, the project folder, and the folder of the
+/// job scripts and their logs.
+struct SlurmPlaces<'a> {
+    exe: &'a Path,
+    root: &'a Path,
+    slurm: &'a Path,
+}
+
+/// The job-array script of `experiment`'s pending `tasks`.
 fn slurm_script(
     config: &ExperimentConfig,
-    experiment: &str,
-    grid: &Grid,
+    (experiment, grid): (&str, &Grid),
     tasks: &[&RunSpec],
     flags: &[String],
-    (exe, root): (&Path, &Path),
-    slurm: &Path,
+    places: &SlurmPlaces,
     args: &Args,
 ) -> String {
+    let SlurmPlaces { exe, root, slurm } = *places;
     let r = &config.resources;
     let indices: Vec<String> = tasks.iter().map(|s| s.index.to_string()).collect();
     let mut lines = vec![
