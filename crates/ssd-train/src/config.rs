@@ -469,6 +469,16 @@ impl ExperimentConfig {
     }
 
     fn check(&self, path: &Path) -> Result<(), TrainError> {
+        self.check_learning(path)?;
+        self.check_dataset_keys(path)?;
+        match self.env_kind() {
+            EnvKind::Maze2d(_) => self.check_maze2d(path),
+            EnvKind::Fetch(task) => self.check_fetch(task, path),
+        }
+    }
+
+    /// The networks', training's and evaluation's settings, whatever the environment.
+    fn check_learning(&self, path: &Path) -> Result<(), TrainError> {
         let config = self;
         let bad = |message: String| Err(TrainError::Config { path: path.into(), message });
         if let Err(e) = config.model.unet_config().and_then(|u| {
@@ -516,6 +526,13 @@ impl ExperimentConfig {
                 config.sampler.horizon
             ));
         }
+        Ok(())
+    }
+
+    /// The dataset keys of the experiment's family given, and none of the other's.
+    fn check_dataset_keys(&self, path: &Path) -> Result<(), TrainError> {
+        let config = self;
+        let bad = |message: String| Err(TrainError::Config { path: path.into(), message });
         let env = config.env_kind();
         let d = &config.dataset;
         type Given<'a> = &'a [(&'a str, bool)];
@@ -542,56 +559,62 @@ impl ExperimentConfig {
         if let Some((key, _)) = own.iter().find(|(k, given)| !given && !optional.contains(k)) {
             return bad(format!("dataset.{key} is missing (needed for {env})"));
         }
-        match env {
-            EnvKind::Maze2d(_) => {
-                let m = config.maze2d_dataset(path)?;
-                if !(m.action_noise >= 0.0 && m.action_noise.is_finite()) {
-                    return bad(format!(
-                        "dataset.action_noise must be a finite number >= 0, got {}",
-                        m.action_noise
-                    ));
-                }
-                if m.samples == 0 {
-                    return bad("dataset.samples must be at least 1".into());
-                }
-                if config.eval.plan_candidates == Some(0) {
-                    return bad("eval.plan_candidates must be at least 1".into());
-                }
-                if config.eval.follower == FollowerKind::PlanActions {
-                    return bad(format!(
-                        "eval.follower = \"plan-actions\" is for Fetch; {env} plans are followed by \
-                         \"waypoint\" or \"inverse-dynamics\""
-                    ));
-                }
-            }
-            EnvKind::Fetch(task) => {
-                if config.eval.plan_candidates.is_some() {
-                    return bad(format!(
-                        "eval.plan_candidates is a Maze2D option; {env} follows one plan"
-                    ));
-                }
-                let c = config.fetch_collect_config(task, path)?;
-                if let Err(e) = c.validate() {
-                    return bad(format!("dataset: {e}"));
-                }
-                let goal = ssd_data::GoalMap::fetch(task.has_object()).dims;
-                let least = goal.iter().max().map_or(1, |d| d + 1);
-                if let Some(keep) = d.keep_obs_dims
-                    && !(least..=task.obs_dim()).contains(&keep)
-                {
-                    return bad(format!(
-                        "dataset.keep_obs_dims must be in {least}..={} for {task} (the goal's \
-                         dims {goal:?} must be kept), got {keep}",
-                        task.obs_dim(),
-                    ));
-                }
-                if config.eval.follower != FollowerKind::PlanActions {
-                    return bad(format!(
-                        "{env} executes the plans' own actions: set eval.follower = \
-                         \"plan-actions\""
-                    ));
-                }
-            }
+        Ok(())
+    }
+
+    /// A Maze2D experiment's dataset and evaluation settings.
+    fn check_maze2d(&self, path: &Path) -> Result<(), TrainError> {
+        let (config, env) = (self, self.env_kind());
+        let bad = |message: String| Err(TrainError::Config { path: path.into(), message });
+        let m = config.maze2d_dataset(path)?;
+        if !(m.action_noise >= 0.0 && m.action_noise.is_finite()) {
+            return bad(format!(
+                "dataset.action_noise must be a finite number >= 0, got {}",
+                m.action_noise
+            ));
+        }
+        if m.samples == 0 {
+            return bad("dataset.samples must be at least 1".into());
+        }
+        if config.eval.plan_candidates == Some(0) {
+            return bad("eval.plan_candidates must be at least 1".into());
+        }
+        if config.eval.follower == FollowerKind::PlanActions {
+            return bad(format!(
+                "eval.follower = \"plan-actions\" is for Fetch; {env} plans are followed by \
+                 \"waypoint\" or \"inverse-dynamics\""
+            ));
+        }
+        Ok(())
+    }
+
+    /// A Fetch experiment's dataset and evaluation settings.
+    fn check_fetch(&self, task: FetchTask, path: &Path) -> Result<(), TrainError> {
+        let (config, env, d) = (self, self.env_kind(), &self.dataset);
+        let bad = |message: String| Err(TrainError::Config { path: path.into(), message });
+        if config.eval.plan_candidates.is_some() {
+            return bad(format!("eval.plan_candidates is a Maze2D option; {env} follows one plan"));
+        }
+        let c = config.fetch_collect_config(task, path)?;
+        if let Err(e) = c.validate() {
+            return bad(format!("dataset: {e}"));
+        }
+        let goal = ssd_data::GoalMap::fetch(task.has_object()).dims;
+        let least = goal.iter().max().map_or(1, |d| d + 1);
+        if let Some(keep) = d.keep_obs_dims
+            && !(least..=task.obs_dim()).contains(&keep)
+        {
+            return bad(format!(
+                "dataset.keep_obs_dims must be in {least}..={} for {task} (the goal's \
+                 dims {goal:?} must be kept), got {keep}",
+                task.obs_dim(),
+            ));
+        }
+        if config.eval.follower != FollowerKind::PlanActions {
+            return bad(format!(
+                "{env} executes the plans' own actions: set eval.follower = \
+                 \"plan-actions\""
+            ));
         }
         Ok(())
     }
