@@ -227,3 +227,69 @@ pub fn evaluate_fetch_checkpoint(
         Planner::new(&model, &diffusion, &normalizers).with_slices(config.eval.data_parallel);
     Ok(evaluate_fetch(&planner, task, eval)?)
 }
+
+/// The reports of one evaluation of a checkpoint: Maze2D's protocols or Fetch's task.
+#[derive(Debug, Clone, Serialize)]
+#[serde(untagged)]
+pub enum Reports {
+    /// One report per Maze2D protocol evaluated.
+    Maze(Vec<EvalReport>),
+    /// The Fetch task's report (written as a one-element list, like the Maze2D ones).
+    Fetch([FetchEvalReport; 1]),
+}
+
+impl Reports {
+    /// One line per report, for people.
+    pub fn summaries(&self) -> Vec<String> {
+        match self {
+            Reports::Maze(reports) => reports.iter().map(EvalReport::summary).collect(),
+            Reports::Fetch([report]) => vec![report.summary()],
+        }
+    }
+}
+
+/// Evaluates the checkpoint folder `checkpoint` of a run of `config` under its environment's
+/// protocols (Maze2D: `tasks`, both when empty; Fetch: its task, where `tasks` must be empty),
+/// `episodes` episodes each, at `target_v` and `replan_every` (None: the config's), seeded by
+/// `seed`. [`write_reports`] saves the result.
+pub fn evaluate_run_checkpoint(
+    checkpoint: &std::path::Path,
+    config: &ExperimentConfig,
+    tasks: &[MazeTask],
+    episodes: usize,
+    (target_v, replan_every): (Option<f32>, Option<usize>),
+    seed: u64,
+) -> Result<Reports, TrainError> {
+    match config.env_kind() {
+        EnvKind::Maze2d(_) => {
+            let both = [MazeTask::SingleGoal, MazeTask::MultiGoal];
+            let tasks = if tasks.is_empty() { &both[..] } else { tasks };
+            let reports = evaluate_checkpoint(
+                checkpoint,
+                config,
+                tasks,
+                episodes,
+                target_v,
+                replan_every,
+                seed,
+            )?;
+            Ok(Reports::Maze(reports))
+        }
+        EnvKind::Fetch(task) if tasks.is_empty() => {
+            let report = evaluate_fetch_checkpoint(
+                checkpoint,
+                config,
+                task,
+                episodes,
+                target_v,
+                replan_every,
+                seed,
+            )?;
+            Ok(Reports::Fetch([report]))
+        }
+        EnvKind::Fetch(task) => Err(TrainError::Config {
+            path: checkpoint.into(),
+            message: format!("single-task and Multi2D are the Maze2D protocols; {task} has one"),
+        }),
+    }
+}

@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use ssd_env::MazeTask;
 use ssd_train::config::{EnvKind, ExperimentConfig};
-use ssd_train::eval::{evaluate_checkpoint, evaluate_fetch_checkpoint, write_reports};
+use ssd_train::eval::{evaluate_run_checkpoint, write_reports};
 use ssd_train::run::RunDir;
 
 /// Flags of `ssd eval`.
@@ -63,42 +63,26 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     println!("{}", checkpoint.display());
     let episodes = args.episodes.unwrap_or(config.eval.episodes);
     let out = args.out.clone().unwrap_or_else(|| checkpoint.join("eval.json"));
-    if let EnvKind::Fetch(task) = config.env_kind() {
-        if args.multi || args.single {
-            anyhow::bail!("--single and --multi are the Maze2D protocols; {task} has one");
-        }
-        let report = evaluate_fetch_checkpoint(
-            &checkpoint,
-            &config,
-            task,
-            episodes,
-            args.target_v,
-            args.replan_every,
-            args.seed,
-        )?;
-        println!("{}", report.summary());
-        write_reports(&out, &[report])?;
-        tracing::info!("wrote {}", out.display());
-        return Ok(ExitCode::SUCCESS);
+    if let EnvKind::Fetch(task) = config.env_kind()
+        && (args.multi || args.single)
+    {
+        anyhow::bail!("--single and --multi are the Maze2D protocols; {task} has one");
     }
-    let tasks: &[MazeTask] = if args.multi {
-        &[MazeTask::MultiGoal]
-    } else if args.single {
-        &[MazeTask::SingleGoal]
-    } else {
-        &[MazeTask::SingleGoal, MazeTask::MultiGoal]
+    let tasks: &[MazeTask] = match (args.single, args.multi) {
+        (false, true) => &[MazeTask::MultiGoal],
+        (true, false) => &[MazeTask::SingleGoal],
+        _ => &[],
     };
-    let reports = evaluate_checkpoint(
+    let reports = evaluate_run_checkpoint(
         &checkpoint,
         &config,
         tasks,
         episodes,
-        args.target_v,
-        args.replan_every,
+        (args.target_v, args.replan_every),
         args.seed,
     )?;
-    for r in &reports {
-        println!("{}", r.summary());
+    for line in reports.summaries() {
+        println!("{line}");
     }
     write_reports(&out, &reports)?;
     tracing::info!("wrote {}", out.display());

@@ -57,7 +57,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         &args.sets,
         args.backend.as_deref(),
     )?;
-    let env = config.env_kind();
     let path = &config.dataset.path;
     let prepared = prepare_dataset(&config, &config_path)?;
     if args.prepare_only {
@@ -115,39 +114,19 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if config.eval.at_end
         && let Some(checkpoint) = run.latest_checkpoint()?
     {
-        let seed = config.train.seed;
-        let episodes = config.eval.episodes;
-        match env {
-            EnvKind::Maze2d(_) => {
-                let tasks = [ssd_env::MazeTask::SingleGoal, ssd_env::MazeTask::MultiGoal];
-                let reports = ssd_train::eval::evaluate_checkpoint(
-                    &checkpoint,
-                    &config,
-                    &tasks,
-                    episodes,
-                    None,
-                    None,
-                    seed,
-                )?;
-                for r in &reports {
-                    println!("{}", r.summary());
-                }
-                ssd_train::eval::write_reports(&checkpoint.join("eval.json"), &reports)?;
-            }
-            EnvKind::Fetch(task) => {
-                let report = ssd_train::eval::evaluate_fetch_checkpoint(
-                    &checkpoint,
-                    &config,
-                    task,
-                    episodes,
-                    None,
-                    None,
-                    seed,
-                )?;
-                println!("{}", report.summary());
-                ssd_train::eval::write_reports(&checkpoint.join("eval.json"), &[report])?;
-            }
+        let (episodes, seed) = (config.eval.episodes, config.train.seed);
+        let reports = ssd_train::eval::evaluate_run_checkpoint(
+            &checkpoint,
+            &config,
+            &[],
+            episodes,
+            (None, None),
+            seed,
+        )?;
+        for line in reports.summaries() {
+            println!("{line}");
         }
+        ssd_train::eval::write_reports(&checkpoint.join("eval.json"), &reports)?;
         tracing::info!("wrote {}", checkpoint.join("eval.json").display());
     }
     Ok(ExitCode::SUCCESS)
