@@ -82,61 +82,8 @@ fn bad_files_are_clear_errors() {
     assert!(!text(&not_hdf5).contains("panicked"));
 }
 
-const CONFIG: &str = r#"
-env = "maze2d-umaze"
-[dataset]
-path = "data/tiny.hdf5"
-samples = 3000
-seed = 1
-action_noise = 0.5
-segmentation = { rule = "ssd-authors", radius = 0.5, max_len = 250 }
-stale_observations = "repair"
-normalizer = "min-max"
-[sampler]
-horizon = 16
-batch_size = 8
-in_window_prob = 0.5
-pad_after_goal = true
-windows = "inside"
-seed = 0
-[model]
-preset = "tiny"
-[diffusion]
-n_timesteps = 5
-action_weight = 1.0
-action_weight_steps = "first"
-mask_inpainted_loss = true
-init_noise_scale = 1.0
-step_noise_scale = 1.0
-clip_denoised = true
-[ema]
-decay = 0.995
-every = 2
-start_step = 2
-[critic]
-hidden = [32, 32]
-learning_rate = 2e-4
-gamma = 0.98
-tau = 0.005
-target_every = 2
-target = "goal-chaining"
-next_action = "dataset"
-target_heads = "min"
-[train]
-steps = 4
-learning_rate = 2e-4
-seed = 0
-backend = "flex"
-log_every = 1
-checkpoint_every = 2
-[eval]
-episodes = 2
-target_v = 0.2
-at_end = true
-[profiles.quick]
-[profiles.paper]
-model.preset = "paper"
-"#;
+/// The tiny experiment: seconds per run.
+const CONFIG: &str = include_str!("tiny.toml");
 
 #[test]
 fn a_backend_this_build_cannot_run_is_a_clear_error_before_any_work() {

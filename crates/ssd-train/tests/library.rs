@@ -11,64 +11,13 @@ use ssd_train::eval::{MazePlanner, evaluate_checkpoint};
 use ssd_train::run::RunDir;
 use ssd_train::trainer::train;
 
-const CONFIG: &str = r#"
-env = "maze2d-umaze"
-[dataset]
-path = "memory"
-samples = 3000
-seed = 1
-action_noise = 0.5
-segmentation = { rule = "ssd-authors", radius = 0.5, max_len = 250 }
-stale_observations = "repair"
-normalizer = "min-max"
-[sampler]
-horizon = 16
-batch_size = 8
-in_window_prob = 0.5
-pad_after_goal = true
-windows = "inside"
-seed = 0
-[model]
-preset = "tiny"
-[diffusion]
-n_timesteps = 5
-action_weight = 1.0
-action_weight_steps = "first"
-mask_inpainted_loss = true
-init_noise_scale = 1.0
-step_noise_scale = 1.0
-clip_denoised = true
-[ema]
-decay = 0.995
-every = 2
-start_step = 2
-[critic]
-hidden = [32, 32]
-learning_rate = 2e-4
-gamma = 0.98
-tau = 0.005
-target_every = 2
-target = "goal-chaining"
-next_action = "dataset"
-target_heads = "min"
-[train]
-steps = 6
-learning_rate = 2e-4
-seed = 0
-backend = "flex"
-log_every = 1
-checkpoint_every = 2
-[eval]
-episodes = 2
-target_v = 0.2
-at_end = false
-plan_candidates = 2
-[profiles.quick]
-[profiles.paper]
-"#;
+/// The tiny experiment of `tests/cli.rs`: seconds per run.
+const CONFIG: &str = include_str!("tiny.toml");
 
 fn setup() -> (ExperimentConfig, PreparedData) {
-    let config = ExperimentConfig::parse(CONFIG, Path::new("library.toml")).unwrap();
+    let path = Path::new("tiny.toml");
+    let sets = ["train.steps=6", "eval.at_end=false", "eval.plan_candidates=2"].map(String::from);
+    let config = ExperimentConfig::parse(CONFIG, path).unwrap().resolve(None, &sets, path).unwrap();
     let collect = Maze2dCollectConfig {
         n_samples: 3000,
         seed: 1,
