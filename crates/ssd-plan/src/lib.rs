@@ -11,7 +11,7 @@
 //! - [`fetch::evaluate_fetch`]: the batched Fetch protocol (a plan every step, its first action
 //!   executed), success, discounted return and final distance.
 //!
-//! The planner knows nothing of run folders, configs files or HDF5: it borrows networks and
+//! The planner knows nothing of run folders, config files or HDF5: it borrows networks and
 //! normalisers that the caller made or loaded, and evaluations return plain reports.
 //!
 //! # Example
