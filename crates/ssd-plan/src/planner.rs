@@ -62,11 +62,6 @@ impl<'a> Planner<'a> {
         *self.diffusion.shape()
     }
 
-    /// The normalisers of the model's inputs.
-    pub fn normalizers(&self) -> &Normalizers {
-        self.normalizers
-    }
-
     /// The planning network, its diffusion process and normalisers.
     pub fn parts(&self) -> (&'a ConditionPromptedUnet, &'a Diffusion, &'a Normalizers) {
         (self.model, self.diffusion, self.normalizers)
