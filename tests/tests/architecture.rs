@@ -9,16 +9,22 @@ use std::path::Path;
 const PROGRAM_ONLY: [&str; 5] = ["clap", "indicatif", "anyhow", "mimalloc", "libmimalloc-sys"];
 
 /// The `ssd-*` crates each crate may depend on (normal dependencies), as drawn in ARCHITECTURE.md.
-const ALLOWED: [(&str, &[&str]); 8] = [
+const ALLOWED: [(&str, &[&str]); 10] = [
     ("ssd-env", &[]),
     ("ssd-data", &[]),
     ("ssd-model", &[]),
     ("ssd-critic", &[]),
     ("ssd-report", &[]),
     ("ssd-plan", &["ssd-env", "ssd-data", "ssd-model", "ssd-critic"]),
-    ("ssd-train", &["ssd-env", "ssd-data", "ssd-model", "ssd-critic", "ssd-plan", "ssd-report"]),
+    ("ssd-train", &["ssd-env", "ssd-data", "ssd-model", "ssd-critic", "ssd-plan"]),
+    ("ssd-reproduce", &["ssd-env", "ssd-model", "ssd-plan", "ssd-train", "ssd-report"]),
     ("ssd-bench", &["ssd-env", "ssd-data", "ssd-model", "ssd-plan", "ssd-train"]),
+    ("ssd-cli", &["ssd-env", "ssd-train", "ssd-reproduce"]),
 ];
+
+/// The crates that build programs (the `ssd` command line, the benchmarks); the others are
+/// libraries.
+const PROGRAMS: [&str; 2] = ["ssd-cli", "ssd-bench"];
 
 fn dependencies(krate: &str) -> BTreeSet<String> {
     let manifest =
@@ -47,7 +53,7 @@ fn every_crate_depends_only_on_what_the_architecture_allows() {
             deps.iter().map(String::as_str).filter(|d| d.starts_with("ssd-")).collect();
         let extra: Vec<_> = ours.difference(&allowed.iter().copied().collect()).copied().collect();
         assert!(extra.is_empty(), "{krate} depends on {extra:?}, outside the drawn graph");
-        if krate != "ssd-train" && krate != "ssd-bench" {
+        if !PROGRAMS.contains(&krate) {
             let cli: Vec<_> = PROGRAM_ONLY.iter().filter(|d| deps.contains(**d)).collect();
             assert!(cli.is_empty(), "library {krate} depends on the program crates {cli:?}");
         }

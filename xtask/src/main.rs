@@ -234,7 +234,7 @@ fn bench(root: &Path, tools: &setup::Tools, args: &[String]) -> anyhow::Result<E
         let python = setup::setup_bench_python(root)?;
         args.insert(0, format!("--python={}", python.display()));
     }
-    let code = program(root, tools, ("ssd-bench", "ssd-bench"), &args)?;
+    let code = program(root, tools, "ssd-bench", &args)?;
     if everything && code == ExitCode::SUCCESS {
         // The input fuzzer at full strength (CI runs 300 cases per target in the tests).
         eprintln!("==> fuzzing configs, --set and HDF5 readers: 10,000 cases each");
@@ -292,7 +292,7 @@ fn ssd(
 ) -> anyhow::Result<ExitCode> {
     let args: Vec<String> =
         std::iter::once(command.to_string()).chain(args.iter().cloned()).collect();
-    program(root, tools, ("ssd-train", "ssd"), &args)
+    program(root, tools, "ssd", &args)
 }
 
 /// Builds release binary `bin` of package `package` and runs it with `args` in the project
@@ -300,11 +300,14 @@ fn ssd(
 fn program(
     root: &Path,
     tools: &setup::Tools,
-    (package, bin): (&str, &str),
+    bin: &str,
     args: &[String],
 ) -> anyhow::Result<ExitCode> {
+    // Both programs in one build: Cargo resolves the features of a build's packages together,
+    // and the benchmarks alone (without ssd-cli's plotters) would enable fewer features of the
+    // dependencies they share, so that burn would be compiled a second time for them.
     let mut build = cargo(root, tools);
-    build.args(["build", "--release", "--locked", "-p", package, "--bin", bin]);
+    build.args(["build", "--release", "--locked", "-p", "ssd-cli", "-p", "ssd-bench", "--bins"]);
     if !status(&mut build, "cargo build")? {
         bail!("building the {bin} binary failed");
     }

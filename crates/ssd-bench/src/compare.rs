@@ -188,6 +188,9 @@ pub fn run_child(task_file: &Path) -> anyhow::Result<()> {
 }
 
 /// Measures `case` in this process.
+///
+/// (Longer than a screen on purpose: one arm per case of the suite, all measured through the
+/// same shape, diffusion and result closures, so that the four measurements read side by side.)
 fn run_case(args: &CompareArgs, case: Case) -> anyhow::Result<CaseResult> {
     let shape = TrajectoryShape { obs_dim: 4, action_dim: 2, goal_dim: 2, horizon: 64 };
     let device = BackendKind::Flex.device()?;
@@ -323,6 +326,10 @@ fn run_in_child(
 
 /// Runs the comparison and writes `compare.json` and `compare.md` under `out`; returns the
 /// Markdown.
+///
+/// (Longer than a screen on purpose: the suite's steps in order, each case in its own child
+/// process, then the reference, then the table, so that the order of the measurements (which
+/// matters for their fairness) is visible in one place.)
 pub fn run(args: &CompareArgs, command: String, out: &Path) -> anyhow::Result<String> {
     if let Some(python) = &args.python {
         // Fail before the long part if the reference cannot run at all.

@@ -91,6 +91,9 @@ pub(crate) fn measure(
 }
 
 /// Measures and writes `model.json` and `model.md` under `out`; returns the Markdown table.
+///
+/// (Longer than a screen on purpose: the measurements and the table rows they make are kept
+/// next to each other, so that a row's numbers can be traced to the code that timed them.)
 pub fn run(args: &ModelBenchArgs, command: String, out: &Path) -> anyhow::Result<String> {
     let shape = TrajectoryShape { obs_dim: 4, action_dim: 2, goal_dim: 2, horizon: 64 };
     let backend = BackendKind::Flex;

@@ -258,19 +258,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         run_env(&args)?;
     }
     if args.suite == Suite::Fetch {
-        let fetch = fetch_rows(&args)?;
-        let command = format!(
-            "cargo xtask bench -- --suite fetch --fetch-steps {} --repeats {}",
-            args.fetch_steps, args.repeats
-        );
-        let json = serde_json::json!({ "what": "Fetch environment throughput", "command": command, "threads": 1, "fetch": fetch });
-        std::fs::create_dir_all(&args.out)
-            .with_context(|| format!("creating {}", args.out.display()))?;
-        std::fs::write(args.out.join("fetch-env.json"), serde_json::to_string_pretty(&json)?)?;
-        let md = fetch_md(&fetch, args.fetch_steps, args.repeats);
-        std::fs::write(args.out.join("fetch-env.md"), &md)?;
-        print!("{md}");
-        tracing::info!("wrote {}", args.out.join("fetch-env.json").display());
+        fetch_suite(&args)?;
     }
     if matches!(args.suite, Suite::Compare | Suite::All) {
         let compare = crate::compare::CompareArgs {
@@ -282,23 +270,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             script: args.torch_script.clone(),
             torch_conv: args.torch_conv.clone(),
         };
-        let command = if args.smoke {
-            "cargo xtask bench --smoke".to_string()
-        } else {
-            format!(
-                "cargo xtask bench -- --suite compare --presets {} --repeats {} --train-steps {} \
-                 --train-batch {} --plan-batches {} --ssd-profiles {} --eval-episodes {} \
-                 --data-parallel {}",
-                args.presets.join(","),
-                args.repeats,
-                args.train_steps,
-                args.train_batch,
-                args.plan_batches.iter().map(|b| b.to_string()).collect::<Vec<_>>().join(","),
-                args.ssd_profiles.join(","),
-                args.eval_episodes,
-                args.data_parallel
-            )
-        };
+        let command = compare_command(&args);
         let md = crate::compare::run(&compare, command, &args.out)?;
         print!("\n{md}");
         tracing::info!("wrote {}", args.out.join("compare.json").display());
@@ -331,75 +303,48 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// The Fetch suite alone: its rows as JSON and Markdown.
+fn fetch_suite(args: &Args) -> anyhow::Result<()> {
+    let fetch = fetch_rows(args)?;
+    let command = format!(
+        "cargo xtask bench -- --suite fetch --fetch-steps {} --repeats {}",
+        args.fetch_steps, args.repeats
+    );
+    let json = serde_json::json!({ "what": "Fetch environment throughput", "command": command, "threads": 1, "fetch": fetch });
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::write(args.out.join("fetch-env.json"), serde_json::to_string_pretty(&json)?)?;
+    let md = fetch_md(&fetch, args.fetch_steps, args.repeats);
+    std::fs::write(args.out.join("fetch-env.md"), &md)?;
+    print!("{md}");
+    tracing::info!("wrote {}", args.out.join("fetch-env.json").display());
+    Ok(())
+}
+
+/// The command that reruns the compare suite with `args`.
+fn compare_command(args: &Args) -> String {
+    if args.smoke {
+        "cargo xtask bench --smoke".to_string()
+    } else {
+        format!(
+            "cargo xtask bench -- --suite compare --presets {} --repeats {} --train-steps {} \
+             --train-batch {} --plan-batches {} --ssd-profiles {} --eval-episodes {} \
+             --data-parallel {}",
+            args.presets.join(","),
+            args.repeats,
+            args.train_steps,
+            args.train_batch,
+            args.plan_batches.iter().map(|b| b.to_string()).collect::<Vec<_>>().join(","),
+            args.ssd_profiles.join(","),
+            args.eval_episodes,
+            args.data_parallel
+        )
+    }
+}
+
 fn run_env(args: &Args) -> anyhow::Result<()> {
-    let steps = args.samples;
-    let mut rows: Vec<(String, Rates)> = Vec::new();
-
-    // The bound: bare mj_step on the U-maze model under the same bang-bang controls as the env
-    // measurement below (set through `step_xy` every 50th step, bare `mj_step` otherwise). The
-    // first repetition is discarded as warm-up.
-    let raw_run = || -> anyhow::Result<(usize, f64)> {
-        let mut env = Maze2dEnv::new(MazeLayout::Umaze, MazeTask::SingleGoal)?;
-        env.reset(0);
-        let t = Instant::now();
-        for k in 0..steps {
-            if k.is_multiple_of(50) {
-                env.step_xy(bang_bang(k));
-            } else {
-                env.physics_step();
-            }
-        }
-        Ok((steps, t.elapsed().as_secs_f64()))
-    };
-    raw_run()?;
-    let raw = rates(args.repeats, raw_run)?;
-    let raw_median = raw.sorted[raw.sorted.len() / 2];
-    rows.push(("raw mj_step (umaze model)".into(), raw));
-
-    for layout in MazeLayout::ALL {
-        let env_rates = rates(args.repeats, || {
-            let mut env = Maze2dEnv::new(layout, MazeTask::SingleGoal)?;
-            env.reset(0);
-            let t = Instant::now();
-            for k in 0..steps {
-                env.step(&bang_bang(k))?;
-            }
-            Ok((steps, t.elapsed().as_secs_f64()))
-        })?;
-        rows.push((format!("{layout} env step (GoalEnv::step)"), env_rates));
-    }
-
-    let dir = scratch_dir(&args.out)?;
-    for layout in MazeLayout::ALL {
-        let config = Maze2dCollectConfig { n_samples: steps, ..Maze2dCollectConfig::d4rl(layout) };
-        let mut stream = None;
-        let collect = rates(args.repeats, || {
-            let t = Instant::now();
-            let s = collect_maze2d(&config, usize::MAX, |_| {})?;
-            let secs = t.elapsed().as_secs_f64();
-            let n = s.len();
-            stream = Some(s); // every repetition produces the same stream; keep the last
-            Ok((n, secs))
-        })?;
-        rows.push((format!("{layout} gen-data: collect"), collect));
-        let data = maze2d_dataset(stream.expect("at least one repetition"));
-        let file = dir.join(format!("{layout}.hdf5"));
-        let write = rates(args.repeats, || {
-            let t = Instant::now();
-            data.write(&file, &maze2d_attributes(&config))?;
-            Ok((data.len(), t.elapsed().as_secs_f64()))
-        })?;
-        rows.push((format!("{layout} gen-data: write HDF5 (gzip)"), write));
-        let replay = rates(args.repeats, || {
-            let t = Instant::now();
-            replay_maze2d(&data, layout, &file, 1)?;
-            Ok((data.len(), t.elapsed().as_secs_f64()))
-        })?;
-        rows.push((format!("{layout} data verify: replay, 1 thread"), replay));
-        std::fs::remove_file(&file).ok();
-    }
-    std::fs::remove_dir(&dir).ok();
-
+    let (mut rows, raw_median) = maze_env_rows(args)?;
+    rows.extend(gen_data_rows(args)?);
     let fetch = fetch_rows(args)?;
     let backends = backend_rows(args)?;
     let sampling = sampling_rows(args, backends[0].ms_per_step)?;
@@ -439,6 +384,95 @@ fn run_env(args: &Args) -> anyhow::Result<()> {
         .with_context(|| format!("creating {}", args.out.display()))?;
     let json = args.out.join("maze2d-env.json");
     std::fs::write(&json, serde_json::to_string_pretty(&report)?)?;
+    let md = env_markdown(&report, args.fetch_steps);
+    std::fs::write(args.out.join("maze2d-env.md"), &md)?;
+    print!("{md}");
+    tracing::info!("wrote {} and maze2d-env.md", json.display());
+    Ok(())
+}
+
+/// The bare `mj_step` bound and each maze's `GoalEnv::step` rates; the bound's median.
+fn maze_env_rows(args: &Args) -> anyhow::Result<(Vec<(String, Rates)>, f64)> {
+    let steps = args.samples;
+    let mut rows: Vec<(String, Rates)> = Vec::new();
+
+    // The bound: bare mj_step on the U-maze model under the same bang-bang controls as the env
+    // measurement below (set through `step_xy` every 50th step, bare `mj_step` otherwise). The
+    // first repetition is discarded as warm-up.
+    let raw_run = || -> anyhow::Result<(usize, f64)> {
+        let mut env = Maze2dEnv::new(MazeLayout::Umaze, MazeTask::SingleGoal)?;
+        env.reset(0);
+        let t = Instant::now();
+        for k in 0..steps {
+            if k.is_multiple_of(50) {
+                env.step_xy(bang_bang(k));
+            } else {
+                env.physics_step();
+            }
+        }
+        Ok((steps, t.elapsed().as_secs_f64()))
+    };
+    raw_run()?;
+    let raw = rates(args.repeats, raw_run)?;
+    let raw_median = raw.sorted[raw.sorted.len() / 2];
+    rows.push(("raw mj_step (umaze model)".into(), raw));
+
+    for layout in MazeLayout::ALL {
+        let env_rates = rates(args.repeats, || {
+            let mut env = Maze2dEnv::new(layout, MazeTask::SingleGoal)?;
+            env.reset(0);
+            let t = Instant::now();
+            for k in 0..steps {
+                env.step(&bang_bang(k))?;
+            }
+            Ok((steps, t.elapsed().as_secs_f64()))
+        })?;
+        rows.push((format!("{layout} env step (GoalEnv::step)"), env_rates));
+    }
+
+    Ok((rows, raw_median))
+}
+
+/// Each maze's dataset generation: collection, the HDF5 write and the replay check.
+fn gen_data_rows(args: &Args) -> anyhow::Result<Vec<(String, Rates)>> {
+    let steps = args.samples;
+    let mut rows = Vec::new();
+    let dir = scratch_dir(&args.out)?;
+    for layout in MazeLayout::ALL {
+        let config = Maze2dCollectConfig { n_samples: steps, ..Maze2dCollectConfig::d4rl(layout) };
+        let mut stream = None;
+        let collect = rates(args.repeats, || {
+            let t = Instant::now();
+            let s = collect_maze2d(&config, usize::MAX, |_| {})?;
+            let secs = t.elapsed().as_secs_f64();
+            let n = s.len();
+            stream = Some(s); // every repetition produces the same stream; keep the last
+            Ok((n, secs))
+        })?;
+        rows.push((format!("{layout} gen-data: collect"), collect));
+        let data = maze2d_dataset(stream.expect("at least one repetition"));
+        let file = dir.join(format!("{layout}.hdf5"));
+        let write = rates(args.repeats, || {
+            let t = Instant::now();
+            data.write(&file, &maze2d_attributes(&config))?;
+            Ok((data.len(), t.elapsed().as_secs_f64()))
+        })?;
+        rows.push((format!("{layout} gen-data: write HDF5 (gzip)"), write));
+        let replay = rates(args.repeats, || {
+            let t = Instant::now();
+            replay_maze2d(&data, layout, &file, 1)?;
+            Ok((data.len(), t.elapsed().as_secs_f64()))
+        })?;
+        rows.push((format!("{layout} data verify: replay, 1 thread"), replay));
+        std::fs::remove_file(&file).ok();
+    }
+    std::fs::remove_dir(&dir).ok();
+
+    Ok(rows)
+}
+
+/// The Markdown tables of the env suite's report.
+fn env_markdown(report: &Report, fetch_steps: usize) -> String {
     let mut md = format!(
         "| measurement ({} steps, median of {}) | steps/s | min | max | vs raw mj_step | peak RSS |\n|---|---:|---:|---:|---:|---:|\n",
         report.samples, report.repeats
@@ -455,7 +489,7 @@ fn run_env(args: &Args) -> anyhow::Result<()> {
         ));
     }
     md.push('\n');
-    md.push_str(&fetch_md(&report.fetch, args.fetch_steps, report.repeats));
+    md.push_str(&fetch_md(&report.fetch, fetch_steps, report.repeats));
     md.push_str(&format!(
         "\n| burn backend: {} | train steps/s | min | max | ms/step | peak RSS |\n|---|---:|---:|---:|---:|---:|\n",
         report.burn_cpu_backends[0].what
@@ -486,10 +520,7 @@ fn run_env(args: &Args) -> anyhow::Result<()> {
             mib(m.peak_rss_mb)
         ));
     }
-    std::fs::write(args.out.join("maze2d-env.md"), &md)?;
-    print!("{md}");
-    tracing::info!("wrote {} and maze2d-env.md", json.display());
-    Ok(())
+    md
 }
 
 /// The Markdown table of [`fetch_rows`].

@@ -340,12 +340,6 @@ impl EnvKind {
             EnvKind::Fetch(task) => task.name(),
         }
     }
-
-    /// The paper's target value `v` (its table "Main hyperparameters"): umaze 0.2, medium 0.05,
-    /// large 0.1; Reach 1.0, PickAndPlace 0.2, Push 0.025, Slide 0.05 ([`ssd_report::paper_target_v`]).
-    pub fn paper_target_v(self) -> f32 {
-        ssd_report::paper_target_v(self.name()).expect("ssd-report knows every experiment") as f32
-    }
 }
 
 impl std::fmt::Display for EnvKind {
@@ -723,16 +717,13 @@ seed = 0
         for entry in std::fs::read_dir(&dir).unwrap() {
             let path = entry.unwrap().path();
             let c = ExperimentConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
-            let env = c.env_kind();
             for profile in ["quick", "paper", "smoke"] {
                 c.resolve(Some(profile), &[], &path).unwrap_or_else(|e| panic!("{e}"));
             }
-            // The paper profile plans with the paper's v; a quick profile may pick another in
-            // (0, 1], the widest of the paper's target-value ablations (Fetch's).
-            let paper = c.resolve(Some("paper"), &[], &path).unwrap();
-            let name = path.display();
-            assert_eq!(paper.eval.target_v, env.paper_target_v(), "{name}");
-            assert!(c.eval.target_v > 0.0 && c.eval.target_v <= 1.0, "{name}");
+            // A quick profile may pick any v in (0, 1], the widest of the paper's target-value
+            // ablations (Fetch's); the paper profile's is checked against the paper by
+            // ssd-reproduce.
+            assert!(c.eval.target_v > 0.0 && c.eval.target_v <= 1.0, "{}", path.display());
             n += 1;
         }
         assert_eq!(n, 7);

@@ -18,11 +18,15 @@ use crate::config::{EnvKind, ExperimentConfig};
 use crate::error::TrainError;
 
 mod fetch;
+mod files;
+mod generate;
 
 pub use fetch::{
     EpisodeDeviation, FetchReplayReport, ObsGroup, SPREAD_PERTURBATION, fetch_attributes,
     fetch_dataset, guess_fetch_task, replay_fetch,
 };
+pub use files::{Verdict, VerifyOptions, inspect_file, verify_file};
+pub use generate::{generate_fetch, generate_maze2d};
 
 /// The MuJoCo version our simulator runs (fixed by `mujoco-rs` 7.0.0).
 pub const MUJOCO_VERSION: &str = "3.17.0";

@@ -69,4 +69,64 @@ pub enum TrainError {
         /// What is wrong (with line and column where the parser knows them).
         message: String,
     },
+    /// A file or folder that cannot be read, written or created.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// What the system said.
+        source: std::io::Error,
+    },
+    /// A file whose environment cannot be told from its attributes or name.
+    #[error("{path}: {message}")]
+    Undetermined {
+        /// The file.
+        path: PathBuf,
+        /// What could not be told, and how to say it.
+        message: String,
+    },
+    /// An experiment without a config file.
+    #[error("no config {path} for experiment {experiment:?}; known experiments: {known}")]
+    UnknownExperiment {
+        /// The name asked for.
+        experiment: String,
+        /// Where its config was looked for.
+        path: PathBuf,
+        /// The experiments whose configs are there.
+        known: String,
+    },
+    /// An experiment's dataset file that exists but cannot be read.
+    #[error("the dataset of {config} is unusable; delete it to regenerate it: {source}")]
+    UnusableDataset {
+        /// The experiment's config.
+        config: PathBuf,
+        /// Why the file cannot be read.
+        source: ssd_data::DataError,
+    },
+    /// A generated dataset file whose provenance differs from what its config would generate.
+    #[error(
+        "{path} was generated with {difference}; delete the file to regenerate it, or give \
+         dataset.path another file",
+        path = path.display()
+    )]
+    Provenance {
+        /// The dataset file.
+        path: PathBuf,
+        /// Which attribute differs, its value in the file and the config's.
+        difference: String,
+    },
+    /// A training stopped on request (SIGTERM) after checkpointing.
+    #[error(
+        "stopped by SIGTERM after iteration {step} of {steps}, its checkpoint written in \
+         {run}; continue the run with --resume",
+        run = run.display()
+    )]
+    Stopped {
+        /// The iteration checkpointed.
+        step: usize,
+        /// The iterations the config asks for.
+        steps: usize,
+        /// The run folder.
+        run: PathBuf,
+    },
 }

@@ -58,11 +58,6 @@ pub fn follower_from_config(
     }
 }
 
-/// A sampled plan as the figures draw it.
-pub fn plan_path(p: SampledPlan) -> ssd_report::PlanPath {
-    ssd_report::PlanPath { start: p.start, goal: p.goal, xy: p.xy }
-}
-
 /// A Maze2D checkpoint ready to plan: its planning network (EMA weights), diffusion process,
 /// normalisers, plan follower and, for plan candidates, its critic. Loading it once serves any
 /// number of evaluations (e.g. a target-value sweep).

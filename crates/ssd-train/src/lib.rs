@@ -1,8 +1,12 @@
 //! SSD's composition crate: it joins `ssd-env` (physics), `ssd-data` (storage), `ssd-model`
 //! (the diffusion model), `ssd-critic` (the critic) and `ssd-plan` (the planner and its
-//! evaluations) into the trainer and run folders, and it ships the `ssd` command-line program
-//! that `cargo xtask` builds and calls.
+//! evaluations) into the trainer, experiment configs and run folders. It knows nothing of
+//! command lines or terminals (the `ssd` program of `ssd-cli` calls in here) nor of tables and
+//! figures (`ssd-reproduce`).
 //!
+//! - [`experiment`], an experiment from its name to a trained, evaluated run folder: config
+//!   resolved, dataset made or read, training, end evaluation ([`progress::Progress`] reports
+//!   long work);
 //! - [`algorithm::Ssd`], Algorithm 1 of the paper, one iteration per
 //!   [`algorithm::Ssd::train_step`]; [`trainer::train`], the outer loop; [`run::RunDir`], run
 //!   folders and checkpoints;
@@ -38,7 +42,8 @@ pub mod datasets;
 pub mod diagnose;
 mod error;
 pub mod eval;
-pub mod reproduce;
+pub mod experiment;
+pub mod progress;
 pub mod run;
 pub mod trainer;
 

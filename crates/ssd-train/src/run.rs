@@ -230,6 +230,11 @@ impl RunDir {
     }
 }
 
+/// The iteration of a checkpoint folder, from its name (`step-00001000` → 1000).
+pub fn checkpoint_step(checkpoint: &Path) -> Option<usize> {
+    checkpoint.file_name()?.to_str()?.strip_prefix("step-")?.parse().ok()
+}
+
 /// Rebuilds the learners of `config` from the checkpoint folder `dir`, on `device`.
 pub fn load_checkpoint(
     dir: &Path,

@@ -31,6 +31,22 @@ pub struct TrainSummary {
     pub stopped: bool,
 }
 
+impl TrainSummary {
+    /// The summary in a line, for the run folder `run`: iterations, speed, last metrics.
+    pub fn line(&self, run: &std::path::Path) -> String {
+        let last = self.last.as_ref().and_then(|m| serde_json::to_string(m).ok());
+        format!(
+            "{} iterations in {} ({} new in {:.1} s, {:.2} it/s); last: {}",
+            self.steps,
+            run.display(),
+            self.new_steps,
+            self.seconds,
+            self.new_steps as f64 / self.seconds.max(1e-9),
+            last.unwrap_or_default(),
+        )
+    }
+}
+
 /// The shape of the trajectories of `prepared` under `config`.
 pub fn trajectory_shape(config: &ExperimentConfig, prepared: &PreparedData) -> TrajectoryShape {
     TrajectoryShape {

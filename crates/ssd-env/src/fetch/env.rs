@@ -228,6 +228,9 @@ impl FetchEnv {
     /// run 10 x 20 MuJoCo steps, and record the initial gripper position, the object's height
     /// and the state that [`GoalEnv::reset`] restores. The environment is left in that state
     /// with goal `[0, 0, 0]` until the first reset.
+    ///
+    /// (Longer than a screen on purpose: it is gymnasium-robotics' `_env_setup` in its order,
+    /// one step after another, so that it can be read against theirs line by line.)
     pub fn with_assets(task: FetchTask, assets: &Path) -> Result<Self, EnvError> {
         check_assets_dir(assets)?;
         let path = assets.join(task.xml_file());

@@ -83,7 +83,7 @@ fn bad_files_are_clear_errors() {
 }
 
 /// The tiny experiment: seconds per run.
-const CONFIG: &str = include_str!("tiny.toml");
+const CONFIG: &str = include_str!("../../ssd-train/tests/tiny.toml");
 
 #[test]
 fn a_backend_this_build_cannot_run_is_a_clear_error_before_any_work() {
@@ -129,6 +129,15 @@ fn train_prepares_the_dataset_once() {
         ssd(dir.path(), &["train", "maze2d-umaze", "--config", "tiny.toml", "--prepare-only"]);
     assert!(second.status.success(), "{}", text(&second));
     assert!(text(&second).contains("is present"), "{}", text(&second));
+    assert_eq!(std::fs::read(dir.path().join("data/tiny.hdf5")).unwrap(), bytes);
+    // A config that would generate another file is an error, before any training.
+    let other = ssd(
+        dir.path(),
+        &["train", "maze2d-umaze", "--config", "tiny.toml", "--set", "dataset.seed=7"],
+    );
+    let t = text(&other);
+    assert!(!other.status.success() && !t.contains("panicked"), "{t}");
+    assert!(t.contains("seed = 1") && t.contains("seed = 7") && t.contains("delete"), "{t}");
     assert_eq!(std::fs::read(dir.path().join("data/tiny.hdf5")).unwrap(), bytes);
 
     // Evaluation with the paper's inverse dynamics follower, fitted on the run's dataset.

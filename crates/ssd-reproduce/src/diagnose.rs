@@ -1,100 +1,62 @@
-//! `ssd diagnose`: why a Maze2D run plans badly, measured: how far its critic's value reaches
-//! (`run`), and the same for a critic trained alone under any settings (`critic-fit`).
+//! Why a Maze2D run plans as it does, measured: how far its critic's value reaches toward a goal
+//! (per maze cell and against the geodesic distance), whether its first plans cross walls, and
+//! the same value profile for a critic trained alone under any settings. The measurements are
+//! `ssd_train::diagnose`'s; this module draws and writes them.
 
 use std::path::{Path, PathBuf};
-use std::process::ExitCode;
 
-use anyhow::{Context, bail};
 use ssd_env::{CellIdx, MazeGrid, MazeTask};
 use ssd_report::figures::{MazeDrawing, ValueMap, maze_plans_figure, value_map_figure};
+use ssd_train::TrainError;
 use ssd_train::config::{EnvKind, ExperimentConfig};
 use ssd_train::diagnose::{
     CriticFit, GoalProfile, ValueProfile, check_plans, fit_critic, sample_states,
 };
 use ssd_train::eval::{load_planner, sample_first_plans};
+use ssd_train::experiment;
 use ssd_train::run::{RunDir, load_critic};
+
+use crate::collect::plan_path;
+use crate::error::{ReproduceError, io};
+
+/// One line of text to `out`.
+macro_rules! say {
+    ($out:expr, $($arg:tt)*) => {
+        $out(format!($($arg)*))
+    };
+}
 
 /// Steps the D4RL controller's data takes to cross one cell, about (it moves ~0.03 per step):
 /// the reference curve `gamma^(STEPS_PER_CELL * d)` of the figures.
 const STEPS_PER_CELL: f64 = 1.0 / 0.03;
 
-/// Subcommands of `ssd diagnose`.
-#[derive(Debug, clap::Subcommand)]
-pub enum Command {
-    /// A Maze2D run's newest checkpoint: its critic's value toward the maze's goal per cell and
-    /// against the geodesic distance (a figure and a table), and toward every free cell
-    /// (Spearman's rank correlation of value and distance, and how many cells the value keeps
-    /// falling); then the first plans of both protocols' episodes: how many cross a wall and how
-    /// many end nearer the goal (figures of a dozen). Written to <RUN>/diagnostics/.
-    Run(RunArgs),
-    /// Train a fresh critic alone (Algorithm 1's critic step on the experiment's sampler, no
-    /// diffusion model; minutes, where a run takes tens) and profile its value every few updates:
-    /// the experiment behind the critic's settings, e.g. `ssd diagnose critic-fit maze2d-large
-    /// --set critic.gamma=0.99`.
-    CriticFit(FitArgs),
-}
-
-/// Flags of `ssd diagnose run`.
-#[derive(Debug, clap::Args)]
-pub struct RunArgs {
-    /// The run folder, e.g. runs/maze2d-large/default.
+/// What [`diagnose_run`] measures of a run.
+#[derive(Debug, Clone)]
+pub struct RunDiagnosis {
+    /// The run folder, e.g. `runs/maze2d-large/default`.
     pub run: PathBuf,
-    /// Dataset states sampled for the profile.
-    #[arg(long, default_value_t = 20_000)]
+    /// Dataset states sampled for the value profile.
     pub states: usize,
-    /// Where to write (default: <RUN>/diagnostics).
-    #[arg(long)]
+    /// Where to write (`None`: `<run>/diagnostics`, or `<run>/diagnostics/<checkpoint>`).
     pub out: Option<PathBuf>,
     /// Episodes whose first plans are checked against the walls, per protocol.
-    #[arg(long, default_value_t = 50)]
     pub plans: usize,
-    /// Target value of those plans (default: the config's `eval.target_v`), in (0, 1].
-    #[arg(long, value_parser = super::target_value)]
+    /// Target value of those plans (`None`: the config's `eval.target_v`).
     pub target_v: Option<f32>,
     /// Seed of those episodes and of the sampling noise.
-    #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// A checkpoint of the run by name, e.g. `step-00010000` (default: the newest).
-    #[arg(long)]
+    /// A checkpoint of the run by name, e.g. `step-00010000` (`None`: the newest).
     pub checkpoint: Option<String>,
 }
 
-/// Flags of `ssd diagnose critic-fit`.
-#[derive(Debug, clap::Args)]
-pub struct FitArgs {
-    /// Experiment name: a Maze2D config `configs/<name>.toml`.
-    pub experiment: String,
-    /// Use this config file instead of `configs/<experiment>.toml`.
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    /// Apply the config's `[profiles.<name>]` overrides.
-    #[arg(long)]
-    pub profile: Option<String>,
-    /// Override any field, e.g. `--set critic.tau=0.05` (repeatable).
-    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
-    pub sets: Vec<String>,
-    /// Critic updates (default: the config's train.steps times critic.updates_per_step).
-    #[arg(long)]
-    pub updates: Option<usize>,
-    /// Profile every this many updates.
-    #[arg(long, default_value_t = 1000)]
-    pub every: usize,
-    /// Dataset states sampled for each profile.
-    #[arg(long, default_value_t = 8_000)]
-    pub states: usize,
-    /// Where to write the final profile and figure (default: runs/<env>/critic-fit).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-}
-
-pub fn run(command: Command) -> anyhow::Result<ExitCode> {
-    match command {
-        Command::Run(args) => diagnose_run(args),
-        Command::CriticFit(args) => critic_fit(args),
-    }
-}
-
-fn diagnose_run(args: RunArgs) -> anyhow::Result<ExitCode> {
+/// A Maze2D run's newest (or named) checkpoint: its critic's value toward the maze's goal per
+/// cell and against the geodesic distance, and toward every free cell; then the first plans of
+/// both protocols' episodes checked against the walls. Figures and JSON go to the output
+/// folder; the summary lines to `out`.
+pub fn diagnose_run(
+    args: &RunDiagnosis,
+    out: &mut dyn FnMut(String),
+) -> Result<(), ReproduceError> {
     let dir = RunDir::create(&args.run)?;
     let config_path = dir.config_path();
     let config = ExperimentConfig::load(&config_path)?;
@@ -105,25 +67,25 @@ fn diagnose_run(args: RunArgs) -> anyhow::Result<ExitCode> {
             all.iter()
                 .find(|c| c.file_name().is_some_and(|n| n == name.as_str()))
                 .cloned()
-                .with_context(|| {
+                .ok_or_else(|| {
                     let names: Vec<String> = all
                         .iter()
                         .filter_map(|c| Some(c.file_name()?.to_string_lossy().into_owned()))
                         .collect();
-                    format!(
-                        "{} has no checkpoint {name}; it has: {}",
-                        args.run.display(),
-                        names.join(", ")
-                    )
+                    ReproduceError::File {
+                        path: args.run.clone(),
+                        message: format!("has no checkpoint {name}; it has: {}", names.join(", ")),
+                    }
                 })?
         }
-        None => dir
-            .latest_checkpoint()?
-            .with_context(|| format!("{} has no checkpoint yet", args.run.display()))?,
+        None => dir.latest_checkpoint()?.ok_or_else(|| ReproduceError::File {
+            path: args.run.clone(),
+            message: "has no checkpoint yet".into(),
+        })?,
     };
-    let prepared = super::train::prepare_dataset(&config, &config_path)?;
+    let prepared = experiment::prepare_dataset(&config, &config_path, &())?;
     let shape = ssd_train::trainer::trajectory_shape(&config, &prepared);
-    let device = ssd_model::BackendKind::Flex.device()?;
+    let device = ssd_model::BackendKind::Flex.device().map_err(TrainError::from)?;
     let critic = load_critic(&checkpoint, &config, shape, &device)?;
     let sampled = sample_states(&prepared.store, &grid, args.states, config.sampler.seed);
     let goals = goal_cells(&grid);
@@ -134,14 +96,14 @@ fn diagnose_run(args: RunArgs) -> anyhow::Result<ExitCode> {
         &goals,
     )?;
     let step = checkpoint.file_name().and_then(|n| n.to_str()).unwrap_or("checkpoint");
-    let out = args.out.clone().unwrap_or_else(|| match &args.checkpoint {
+    let folder = args.out.clone().unwrap_or_else(|| match &args.checkpoint {
         Some(name) => args.run.join("diagnostics").join(name),
         None => args.run.join("diagnostics"),
     });
     let title = format!("{}, {step}", config.env);
-    report(&config, &grid, &profile, &title, &out)?;
-    check_first_plans(&checkpoint, &config, &grid, &args, &title, &out)?;
-    Ok(ExitCode::SUCCESS)
+    report(&config, (&grid, &profile), (&title, &folder), out)?;
+    check_first_plans(&checkpoint, &config, &grid, args, (&title, &folder), out)?;
+    Ok(())
 }
 
 /// Samples the first plan of `args.plans` episodes per protocol, prints how many cross a wall
@@ -150,10 +112,10 @@ fn check_first_plans(
     checkpoint: &Path,
     config: &ExperimentConfig,
     grid: &MazeGrid,
-    args: &RunArgs,
-    title: &str,
-    out: &Path,
-) -> anyhow::Result<()> {
+    args: &RunDiagnosis,
+    (title, folder): (&str, &Path),
+    out: &mut dyn FnMut(String),
+) -> Result<(), ReproduceError> {
     let (model, diffusion, normalizers, _) = load_planner(checkpoint, config)?;
     let layout = config.layout(checkpoint)?;
     let v = args.target_v.unwrap_or(config.eval.target_v);
@@ -161,9 +123,11 @@ fn check_first_plans(
     for (task, name) in [(MazeTask::SingleGoal, "single-task"), (MazeTask::MultiGoal, "multi-task")]
     {
         let planner = ssd_plan::Planner::new(&model, &diffusion, &normalizers);
-        let plans = sample_first_plans(&planner, (layout, task), args.plans, v, args.seed)?;
+        let plans = sample_first_plans(&planner, (layout, task), args.plans, v, args.seed)
+            .map_err(TrainError::from)?;
         let check = check_plans(grid, &plans);
-        println!(
+        say!(
+            out,
             "{name} first plans (v = {v}, {} episodes, seed {}): {:.0}% cross a wall, {:.0}% end \
              nearer the goal (mean geodesic distance {:.1} -> {:.1} cells)",
             check.plans,
@@ -176,27 +140,43 @@ fn check_first_plans(
         let drawing = MazeDrawing {
             name: format!("{title}, {name} first plans, v = {v}"),
             walls: grid.wall_mask(),
-            plans: plans.iter().take(12).cloned().map(ssd_train::eval::plan_path).collect(),
+            plans: plans.iter().take(12).cloned().map(plan_path).collect(),
         };
-        maze_plans_figure(&drawing, &out.join(format!("plans-{name}")))?;
+        maze_plans_figure(&drawing, &folder.join(format!("plans-{name}")))?;
         checks.push((name, check));
     }
-    let json = out.join("plan-check.json");
-    std::fs::write(&json, serde_json::to_string_pretty(&checks)?)
-        .with_context(|| format!("writing {}", json.display()))?;
+    let json = folder.join("plan-check.json");
+    std::fs::write(&json, pretty(&checks)).map_err(io(&json))?;
     Ok(())
 }
 
-fn critic_fit(args: FitArgs) -> anyhow::Result<ExitCode> {
-    let (config, config_path) = super::train::resolve_experiment(
-        &args.experiment,
-        args.config.as_deref(),
-        args.profile.as_deref(),
-        &args.sets,
-        None,
-    )?;
-    let grid = maze_grid(&config)?;
-    let prepared = super::train::prepare_dataset(&config, &config_path)?;
+fn pretty(value: &impl serde::Serialize) -> String {
+    serde_json::to_string_pretty(value).expect("plain data serialises")
+}
+
+/// What [`critic_fit`] trains and measures.
+#[derive(Debug, Clone)]
+pub struct CriticFitOptions {
+    /// Critic updates (`None`: the config's `train.steps` times `critic.updates_per_step`).
+    pub updates: Option<usize>,
+    /// Profile every this many updates.
+    pub every: usize,
+    /// Dataset states sampled for each profile.
+    pub states: usize,
+    /// Where to write the final profile and figure (`None`: `runs/<env>/critic-fit`).
+    pub out: Option<PathBuf>,
+}
+
+/// Trains a fresh critic alone on a Maze2D experiment (Algorithm 1's critic step on its
+/// sampler, no diffusion model) and profiles its value every few updates, a line each to `out`;
+/// the final profile's table, JSON and figure as [`diagnose_run`]'s.
+pub fn critic_fit(
+    (config, config_path): (&ExperimentConfig, &Path),
+    args: &CriticFitOptions,
+    out: &mut dyn FnMut(String),
+) -> Result<(), ReproduceError> {
+    let grid = maze_grid(config)?;
+    let prepared = experiment::prepare_dataset(config, config_path, &())?;
     let updates = args.updates.unwrap_or(config.train.steps * config.critic.updates_per_step);
     let fit = CriticFit {
         grid: &grid,
@@ -205,7 +185,8 @@ fn critic_fit(args: FitArgs) -> anyhow::Result<ExitCode> {
         updates,
         every: args.every,
     };
-    println!(
+    say!(
+        out,
         "critic-only fit of {} ({} updates, batch {}, gamma {}, tau {} every {}, heads {:?})",
         config.env,
         updates,
@@ -215,11 +196,13 @@ fn critic_fit(args: FitArgs) -> anyhow::Result<ExitCode> {
         config.critic.target_every,
         config.critic.target_heads,
     );
-    println!(
+    say!(
+        out,
         "updates  td loss   Q mean  rank corr (all goals)  reach (all)  rank corr (G)  reach (G)    s"
     );
-    let (_, profile) = fit_critic(&config, &prepared.store, &fit, |p| {
-        println!(
+    let (_, profile) = fit_critic(config, &prepared.store, &fit, |p| {
+        say!(
+            out,
             "{:7}  {:7.5}  {:7.4}  {:21.3}  {:11.2}  {:13.3}  {:>4}/{:<4}  {:5.0}",
             p.updates,
             p.td_loss,
@@ -232,27 +215,19 @@ fn critic_fit(args: FitArgs) -> anyhow::Result<ExitCode> {
             p.seconds
         );
     })?;
-    let out = args
+    let folder = args
         .out
+        .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(config.env.name()).join("critic-fit"));
-    report(
-        &config,
-        &grid,
-        &profile,
-        &format!("{}, critic alone, {updates} updates", config.env),
-        &out,
-    )?;
-    Ok(ExitCode::SUCCESS)
+    let title = format!("{}, critic alone, {updates} updates", config.env);
+    report(config, (&grid, &profile), (&title, &folder), out)
 }
 
 /// The maze of a Maze2D config (the diagnostics are Maze2D's for now).
-fn maze_grid(config: &ExperimentConfig) -> anyhow::Result<MazeGrid> {
+fn maze_grid(config: &ExperimentConfig) -> Result<MazeGrid, ReproduceError> {
     match config.env_kind() {
         EnvKind::Maze2d(layout) => Ok(layout.grid()),
-        EnvKind::Fetch(task) => bail!(
-            "ssd diagnose measures the critic against geodesic distances in a maze; {task} has no \
-             maze (its diagnostics are not written yet)"
-        ),
+        EnvKind::Fetch(task) => Err(ReproduceError::NoMaze { env: task.name().to_string() }),
     }
 }
 
@@ -265,25 +240,31 @@ fn goal_cells(grid: &MazeGrid) -> Vec<CellIdx> {
 /// Prints the `G` goal's table and the summary, and writes `value-profile.json` and the figure.
 fn report(
     config: &ExperimentConfig,
-    grid: &MazeGrid,
-    profile: &ValueProfile,
-    title: &str,
-    out: &Path,
-) -> anyhow::Result<()> {
+    (grid, profile): (&MazeGrid, &ValueProfile),
+    (title, folder): (&str, &Path),
+    out: &mut dyn FnMut(String),
+) -> Result<(), ReproduceError> {
     let g = &profile.goals[0];
-    println!(
+    say!(
+        out,
         "value toward the goal cell {:?} (min(Q1, Q2) of dataset states and actions):",
         g.goal_cell
     );
-    println!("distance (cells)  states  mean value  s.e.     gamma^({STEPS_PER_CELL:.0} d)");
+    say!(out, "distance (cells)  states  mean value  s.e.     gamma^({STEPS_PER_CELL:.0} d)");
     for b in &g.by_distance {
         let reference = config.critic.gamma.powf(STEPS_PER_CELL * b.distance as f64);
-        println!(
+        say!(
+            out,
             "{:16}  {:6}  {:10.4}  {:7.4}  {:10.4}",
-            b.distance, b.count, b.mean, b.stderr, reference
+            b.distance,
+            b.count,
+            b.mean,
+            b.stderr,
+            reference
         );
     }
-    println!(
+    say!(
+        out,
         "goal {:?}: rank correlation of value and distance {:.3}, the value falls for {} of {} \
          cells; over all {} free cells as goals: rank correlation {:.3}, falls for {:.0}% of the \
          way",
@@ -295,12 +276,11 @@ fn report(
         profile.mean_rank_correlation,
         100.0 * profile.mean_reach_fraction
     );
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let json = out.join("value-profile.json");
-    std::fs::write(&json, serde_json::to_string_pretty(profile)?)
-        .with_context(|| format!("writing {}", json.display()))?;
-    let paths = value_map_figure(&value_map(config, grid, g, title), &out.join("value-map"))?;
-    println!("wrote {}, {}", json.display(), paths[0].display());
+    std::fs::create_dir_all(folder).map_err(io(folder))?;
+    let json = folder.join("value-profile.json");
+    std::fs::write(&json, pretty(profile)).map_err(io(&json))?;
+    let paths = value_map_figure(&value_map(config, grid, g, title), &folder.join("value-map"))?;
+    say!(out, "wrote {}, {}", json.display(), paths[0].display());
     Ok(())
 }
 

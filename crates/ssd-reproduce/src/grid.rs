@@ -1,4 +1,4 @@
-//! The reproduction grid of `ssd reproduce-tables`: which training runs the paper's tables need
+//! The reproduction grid: which training runs the paper's tables need
 //! (experiment x training seed), where each one lives, what it records when it is done, and how
 //! those records become the observations that [`ssd_report`] turns into tables and figures.
 //!
@@ -14,9 +14,10 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use ssd_report::{Curve, CurvePoint, Metric, Observation};
 
-use crate::config::{EnvKind, ExperimentConfig};
-use crate::error::TrainError;
-use crate::eval::{EvalReport, FetchEvalReport};
+use ssd_train::config::{EnvKind, ExperimentConfig};
+use ssd_train::eval::{EvalReport, FetchEvalReport};
+
+use crate::error::{ReproduceError, io};
 
 /// The experiments of the paper's tables, in table order.
 pub const EXPERIMENTS: [&str; 7] = [
@@ -56,6 +57,10 @@ pub struct Grid {
     /// `section.key=value` overrides for every run, after the profile (e.g.
     /// `train.backend=wgpu`).
     pub sets: Vec<String>,
+    /// Episodes of each target-value sweep evaluation (`None`: the config's `eval.episodes`).
+    pub sweep_episodes: Option<usize>,
+    /// Whether the runs are evaluated over the paper's target values too (the sweep tables).
+    pub sweep: bool,
 }
 
 /// One run of a grid.
@@ -81,17 +86,15 @@ pub struct RunSpec {
 impl Grid {
     /// The runs, experiments outer and seeds inner. An unknown experiment is an error that
     /// names the known ones.
-    pub fn runs(&self) -> Result<Vec<RunSpec>, TrainError> {
+    pub fn runs(&self) -> Result<Vec<RunSpec>, ReproduceError> {
         let mut runs = Vec::new();
         for experiment in &self.experiments {
             let config_path = self.configs.join(format!("{experiment}.toml"));
             if !config_path.is_file() {
-                return Err(TrainError::Config {
+                return Err(ReproduceError::UnknownExperiment {
+                    experiment: experiment.clone(),
                     path: config_path,
-                    message: format!(
-                        "no config for experiment {experiment:?}; the paper's are: {}",
-                        EXPERIMENTS.join(", ")
-                    ),
+                    known: EXPERIMENTS.join(", "),
                 });
             }
             for &seed in &self.seeds {
@@ -121,13 +124,53 @@ impl Grid {
     }
 
     /// The resolved config of `run`: its file, the grid's profile, the run's seed.
-    pub fn config(&self, run: &RunSpec) -> Result<ExperimentConfig, TrainError> {
-        ExperimentConfig::load(&run.config_path)?.resolve(
-            Some(&self.profile),
-            &run.sets,
-            &run.config_path,
+    pub fn config(&self, run: &RunSpec) -> Result<ExperimentConfig, ReproduceError> {
+        let config = ExperimentConfig::load(&run.config_path)?;
+        Ok(config.resolve(Some(&self.profile), &run.sets, &run.config_path)?)
+    }
+
+    /// The grid in a line: profile, experiments, seeds.
+    pub fn describe(&self) -> String {
+        let seeds: Vec<String> = self.seeds.iter().map(u64::to_string).collect();
+        format!(
+            "profile {}, {}, seeds {}",
+            self.profile,
+            self.experiments.join(" "),
+            seeds.join(",")
         )
     }
+}
+
+/// Training seeds as text: a count `N` (seeds 0 to N-1) or a comma-separated list (`0,3`, or
+/// `4,` for the one seed 4).
+pub fn parse_seeds(s: &str) -> Result<Vec<u64>, String> {
+    let seeds: Vec<u64> = if !s.contains(',') {
+        let n: u64 = s.trim().parse().map_err(|_| {
+            format!("--seeds {s:?}: expected a count such as 5 or a list such as 0,3")
+        })?;
+        (0..n).collect()
+    } else {
+        s.split(',')
+            .map(str::trim)
+            .filter(|x| !x.is_empty())
+            .map(str::parse::<u64>)
+            .collect::<Result<_, _>>()
+            .map_err(|_| format!("--seeds {s:?}: expected a list of seeds such as 0,3"))?
+    };
+    if seeds.is_empty() {
+        return Err(format!(
+            "--seeds {s:?}: no seeds (a number alone is a count: seed 0 alone is `--seeds 1` \
+             or the list `--seeds 0,`)"
+        ));
+    }
+    Ok(seeds)
+}
+
+/// Seeds as a list that [`parse_seeds`] reads back as these seeds: a one-seed list needs the
+/// comma to stay a list (`0` alone would be a count of none).
+pub fn seeds_flag(seeds: &[u64]) -> String {
+    let list: Vec<String> = seeds.iter().map(u64::to_string).collect();
+    if list.len() == 1 { format!("{},", list[0]) } else { list.join(",") }
 }
 
 impl RunSpec {
@@ -150,14 +193,13 @@ impl RunSpec {
     }
 
     /// The record, when the run is complete (a record that does not parse is an error).
-    pub fn record(&self) -> Result<Option<RunRecord>, TrainError> {
+    pub fn record(&self) -> Result<Option<RunRecord>, ReproduceError> {
         let path = self.record_path();
         if !path.exists() {
             return Ok(None);
         }
-        let text = std::fs::read_to_string(&path)
-            .map_err(|e| TrainError::Run { path: path.clone(), message: e.to_string() })?;
-        serde_json::from_str(&text).map(Some).map_err(|e| TrainError::Run {
+        let text = std::fs::read_to_string(&path).map_err(io(&path))?;
+        serde_json::from_str(&text).map(Some).map_err(|e| ReproduceError::File {
             path,
             message: format!("not a run record ({e}); delete it to redo the run's evaluations"),
         })
@@ -275,13 +317,16 @@ pub fn fetch_point(target_v: f32, r: &FetchEvalReport) -> SweepPoint {
 }
 
 /// The learning curve of a run: its `metrics.jsonl` lines' diffusion and critic losses.
-pub fn learning_curve(run_dir: &Path, experiment: &str, seed: u64) -> Result<Curve, TrainError> {
+pub fn learning_curve(
+    run_dir: &Path,
+    experiment: &str,
+    seed: u64,
+) -> Result<Curve, ReproduceError> {
     let path = run_dir.join("metrics.jsonl");
-    let text = std::fs::read_to_string(&path)
-        .map_err(|e| TrainError::Run { path: path.clone(), message: e.to_string() })?;
+    let text = std::fs::read_to_string(&path).map_err(io(&path))?;
     let mut points = Vec::new();
     for (n, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-        let bad = |what: &str| TrainError::Run {
+        let bad = |what: &str| ReproduceError::File {
             path: path.clone(),
             message: format!("line {}: {what}", n + 1),
         };
@@ -312,6 +357,8 @@ mod tests {
             configs: dir.to_path_buf(),
             runs: dir.join("runs"),
             sets: vec!["train.backend=ndarray".into()],
+            sweep_episodes: None,
+            sweep: true,
         }
     }
 
@@ -319,7 +366,10 @@ mod tests {
     fn a_grid_names_one_run_per_experiment_and_seed() {
         let dir = tempfile::tempdir().unwrap();
         let g = grid(dir.path());
-        assert!(matches!(g.runs(), Err(TrainError::Config { .. })), "configs are missing");
+        assert!(
+            matches!(g.runs(), Err(ReproduceError::UnknownExperiment { .. })),
+            "configs are missing"
+        );
         for e in &g.experiments {
             std::fs::write(dir.path().join(format!("{e}.toml")), "").unwrap();
         }
@@ -341,6 +391,33 @@ mod tests {
             ["train.backend=ndarray", "train.seed=3", "sampler.seed=3", "eval.at_end=false"]
         );
         assert_eq!(runs[3].eval_path(Some(0.025)), runs[3].dir.join("eval/v0.025.json"));
+    }
+
+    #[test]
+    fn the_paper_profiles_plan_with_the_papers_target_values() {
+        let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+        for experiment in EXPERIMENTS {
+            let path = configs.join(format!("{experiment}.toml"));
+            let paper = ExperimentConfig::load(&path).unwrap().resolve(Some("paper"), &[], &path);
+            let v = ssd_report::paper_target_v(experiment).unwrap() as f32;
+            assert_eq!(paper.unwrap().eval.target_v, v, "{experiment}");
+        }
+    }
+
+    #[test]
+    fn seeds_are_a_count_or_a_list() {
+        assert_eq!(parse_seeds("3").unwrap(), [0, 1, 2]);
+        assert_eq!(parse_seeds("0,3").unwrap(), [0, 3]);
+        // One seed as a list, as the grid passes it on to its tasks.
+        assert_eq!(parse_seeds("4,").unwrap(), [4]);
+        let zero = parse_seeds("0").unwrap_err();
+        assert!(zero.contains("no seeds") && zero.contains("--seeds 0,"), "{zero}");
+        assert_eq!(parse_seeds("0,").unwrap(), [0]);
+        assert!(parse_seeds("two").unwrap_err().contains("expected a count"));
+        assert!(parse_seeds("1,x").unwrap_err().contains("a list"));
+        for seeds in [vec![0], vec![3], vec![0, 1], vec![2, 5, 7]] {
+            assert_eq!(parse_seeds(&seeds_flag(&seeds)).unwrap(), seeds);
+        }
     }
 
     #[test]
