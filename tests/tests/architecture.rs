@@ -18,7 +18,7 @@ const ALLOWED: [(&str, &[&str]); 10] = [
     ("ssd-plan", &["ssd-env", "ssd-data", "ssd-model", "ssd-critic"]),
     ("ssd-train", &["ssd-env", "ssd-data", "ssd-model", "ssd-critic", "ssd-plan"]),
     ("ssd-reproduce", &["ssd-env", "ssd-model", "ssd-plan", "ssd-train", "ssd-report"]),
-    ("ssd-bench", &["ssd-env", "ssd-data", "ssd-model", "ssd-plan", "ssd-train"]),
+    ("ssd-bench", &["ssd-env", "ssd-data", "ssd-model", "ssd-critic", "ssd-plan", "ssd-train"]),
     ("ssd-cli", &["ssd-env", "ssd-train", "ssd-reproduce"]),
 ];
 

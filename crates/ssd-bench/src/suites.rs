@@ -596,35 +596,9 @@ fn bang_bang(k: usize) -> [f64; 2] {
     if (k / 50).is_multiple_of(2) { [1.0, 0.3] } else { [-0.4, -1.0] }
 }
 
-/// A critic-sized MLP (the paper's Q head: 3 x 256, Mish) for timing burn's CPU backends.
-#[derive(burn::module::Module, Debug)]
-struct BenchMlp {
-    layers: Vec<burn::nn::Linear>,
-}
-
-impl BenchMlp {
-    fn new(sizes: &[usize], device: &burn::tensor::Device) -> Self {
-        let layers = sizes
-            .windows(2)
-            .map(|w| burn::nn::LinearConfig::new(w[0], w[1]).init(device))
-            .collect();
-        BenchMlp { layers }
-    }
-
-    fn forward(&self, mut x: burn::tensor::Tensor<2>) -> burn::tensor::Tensor<2> {
-        let last = self.layers.len() - 1;
-        for (i, layer) in self.layers.iter().enumerate() {
-            x = layer.forward(x); // [batch, width]
-            if i < last {
-                x = burn::tensor::activation::mish(x);
-            }
-        }
-        x
-    }
-}
-
-/// Adam train steps/s of [`BenchMlp`] (input 8 = maze obs 4 + action 2 + goal 2, batch 256) on
-/// flex and ndarray, in that order.
+/// Adam train steps/s of a critic-sized [`ssd_critic::Mlp`] (the paper's Q head: 3 x 256,
+/// Mish; input 8 = maze obs 4 + action 2 + goal 2, batch 256) on flex and ndarray, in that
+/// order.
 fn backend_rows(args: &Args) -> anyhow::Result<Vec<BackendMeasurement>> {
     use burn::optim::{AdamConfig, GradientsParams};
     use burn::tensor::{Distribution, Tensor};
@@ -632,11 +606,11 @@ fn backend_rows(args: &Args) -> anyhow::Result<Vec<BackendMeasurement>> {
     let mut out = Vec::new();
     for backend in [ssd_model::BackendKind::Flex, ssd_model::BackendKind::Ndarray] {
         let device = backend.device()?.autodiff();
-        let mut model = BenchMlp::new(&[8, 256, 256, 256, 1], &device);
+        let mut model = ssd_critic::Mlp::new(&[8, 256, 256, 256, 1], &device);
         let mut optim = AdamConfig::new().init();
         let x = Tensor::<2>::random([256, 8], Distribution::Default, &device);
         let y = Tensor::<2>::random([256, 1], Distribution::Default, &device);
-        let mut step = |model: BenchMlp| {
+        let mut step = |model: ssd_critic::Mlp| {
             let loss = (model.forward(x.clone()) - y.clone()).powi_scalar(2).mean();
             let grads = GradientsParams::from_grads(loss.backward(), &model);
             optim.step(2e-4, model, grads)
@@ -652,7 +626,7 @@ fn backend_rows(args: &Args) -> anyhow::Result<Vec<BackendMeasurement>> {
                     model = step(model);
                 }
                 // Wait for the last update before stopping the clock.
-                let _ = model.layers[0].weight.val().sum().into_scalar::<f32>();
+                let _ = model.layers()[0].weight.val().sum().into_scalar::<f32>();
                 r.push(args.train_steps as f64 / t.elapsed().as_secs_f64());
             }
             Ok(r)

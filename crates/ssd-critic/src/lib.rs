@@ -55,7 +55,7 @@ mod target;
 pub use config::{ConservativeConfig, CriticConfig, NextActionSource, TargetHeads, TargetKind};
 pub use critic::{Critic, CriticBatch, CriticDims, CriticMetrics, soft_update};
 pub use error::CriticError;
-pub use network::{QNetwork, TwinQ};
+pub use network::{Mlp, QNetwork, TwinQ};
 pub use target::{Bootstrap, RelabelledGoal, target_value};
 
 /// The discount of the paper's implementation details (the authors' code uses 0.99).

@@ -1,28 +1,26 @@
 //! The Q heads: `Q(s, a, g) = MLP([s | a | g])`, Mish between layers, two of them (twin Q).
 
 use burn::module::{Module, Param};
-use burn::nn::Linear;
+use burn::nn::{Linear, LinearConfig};
 use burn::tensor::activation::mish;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-/// One Q head: `[s | a | g] -> hidden... -> 1`.
+/// A multilayer perceptron with Mish between its layers: the network of the Q heads, and of
+/// the inverse dynamics model and the benchmarks.
 #[derive(Module, Debug)]
-pub struct QNetwork {
+pub struct Mlp {
     layers: Vec<Linear>,
 }
 
-impl QNetwork {
-    /// A head with input width `input`, the given hidden widths, and weights drawn from `seed`
-    /// (`U(-1/sqrt(d_in), 1/sqrt(d_in))` for weights and biases, PyTorch's default), so a seed
-    /// gives the same head on every backend.
-    pub fn new(input: usize, hidden: &[usize], seed: u64, device: &Device) -> Self {
+impl Mlp {
+    /// Layers of the given widths (`widths[0]` in, the last out) with weights and biases drawn
+    /// from `seed` as `U(-1/sqrt(d_in), 1/sqrt(d_in))` (PyTorch's default), so that a seed gives
+    /// the same network on every backend.
+    pub fn seeded(widths: &[usize], seed: u64, device: &Device) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut sizes = vec![input];
-        sizes.extend_from_slice(hidden);
-        sizes.push(1);
-        let layers = sizes
+        let layers = widths
             .windows(2)
             .map(|w| {
                 let (d_in, d_out) = (w[0], w[1]);
@@ -38,10 +36,18 @@ impl QNetwork {
                 }
             })
             .collect();
-        QNetwork { layers }
+        Mlp { layers }
     }
 
-    /// `x [B, S + A + G] -> [B, 1]`.
+    /// Layers of the given widths with burn's own initialisation (for a caller that redraws the
+    /// weights, e.g. with `ssd_model::reinitialize`).
+    pub fn new(widths: &[usize], device: &Device) -> Self {
+        let layers =
+            widths.windows(2).map(|w| LinearConfig::new(w[0], w[1]).init(device)).collect();
+        Mlp { layers }
+    }
+
+    /// `x [B, widths[0]] -> [B, widths.last()]`.
     pub fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
         let last = self.layers.len() - 1;
         for (i, layer) in self.layers.iter().enumerate() {
@@ -52,6 +58,19 @@ impl QNetwork {
         }
         x
     }
+
+    /// The layers, input first.
+    pub fn layers(&self) -> &[Linear] {
+        &self.layers
+    }
+}
+
+/// One Q head: `[s | a | g] -> hidden... -> 1`.
+pub type QNetwork = Mlp;
+
+/// The widths of a Q head over inputs of width `input`.
+fn q_widths(input: usize, hidden: &[usize]) -> Vec<usize> {
+    std::iter::once(input).chain(hidden.iter().copied()).chain([1]).collect()
 }
 
 /// Two independently initialised Q heads.
@@ -67,8 +86,8 @@ impl TwinQ {
     /// Both heads over inputs of width `input` (heads seeded `seed` and `seed + 1`).
     pub fn new(input: usize, hidden: &[usize], seed: u64, device: &Device) -> Self {
         TwinQ {
-            q1: QNetwork::new(input, hidden, seed, device),
-            q2: QNetwork::new(input, hidden, seed.wrapping_add(1), device),
+            q1: Mlp::seeded(&q_widths(input, hidden), seed, device),
+            q2: Mlp::seeded(&q_widths(input, hidden), seed.wrapping_add(1), device),
         }
     }
 

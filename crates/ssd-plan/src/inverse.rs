@@ -5,13 +5,12 @@
 //! ([`crate::waypoint_action`]); `eval.follower` chooses between the two.
 
 use burn::module::Module;
-use burn::nn::{Linear, LinearConfig};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::activation::mish;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+use ssd_critic::Mlp;
 use ssd_data::{EpisodeStore, Normalizer};
 use ssd_model::reinitialize;
 
@@ -39,24 +38,6 @@ impl Default for InverseDynamicsConfig {
             batch_size: 256,
             learning_rate: 1e-3,
         }
-    }
-}
-
-#[derive(Module, Debug)]
-struct Mlp {
-    layers: Vec<Linear>,
-}
-
-impl Mlp {
-    fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
-        let last = self.layers.len() - 1;
-        for (i, layer) in self.layers.iter().enumerate() {
-            x = layer.forward(x);
-            if i < last {
-                x = mish(x);
-            }
-        }
-        x
     }
 }
 
@@ -95,13 +76,7 @@ impl InverseDynamics {
         let mut widths = vec![2 * od];
         widths.extend_from_slice(&config.hidden);
         widths.push(ad);
-        let net = Mlp {
-            layers: widths
-                .windows(2)
-                .map(|w| LinearConfig::new(w[0], w[1]).init(&train_device))
-                .collect(),
-        };
-        let mut net = reinitialize(net, seed);
+        let mut net = reinitialize(Mlp::new(&widths, &train_device), seed);
         let mut optim: ModuleOptimizer = AdamConfig::new().init();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let b = config.batch_size;
