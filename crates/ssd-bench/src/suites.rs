@@ -52,9 +52,9 @@ pub struct Args {
     #[arg(long, default_value_t = 50)]
     pub n_timesteps: usize,
     /// Data-parallel slices of each batch in the train-step, SSD-iteration and plan cases
-    /// (`train.data_parallel`, `eval.data_parallel`; 1: one pass over the whole batch, the
-    /// configs' default).
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    /// (`train.data_parallel`, `eval.data_parallel`; 2, the quick profiles' setting, splits each
+    /// batch over two cores; 1 is one pass over the whole batch, the paper profiles' setting).
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..))]
     pub data_parallel: u64,
     /// Profiles of `configs/maze2d-umaze.toml` whose Algorithm 1 iteration the compare suite
     /// times (comma-separated: quick, paper, smoke).
