@@ -1,13 +1,17 @@
 //! The trainer as a library (without the `ssd` program): a run resumed from a checkpoint ends
-//! exactly as an uninterrupted one, and a trained checkpoint plans through `ssd-plan`.
+//! exactly as an uninterrupted one, an experiment stops on request and resumes, and a trained
+//! checkpoint plans through `ssd-plan`.
 
 use std::ops::ControlFlow;
 use std::path::Path;
 
 use ssd_env::{Maze2dCollectConfig, MazeLayout, MazeTask, collect_maze2d};
+use ssd_train::TrainError;
 use ssd_train::config::ExperimentConfig;
 use ssd_train::datasets::{PreparedData, maze2d_dataset, prepare_data};
 use ssd_train::eval::{MazePlanner, evaluate_checkpoint};
+use ssd_train::experiment;
+use ssd_train::progress::Progress;
 use ssd_train::run::RunDir;
 use ssd_train::trainer::train;
 
@@ -90,4 +94,50 @@ fn a_trained_checkpoint_plans_and_its_evaluation_repeats() {
     for (a, b) in reports.iter().zip(&again) {
         assert_eq!((&a.scores, a.plans, a.first_step), (&b.scores, b.plans, b.first_step));
     }
+}
+
+/// A [`Progress`] that records what it is told and raises `stop` at iteration 3.
+struct StopAt3<'a> {
+    stop: &'a std::sync::atomic::AtomicBool,
+    seen: std::sync::Mutex<Vec<u64>>,
+}
+
+impl Progress for StopAt3<'_> {
+    fn begin(&self, what: &str, len: u64, done: u64) {
+        assert_eq!(what, "train");
+        self.seen.lock().unwrap().push(1000 + len * 10 + done);
+    }
+
+    fn advance(&self, done: u64, _note: Option<String>) {
+        self.seen.lock().unwrap().push(done);
+        if done == 3 {
+            self.stop.store(true, std::sync::atomic::Ordering::SeqCst);
+        }
+    }
+}
+
+#[test]
+fn an_experiment_stops_on_request_and_resumes() {
+    let (config, prepared) = setup();
+    let dir = tempfile::tempdir().unwrap();
+    let run = RunDir::create(dir.path().join("run")).unwrap();
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let progress = StopAt3 { stop: &stop, seen: Default::default() };
+    let stopped = experiment::train(&config, &prepared, (&run, false), &stop, &progress);
+    match stopped {
+        Err(TrainError::Stopped { step: 3, steps: 6, .. }) => {}
+        other => panic!("expected a stop after iteration 3, got {other:?}"),
+    }
+    // Begun at 0 of 6, then iterations 1 to 3.
+    assert_eq!(*progress.seen.lock().unwrap(), [1060, 1, 2, 3]);
+    let go_on = std::sync::atomic::AtomicBool::new(false);
+    let rest = experiment::train(&config, &prepared, (&run, true), &go_on, &()).unwrap();
+    assert_eq!((rest.steps, rest.new_steps), (6, 3));
+    // The config asks for no evaluation at the end; with one, its reports are written.
+    assert!(experiment::evaluate_at_end(&config, &run).unwrap().is_none());
+    let mut at_end = config.clone();
+    (at_end.eval.at_end, at_end.eval.episodes) = (true, 1);
+    let reports = experiment::evaluate_at_end(&at_end, &run).unwrap().expect("asked for");
+    assert_eq!(reports.summaries().len(), 2, "both Maze2D protocols");
+    assert!(run.latest_checkpoint().unwrap().unwrap().join("eval.json").is_file());
 }
