@@ -18,7 +18,7 @@ use ssd_env::fetch::{MAX_EPISODE_STEPS, goal_distance};
 use ssd_env::{FetchEnv, FetchTask, GoalEnv};
 
 use crate::error::PlanError;
-use crate::lockstep::{self, Item, Protocol};
+use crate::lockstep::{self, Item, Plan, PlanSource, Protocol};
 use crate::planner::Planner;
 use crate::{episode_seed, mean_and_stderr};
 
@@ -107,8 +107,6 @@ pub fn evaluate_fetch(
     task: FetchTask,
     config: FetchEvalConfig,
 ) -> Result<FetchEvalReport, PlanError> {
-    let started = std::time::Instant::now();
-    let n = config.episodes;
     let shape = planner.shape();
     let (obs_dim, act_dim) = (shape.obs_dim, shape.action_dim);
     if obs_dim > task.obs_dim() || act_dim != 4 || shape.goal_dim != 3 {
@@ -118,6 +116,20 @@ pub fn evaluate_fetch(
             expected: format!("obs {}, action 4, goal 3", task.obs_dim()),
         });
     }
+    evaluate_fetch_with(planner, obs_dim, task, config)
+}
+
+/// Evaluates any [`PlanSource`] on `task` by the same protocol as [`evaluate_fetch`]: its plans
+/// are conditioned on the first `obs_dim` observation dims and the goal, and their actions
+/// (4 each) are executed from the first.
+pub fn evaluate_fetch_with(
+    source: &dyn PlanSource,
+    obs_dim: usize,
+    task: FetchTask,
+    config: FetchEvalConfig,
+) -> Result<FetchEvalReport, PlanError> {
+    let started = std::time::Instant::now();
+    let n = config.episodes;
     let mut envs = Vec::with_capacity(n);
     for i in 0..n {
         let mut env = FetchEnv::new(task)?;
@@ -131,7 +143,7 @@ pub fn evaluate_fetch(
     let mut protocol = Fetch { obs_dim, discounts, returns: vec![0.0; n] };
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     let loop_settings = (MAX_EPISODE_STEPS, config.replan_every, config.target_v);
-    let planned = lockstep::run(&mut protocol, planner, &mut envs, loop_settings, &mut rng)?;
+    let planned = lockstep::run(&mut protocol, source, &mut envs, loop_settings, &mut rng)?;
     let returns = protocol.returns;
     let successes: Vec<f64> = envs.iter().map(|e| f64::from(u8::from(e.is_success()))).collect();
     let distances: Vec<f64> =
@@ -181,15 +193,9 @@ impl Protocol for Fetch {
         (state, env.target().map(|x| x as f32).to_vec())
     }
 
-    fn items(
-        &mut self,
-        (planner, x, row): (&Planner, &[f32], usize),
-        _env: &FetchEnv,
-        i: usize,
-        _first: bool,
-    ) -> Vec<Item> {
-        let actions: Vec<Item> = planner
-            .actions(x, row)
+    fn items(&mut self, plan: &Plan, _env: &FetchEnv, i: usize, _first: bool) -> Vec<Item> {
+        let actions: Vec<Item> = plan
+            .actions
             .chunks_exact(4)
             .map(|a| [a[0], a[1], a[2], a[3]].map(|v| (v as f64).clamp(-1.0, 1.0)))
             .collect();

@@ -4,6 +4,8 @@
 //!   first token inpainted) toward a goal at a target value `v`, in one batched call for many
 //!   episodes; with several candidates per episode, the one whose last step the critic values
 //!   most (ours; the paper samples one);
+//! - [`PlanSource`]: where the one evaluation loop's plans come from (the [`Planner`]; a
+//!   baseline's policy the same way, a [`Plan`] of one action);
 //! - [`Follower`]: how a Maze2D plan's waypoints become actions: the authors' PD law
 //!   ([`waypoint_action`]) or the paper's inverse dynamics model ([`InverseDynamics`]);
 //! - [`evaluate_maze2d`]: the batched Maze2D protocols (single-task and Multi2D), D4RL's
@@ -49,9 +51,10 @@ mod maze;
 mod planner;
 
 pub use error::PlanError;
-pub use fetch::{FetchEvalConfig, FetchEvalReport, evaluate_fetch};
+pub use fetch::{FetchEvalConfig, FetchEvalReport, evaluate_fetch, evaluate_fetch_with};
 pub use follower::{Follower, goal_hold_action, waypoint_action};
 pub use inverse::{InverseDynamics, InverseDynamicsConfig};
+pub use lockstep::{Plan, PlanSource};
 pub use maze::{
     EvalConfig, EvalReport, SampledPlan, evaluate_maze2d, protocol_name, sample_first_plans,
 };

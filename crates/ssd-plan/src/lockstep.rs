@@ -2,15 +2,70 @@
 //! plan get one from a single batched sampling call.
 //!
 //! An episode needs a plan when it is not at its goal and has used up its plan (`replan_every`
-//! items, or all of them). A [`Protocol`] says what the environment is, what conditions a plan,
-//! what an episode follows of one (Maze2D: waypoints; Fetch: actions), how followed items become
-//! actions, and what is recorded of each step's reward.
+//! items, or all of them). A [`PlanSource`] makes the plans (SSD's [`Planner`]; a baseline's
+//! policy would make plans of one action); a [`Protocol`] says what the environment is, what
+//! conditions a plan, what an episode follows of one (Maze2D: waypoints; Fetch: actions), how
+//! followed items become actions, and what is recorded of each step's reward.
 
 use rand_chacha::ChaCha8Rng;
 use ssd_env::GoalEnv;
 
 use crate::error::PlanError;
 use crate::planner::Planner;
+
+/// One episode's plan, unnormalised: its states (`obs_dim` each, the first the current state)
+/// and its actions (`act_dim` each), row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    /// The planned states, the first the current state (empty for a plan of actions alone).
+    pub observations: Vec<f32>,
+    /// The planned actions.
+    pub actions: Vec<f32>,
+}
+
+/// Where the lockstep loop's plans come from: SSD's [`Planner`], or any other method that maps
+/// a batch of (state, goal) rows to plans.
+pub trait PlanSource {
+    /// One plan for each episode of a batch, from its raw state row and goal row, at target
+    /// value `target_v` (one batched call for all of them).
+    fn plans(
+        &self,
+        states: &[Vec<f32>],
+        goals: &[Vec<f32>],
+        target_v: f32,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Vec<Plan>, PlanError>;
+}
+
+impl PlanSource for Planner<'_> {
+    /// The planner's candidates for each episode sampled in one call, and the one it chooses.
+    fn plans(
+        &self,
+        states: &[Vec<f32>],
+        goals: &[Vec<f32>],
+        target_v: f32,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Vec<Plan>, PlanError> {
+        let k = self.candidates();
+        let (mut rows, mut goal_rows) = (Vec::new(), Vec::new());
+        for (state, goal) in states.iter().zip(goals) {
+            for _ in 0..k {
+                rows.extend_from_slice(state);
+                goal_rows.extend_from_slice(goal);
+            }
+        }
+        let values = vec![target_v; states.len() * k];
+        let x = self.sample((&mut rows, &mut goal_rows, &values), rng)?;
+        let chosen = self.choose(&x, goals)?;
+        Ok(chosen
+            .into_iter()
+            .map(|row| Plan {
+                observations: self.observations(&x, row),
+                actions: self.actions(&x, row),
+            })
+            .collect())
+    }
+}
 
 /// One step of a plan as an episode follows it: a Maze2D waypoint `[x, y, vx, vy]` or a Fetch
 /// action.
@@ -25,15 +80,9 @@ pub(crate) trait Protocol {
     fn at_goal(&self, env: &Self::Env) -> bool;
     /// The raw state row and goal row that condition an episode's plan.
     fn condition(&self, env: &Self::Env) -> (Vec<f32>, Vec<f32>);
-    /// What episode `i` (in `env`) follows of plan `row` of the sampled `x`; `first` marks the
-    /// first new plan of a batched call (for logs).
-    fn items(
-        &mut self,
-        plan: (&Planner, &[f32], usize),
-        env: &Self::Env,
-        i: usize,
-        first: bool,
-    ) -> Vec<Item>;
+    /// What episode `i` (in `env`) follows of its new `plan`; `first` marks the first new plan
+    /// of a batched call (for logs).
+    fn items(&mut self, plan: &Plan, env: &Self::Env, i: usize, first: bool) -> Vec<Item>;
     /// This step's action of every episode: `current[i]` is the item it follows, `None` where
     /// it is at its goal and holds.
     fn actions(&self, envs: &[Self::Env], current: &[Option<Item>]) -> Vec<Vec<f64>>;
@@ -41,11 +90,11 @@ pub(crate) trait Protocol {
     fn record(&mut self, i: usize, t: usize, reward: f64);
 }
 
-/// Runs `envs` for `steps` steps under `protocol`, replanning every `replan_every` items at
-/// target value `target_v`; returns the number of plans followed.
+/// Runs `envs` for `steps` steps under `protocol`, with plans from `source` every
+/// `replan_every` items at target value `target_v`; returns the number of plans followed.
 pub(crate) fn run<P: Protocol>(
     protocol: &mut P,
-    planner: &Planner,
+    source: &dyn PlanSource,
     envs: &mut [P::Env],
     (steps, replan_every, target_v): (usize, usize, f32),
     rng: &mut ChaCha8Rng,
@@ -61,7 +110,7 @@ pub(crate) fn run<P: Protocol>(
             })
             .collect();
         if !need.is_empty() {
-            replan(protocol, planner, envs, &need, target_v, rng, &mut plans)?;
+            replan(protocol, source, envs, &need, target_v, rng, &mut plans)?;
             planned += need.len();
         }
         let current: Vec<Option<Item>> = (0..n)
@@ -85,31 +134,21 @@ pub(crate) fn run<P: Protocol>(
     Ok(planned)
 }
 
-/// New plans for the episodes of `need` from one batched call, the planner's candidates each.
+/// New plans for the episodes of `need` from one batched call of `source`.
 fn replan<P: Protocol>(
     protocol: &mut P,
-    planner: &Planner,
+    source: &dyn PlanSource,
     envs: &[P::Env],
     need: &[usize],
     target_v: f32,
     rng: &mut ChaCha8Rng,
     plans: &mut [Option<(Vec<Item>, usize)>],
 ) -> Result<(), PlanError> {
-    let k = planner.candidates();
-    let (mut states, mut goals, mut episode_goals) = (Vec::new(), Vec::new(), Vec::new());
-    for &i in need {
-        let (state, goal) = protocol.condition(&envs[i]);
-        for _ in 0..k {
-            states.extend_from_slice(&state);
-            goals.extend_from_slice(&goal);
-        }
-        episode_goals.push(goal);
-    }
-    let values = vec![target_v; need.len() * k];
-    let x = planner.sample((&mut states, &mut goals, &values), rng)?;
-    let chosen = planner.choose(&x, &episode_goals)?;
-    for (&row, &i) in chosen.iter().zip(need) {
-        let items = protocol.items((planner, &x, row), &envs[i], i, row == chosen[0]);
+    let (states, goals): (Vec<_>, Vec<_>) =
+        need.iter().map(|&i| protocol.condition(&envs[i])).unzip();
+    let new = source.plans(&states, &goals, target_v, rng)?;
+    for (n, (plan, &i)) in new.iter().zip(need).enumerate() {
+        let items = protocol.items(plan, &envs[i], i, n == 0);
         plans[i] = Some((items, 0));
     }
     Ok(())

@@ -18,7 +18,7 @@ use ssd_env::{GoalEnv, Maze2dEnv, MazeLayout, MazeTask, within_goal};
 
 use crate::error::PlanError;
 use crate::follower::{Follower, goal_hold_action, waypoint_action};
-use crate::lockstep::{self, Item, Protocol};
+use crate::lockstep::{self, Item, Plan, Protocol};
 use crate::planner::{Planner, sample_plans};
 use crate::{episode_seed, mean_and_stderr};
 
@@ -90,7 +90,8 @@ pub fn evaluate_maze2d(
         env.reset(episode_seed(config.seed, i));
         envs.push(env);
     }
-    let mut protocol = Maze { follower, returns: vec![0.0; n], first_step: 0.0 };
+    let obs_dim = planner.shape().obs_dim;
+    let mut protocol = Maze { follower, obs_dim, returns: vec![0.0; n], first_step: 0.0 };
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     let loop_settings = (layout.max_episode_steps(), config.replan_every, config.target_v);
     let planned = lockstep::run(&mut protocol, planner, &mut envs, loop_settings, &mut rng)?;
@@ -128,6 +129,8 @@ pub fn protocol_name(task: MazeTask) -> &'static str {
 /// the goal the particle holds it; the return is the summed sparse reward.
 struct Maze<'f> {
     follower: &'f Follower,
+    /// The plans' observation dims.
+    obs_dim: usize,
     returns: Vec<f64>,
     /// Summed xy length of the plans' first steps.
     first_step: f64,
@@ -148,15 +151,9 @@ impl Protocol for Maze<'_> {
         )
     }
 
-    fn items(
-        &mut self,
-        (planner, x, row): (&Planner, &[f32], usize),
-        env: &Maze2dEnv,
-        i: usize,
-        first: bool,
-    ) -> Vec<Item> {
-        let obs_dim = planner.shape().obs_dim;
-        let obs = planner.observations(x, row);
+    fn items(&mut self, plan: &Plan, env: &Maze2dEnv, i: usize, first: bool) -> Vec<Item> {
+        let obs_dim = self.obs_dim;
+        let obs = &plan.observations;
         let (dx, dy) = (obs[obs_dim] - obs[0], obs[obs_dim + 1] - obs[1]);
         self.first_step += (dx as f64).hypot(dy as f64);
         let waypoints: Vec<Item> = obs

@@ -60,3 +60,37 @@ fn candidates_without_a_critic_and_a_model_of_the_wrong_size_are_errors() {
     assert!(matches!(err, PlanError::Sizes { .. }), "{err}");
     assert!(err.to_string().contains("fetch-reach"), "{err}");
 }
+
+/// A scripted FetchReach "policy" as a plan source: each plan is one action toward the goal.
+struct ReachToward;
+
+impl ssd_plan::PlanSource for ReachToward {
+    fn plans(
+        &self,
+        states: &[Vec<f32>],
+        goals: &[Vec<f32>],
+        _target_v: f32,
+        _rng: &mut rand_chacha::ChaCha8Rng,
+    ) -> Result<Vec<ssd_plan::Plan>, PlanError> {
+        Ok(states
+            .iter()
+            .zip(goals)
+            .map(|(s, g)| {
+                let step = |k: usize| (10.0 * (g[k] - s[k])).clamp(-1.0, 1.0);
+                ssd_plan::Plan {
+                    observations: Vec::new(),
+                    actions: vec![step(0), step(1), step(2), 0.0],
+                }
+            })
+            .collect())
+    }
+}
+
+#[test]
+fn the_one_loop_evaluates_any_plan_source() {
+    // The gripper position is the first 3 observation dims of FetchReach.
+    let config = FetchEvalConfig { episodes: 6, target_v: 1.0, replan_every: 1, seed: 3 };
+    let report = ssd_plan::evaluate_fetch_with(&ReachToward, 3, FetchTask::Reach, config).unwrap();
+    assert_eq!(report.success, 1.0, "{}", report.summary());
+    assert!(report.plans >= 6 && report.final_distance < 0.05, "{}", report.summary());
+}
