@@ -9,7 +9,7 @@ use std::path::Path;
 const PROGRAM_ONLY: [&str; 5] = ["clap", "indicatif", "anyhow", "mimalloc", "libmimalloc-sys"];
 
 /// The `ssd-*` crates each crate may depend on (normal dependencies), as drawn in ARCHITECTURE.md.
-const ALLOWED: [(&str, &[&str]); 10] = [
+const ALLOWED: [(&str, &[&str]); 11] = [
     ("ssd-env", &[]),
     ("ssd-data", &[]),
     ("ssd-model", &[]),
@@ -17,9 +17,10 @@ const ALLOWED: [(&str, &[&str]); 10] = [
     ("ssd-report", &[]),
     ("ssd-plan", &["ssd-env", "ssd-data", "ssd-model", "ssd-critic"]),
     ("ssd-train", &["ssd-env", "ssd-data", "ssd-model", "ssd-critic", "ssd-plan"]),
+    ("ssd-baselines", &["ssd-env", "ssd-data", "ssd-model", "ssd-plan"]),
     ("ssd-reproduce", &["ssd-env", "ssd-model", "ssd-plan", "ssd-train", "ssd-report"]),
     ("ssd-bench", &["ssd-env", "ssd-data", "ssd-model", "ssd-critic", "ssd-plan", "ssd-train"]),
-    ("ssd-cli", &["ssd-env", "ssd-train", "ssd-reproduce"]),
+    ("ssd-cli", &["ssd-env", "ssd-plan", "ssd-train", "ssd-reproduce", "ssd-baselines"]),
 ];
 
 /// The crates that build programs (the `ssd` command line, the benchmarks); the others are

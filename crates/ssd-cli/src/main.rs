@@ -47,6 +47,9 @@ enum Command {
     /// and over the paper's target values, and write tables (Markdown, LaTeX) and figures (PNG,
     /// SVG) under results/<profile>/.
     ReproduceTables(commands::reproduce::Args),
+    /// Train and evaluate one of the paper's baselines on our data, in SSD's evaluation loop
+    /// (for now GCSL on Fetch: `ssd baseline gcsl fetch-push`).
+    Baseline(commands::baseline::Args),
     /// Why a Maze2D run plans as it does: its critic's value toward the goal per maze cell and
     /// against the geodesic distance (figures under <RUN>/diagnostics/), or the same for a
     /// critic trained alone in minutes under any settings (`critic-fit`).
@@ -94,6 +97,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => commands::eval::run(args),
         Command::ReproduceTables(args) => commands::reproduce::run(args),
         Command::Diagnose(command) => commands::diagnose::run(command),
+        Command::Baseline(args) => commands::baseline::run(args),
     };
     match result {
         Ok(code) => code,

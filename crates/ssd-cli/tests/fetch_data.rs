@@ -341,3 +341,25 @@ fn ssd_trains_and_evaluates_on_fetch() {
     let out = ssd(dir.path(), &["train", "fetch-push", "--config", "bad.toml"]);
     assert_clear_failure(&out, &["bad.toml", "dataset.samples is not a setting of fetch-push"]);
 }
+
+#[test]
+fn a_baseline_trains_and_evaluates_in_the_evaluation_loop() {
+    let dir = tempfile::tempdir().unwrap();
+    let gen_data = ["gen-data", "fetch-reach", "--episodes", "40", "--out", "reach.hdf5"];
+    assert!(ssd(dir.path(), &gen_data).status.success());
+    let args = ["baseline", "gcsl", "fetch-reach", "--data", "reach.hdf5", "--updates", "30"];
+    let out = ssd(dir.path(), &[&args[..], &["--episodes", "2", "--out", "gcsl.json"]].concat());
+    let t = text(&out);
+    assert!(out.status.success(), "{t}");
+    assert!(t.contains("gcsl fetch-reach (30 updates") && t.contains("success"), "{t}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("gcsl.json")).unwrap())
+            .unwrap();
+    assert_eq!(json["eval"]["episodes"], 2);
+    assert_eq!(json["config"]["updates"], 30);
+    // Data of another task's spaces is a clear error, before any training.
+    let wrong = ssd(dir.path(), &["baseline", "gcsl", "fetch-push", "--data", "reach.hdf5"]);
+    let t = text(&wrong);
+    assert!(!wrong.status.success() && !t.contains("panicked"), "{t}");
+    assert!(t.contains("10 dims") && t.contains("fetch-push has 25"), "{t}");
+}

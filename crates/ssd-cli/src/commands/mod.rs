@@ -1,5 +1,6 @@
 //! One file per subcommand, plus the helpers they share (progress bar, flag parsers).
 
+pub mod baseline;
 pub mod data;
 pub mod diagnose;
 pub mod eval;

@@ -1,0 +1,99 @@
+//! The transitions of GoFAR's Fetch framework (`her_modules/her.py`, `replay_buffer.py`): a
+//! batch of `(o_t, g, a_t)` with the episode uniform and `t` uniform over its actions; with
+//! probability `future_p` the goal is relabelled to an achieved goal uniform over the episode's
+//! later steps `ag[t+1..T]`, otherwise it is the episode's commanded goal `g_t`.
+
+use rand::{Rng, RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use ssd_data::{FETCH_ACTION_DIM, FETCH_GOAL_DIM, FetchDataset};
+
+use crate::error::BaselineError;
+
+/// GoFAR's clip of raw observations and goals.
+pub const CLIP_OBS: f32 = 200.0;
+
+/// One sampled batch, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Transitions {
+    /// Observations `[B, obs]`, clipped to +-200.
+    pub obs: Vec<f32>,
+    /// Goals `[B, 3]` (relabelled or commanded), clipped to +-200.
+    pub goals: Vec<f32>,
+    /// Actions `[B, 4]`.
+    pub actions: Vec<f32>,
+    /// The relabelling offset `d` of each row (`k - t - 1` for the goal `ag[k]`; 0 where the goal
+    /// is the commanded one).
+    pub offsets: Vec<usize>,
+}
+
+/// Samples [`Transitions`] from a Fetch dataset.
+#[derive(Debug)]
+pub struct HerSampler<'a> {
+    data: &'a FetchDataset,
+    future_p: f64,
+    rng: ChaCha8Rng,
+}
+
+impl<'a> HerSampler<'a> {
+    /// A sampler of `data` relabelling with probability `future_p`, seeded by `seed`.
+    pub fn new(data: &'a FetchDataset, future_p: f64, seed: u64) -> Result<Self, BaselineError> {
+        if data.n_episodes == 0 || data.obs_per_episode < 2 {
+            return Err(BaselineError::Settings(format!(
+                "a Fetch dataset of {} episodes of {} observations has no transitions",
+                data.n_episodes, data.obs_per_episode
+            )));
+        }
+        if !(0.0..=1.0).contains(&future_p) {
+            return Err(BaselineError::Settings(format!(
+                "the relabelling probability must be in [0, 1], got {future_p}"
+            )));
+        }
+        Ok(HerSampler { data, future_p, rng: ChaCha8Rng::seed_from_u64(seed) })
+    }
+
+    /// The observation size.
+    pub fn obs_dim(&self) -> usize {
+        self.data.obs_dim
+    }
+
+    /// A batch of `batch` transitions.
+    pub fn sample(&mut self, batch: usize) -> Transitions {
+        let d = self.data;
+        let (t_obs, od) = (d.obs_per_episode, d.obs_dim);
+        let steps = t_obs - 1;
+        let mut out = Transitions {
+            obs: Vec::with_capacity(batch * od),
+            goals: Vec::with_capacity(batch * FETCH_GOAL_DIM),
+            actions: Vec::with_capacity(batch * FETCH_ACTION_DIM),
+            offsets: Vec::with_capacity(batch),
+        };
+        for _ in 0..batch {
+            let ep = self.rng.random_range(0..d.n_episodes);
+            let t = self.rng.random_range(0..steps);
+            let o = &d.o[(ep * t_obs + t) * od..][..od];
+            out.obs.extend(o.iter().map(|x| x.clamp(-CLIP_OBS, CLIP_OBS)));
+            out.actions
+                .extend_from_slice(&d.u[(ep * steps + t) * FETCH_ACTION_DIM..][..FETCH_ACTION_DIM]);
+            let u: f64 = self.rng.random();
+            let g = if u < self.future_p {
+                // GoFAR: future_offset = floor(U * (T - t)), the goal ag[t + 1 + offset].
+                let span = steps - t;
+                let offset = ((self.rng.random::<f64>() * span as f64) as usize).min(span - 1);
+                out.offsets.push(offset);
+                &d.ag[(ep * t_obs + t + 1 + offset) * FETCH_GOAL_DIM..][..FETCH_GOAL_DIM]
+            } else {
+                out.offsets.push(0);
+                &d.g[(ep * steps + t) * FETCH_GOAL_DIM..][..FETCH_GOAL_DIM]
+            };
+            out.goals.extend(g.iter().map(|x| x.clamp(-CLIP_OBS, CLIP_OBS)));
+        }
+        out
+    }
+}
+
+/// A random stream for callers that need one beside the sampler's (network initialisation).
+pub(crate) fn stream(seed: u64, which: u64) -> impl Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(which);
+    rng
+}

@@ -1,0 +1,48 @@
+//! The paper's baselines in the same framework as SSD: the same datasets, simulator and one
+//! evaluation loop (`ssd_plan`'s, through [`ssd_plan::PlanSource`]), so that a baseline differs
+//! from SSD only where its paper does. Each method is one file that reads like its update rule.
+//!
+//! - [`gcsl`]: GCSL on Fetch, as GoFAR's framework runs it (hindsight relabelling to future
+//!   achieved goals, the actor regressed onto the data's actions);
+//! - [`her`]: GoFAR's transition sampler; [`normalizer`]: its running normaliser;
+//! - [`policy`]: its actor and a trained [`policy::GoalPolicy`], a plan source of one-action
+//!   plans.
+//!
+//! Not yet: WGCSL, GoFAR, AM and DDPG on Fetch; IQL, Diffuser and its guided variants and
+//! Decision Diffuser on Maze2D.
+//!
+//! # Example
+//!
+//! GCSL on a synthetic Fetch dataset whose actions point from the gripper to the goal, then
+//! evaluated on FetchReach in the evaluation loop:
+//!
+//! ```
+//! use ssd_baselines::gcsl::{GcslConfig, train_gcsl};
+//! use ssd_data::FetchDataset;
+//! use ssd_env::FetchTask;
+//! use ssd_plan::{FetchEvalConfig, evaluate_fetch_with};
+//!
+//! let (n, t, od) = (8, 5, 10);
+//! let o: Vec<f32> = (0..n * t * od).map(|i| (i % 7) as f32 * 0.1).collect();
+//! let ag: Vec<f32> = (0..n * t * 3).map(|i| (i % 5) as f32 * 0.1).collect();
+//! let data = FetchDataset {
+//!     n_episodes: n, obs_per_episode: t, obs_dim: od, o, ag,
+//!     g: vec![0.5; n * (t - 1) * 3], u: vec![0.1; n * (t - 1) * 4],
+//! };
+//! let config = GcslConfig { updates: 20, batch_size: 16, hidden: vec![32], ..GcslConfig::default() };
+//! let device = ssd_model::BackendKind::Flex.device()?;
+//! let policy = train_gcsl(&data, &config, &device, |_, _| {})?;
+//! let eval = FetchEvalConfig { episodes: 2, target_v: 1.0, replan_every: 1, seed: 0 };
+//! let report = evaluate_fetch_with(&policy, od, FetchTask::Reach, eval)?;
+//! assert_eq!(report.episodes, 2);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+#![deny(missing_docs)]
+
+mod error;
+pub mod gcsl;
+pub mod her;
+pub mod normalizer;
+pub mod policy;
+
+pub use error::BaselineError;

@@ -1,0 +1,82 @@
+//! `ssd baseline`: one of the paper's baselines trained and evaluated on our data, in SSD's
+//! evaluation loop (`ssd-baselines`).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use ssd_baselines::gcsl::{GcslConfig, run_gcsl};
+use ssd_env::FetchTask;
+use ssd_plan::FetchEvalConfig;
+
+/// Flags of `ssd baseline`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The method: `gcsl` (goal-conditioned supervised learning, as GoFAR's framework runs it).
+    #[arg(value_parser = ["gcsl"])]
+    pub method: String,
+    /// A Fetch task: fetch-reach, fetch-push, fetch-pick-and-place or fetch-slide.
+    pub env: FetchTask,
+    /// The dataset [default: data/<env>.hdf5, from `cargo xtask gen-data <env>`].
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Gradient updates [default: GoFAR's 40,000].
+    #[arg(long)]
+    pub updates: Option<usize>,
+    /// Seed of the weights and batches (the training seed), and of the evaluation's episodes.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Evaluation episodes.
+    #[arg(long, default_value_t = 50)]
+    pub episodes: usize,
+    /// Where to write the run's settings and evaluation as JSON.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let data = args.data.unwrap_or_else(|| crate::default_dataset_path(args.env.name()));
+    let defaults = GcslConfig::default();
+    let config = GcslConfig {
+        updates: args.updates.unwrap_or(defaults.updates),
+        seed: args.seed,
+        ..defaults
+    };
+    let eval = FetchEvalConfig {
+        episodes: args.episodes,
+        target_v: 1.0,
+        replan_every: 1,
+        seed: args.seed,
+    };
+    let bar = super::progress_bar(config.updates as u64, &format!("{} {}", args.method, args.env));
+    let run = run_gcsl(&data, args.env, (&config, eval), |u, loss| {
+        bar.set_position(u as u64);
+        if u % 500 == 0 {
+            bar.set_message(format!("{} {}: loss {loss:.4}", args.method, args.env));
+        }
+    });
+    bar.finish_and_clear();
+    let run = run?;
+    let r = &run.eval;
+    println!(
+        "{} {} ({} updates in {:.0} s, final loss {:.4}; {} episodes, seed {}): success {:.2} ± \
+         {:.2}, discounted return {:.2} ± {:.2}, final distance {:.3} ± {:.3} (s.e.)",
+        run.method,
+        args.env,
+        config.updates,
+        run.train_seconds,
+        run.final_loss,
+        r.episodes,
+        r.seed,
+        r.success,
+        r.success_stderr,
+        r.discounted_return,
+        r.return_stderr,
+        r.final_distance,
+        r.distance_stderr
+    );
+    if let Some(out) = &args.out {
+        std::fs::write(out, serde_json::to_string_pretty(&run)?)?;
+        tracing::info!("wrote {}", out.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
