@@ -96,6 +96,14 @@ enum Task {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
     },
+    /// Train and evaluate one of the paper's baselines on our data, in SSD's evaluation loop:
+    /// `cargo xtask baseline gcsl fetch-push`.
+    #[command(disable_help_flag = true)]
+    Baseline {
+        /// Arguments for `ssd baseline`.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
     /// Run the `ssd` binary with any arguments.
     #[command(disable_help_flag = true)]
     Ssd {
@@ -132,6 +140,7 @@ fn run(task: Task) -> anyhow::Result<ExitCode> {
         Task::ReproduceTables { args } => ssd(&root, &tools, "reproduce-tables", &args),
         Task::Data { args } => ssd(&root, &tools, "data", &args),
         Task::Diagnose { args } => ssd(&root, &tools, "diagnose", &args),
+        Task::Baseline { args } => ssd(&root, &tools, "baseline", &args),
         Task::Ssd { args } => match args.split_first() {
             Some((cmd, rest)) => ssd(&root, &tools, cmd, rest),
             None => ssd(&root, &tools, "--help", &[]),
