@@ -29,6 +29,10 @@ pub struct GcslConfig {
     pub hidden: Vec<usize>,
     /// Seed of the weights and of every batch.
     pub seed: u64,
+    /// Train and act on the first this many observation dims only (`None`: all of them, as
+    /// GoFAR; SSD's Fetch configs keep 11, the authors' choice).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keep_obs_dims: Option<usize>,
 }
 
 impl Default for GcslConfig {
@@ -40,6 +44,7 @@ impl Default for GcslConfig {
             future_p: 1.0,
             hidden: vec![256, 256, 256],
             seed: 0,
+            keep_obs_dims: None,
         }
     }
 }
@@ -57,8 +62,16 @@ pub fn train_gcsl(
             config.updates, config.batch_size, config.learning_rate
         )));
     }
-    let mut sampler = HerSampler::new(data, config.future_p, config.seed)?;
-    let (od, b) = (sampler.obs_dim(), config.batch_size);
+    let sampler = HerSampler::new(data, config.future_p, config.seed)?;
+    let keep = config.keep_obs_dims.unwrap_or(sampler.obs_dim());
+    if keep == 0 || keep > sampler.obs_dim() {
+        return Err(BaselineError::Settings(format!(
+            "keep_obs_dims must be in 1..={}, got {keep}",
+            sampler.obs_dim()
+        )));
+    }
+    let mut sampler = sampler.keep_obs_dims(keep);
+    let (od, b) = (keep, config.batch_size);
     let train_device = device.clone().autodiff();
     let widths: Vec<usize> = std::iter::once(od + FETCH_GOAL_DIM)
         .chain(config.hidden.iter().copied())
@@ -136,7 +149,7 @@ pub fn run_gcsl(
         on_update(u, loss)
     })?;
     let train_seconds = started.elapsed().as_secs_f64();
-    let eval = ssd_plan::evaluate_fetch_with(&policy, data.obs_dim, task, eval)?;
+    let eval = ssd_plan::evaluate_fetch_with(&policy, policy.obs_dim, task, eval)?;
     let data = path.to_path_buf();
     Ok(GcslRun { method: "gcsl", config: config.clone(), data, final_loss, train_seconds, eval })
 }

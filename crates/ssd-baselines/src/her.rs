@@ -15,7 +15,7 @@ pub const CLIP_OBS: f32 = 200.0;
 /// One sampled batch, row-major.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Transitions {
-    /// Observations `[B, obs]`, clipped to +-200.
+    /// Observations `[B, obs]` (the kept dims), clipped to +-200.
     pub obs: Vec<f32>,
     /// Goals `[B, 3]` (relabelled or commanded), clipped to +-200.
     pub goals: Vec<f32>,
@@ -32,6 +32,7 @@ pub struct HerSampler<'a> {
     data: &'a FetchDataset,
     future_p: f64,
     rng: ChaCha8Rng,
+    keep: usize,
 }
 
 impl<'a> HerSampler<'a> {
@@ -48,12 +49,18 @@ impl<'a> HerSampler<'a> {
                 "the relabelling probability must be in [0, 1], got {future_p}"
             )));
         }
-        Ok(HerSampler { data, future_p, rng: ChaCha8Rng::seed_from_u64(seed) })
+        let keep = data.obs_dim;
+        Ok(HerSampler { data, future_p, rng: ChaCha8Rng::seed_from_u64(seed), keep })
     }
 
-    /// The observation size.
+    /// The same sampler giving the first `keep` observation dims only (at most all of them).
+    pub fn keep_obs_dims(self, keep: usize) -> Self {
+        HerSampler { keep: keep.min(self.data.obs_dim), ..self }
+    }
+
+    /// The observation size of the batches.
     pub fn obs_dim(&self) -> usize {
-        self.data.obs_dim
+        self.keep
     }
 
     /// A batch of `batch` transitions.
@@ -62,7 +69,7 @@ impl<'a> HerSampler<'a> {
         let (t_obs, od) = (d.obs_per_episode, d.obs_dim);
         let steps = t_obs - 1;
         let mut out = Transitions {
-            obs: Vec::with_capacity(batch * od),
+            obs: Vec::with_capacity(batch * self.keep),
             goals: Vec::with_capacity(batch * FETCH_GOAL_DIM),
             actions: Vec::with_capacity(batch * FETCH_ACTION_DIM),
             offsets: Vec::with_capacity(batch),
@@ -70,7 +77,7 @@ impl<'a> HerSampler<'a> {
         for _ in 0..batch {
             let ep = self.rng.random_range(0..d.n_episodes);
             let t = self.rng.random_range(0..steps);
-            let o = &d.o[(ep * t_obs + t) * od..][..od];
+            let o = &d.o[(ep * t_obs + t) * od..][..self.keep];
             out.obs.extend(o.iter().map(|x| x.clamp(-CLIP_OBS, CLIP_OBS)));
             out.actions
                 .extend_from_slice(&d.u[(ep * steps + t) * FETCH_ACTION_DIM..][..FETCH_ACTION_DIM]);

@@ -25,6 +25,10 @@ pub struct Args {
     /// Seed of the weights and batches (the training seed), and of the evaluation's episodes.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Train and act on the first this many observation dims only [default: all, as GoFAR;
+    /// SSD's Fetch configs keep 11].
+    #[arg(long)]
+    pub keep_obs_dims: Option<usize>,
     /// Evaluation episodes.
     #[arg(long, default_value_t = 50)]
     pub episodes: usize,
