@@ -357,6 +357,13 @@ fn a_baseline_trains_and_evaluates_in_the_evaluation_loop() {
             .unwrap();
     assert_eq!(json["eval"]["episodes"], 2);
     assert_eq!(json["config"]["updates"], 30);
+    // Fewer observation dims, as SSD's Fetch configs keep.
+    let keep =
+        [&args[..], &["--episodes", "1", "--keep-obs-dims", "6", "--out", "k.json"]].concat();
+    assert!(ssd(dir.path(), &keep).status.success());
+    let k: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("k.json")).unwrap()).unwrap();
+    assert_eq!(k["config"]["keep_obs_dims"], 6);
     // Data of another task's spaces is a clear error, before any training.
     let wrong = ssd(dir.path(), &["baseline", "gcsl", "fetch-push", "--data", "reach.hdf5"]);
     let t = text(&wrong);

@@ -22,6 +22,9 @@ pub struct Args {
     /// Gradient updates [default: GoFAR's 40,000].
     #[arg(long)]
     pub updates: Option<usize>,
+    /// Transitions per update [default: GoFAR's 512].
+    #[arg(long)]
+    pub batch_size: Option<usize>,
     /// Seed of the weights and batches (the training seed), and of the evaluation's episodes.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -42,7 +45,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let defaults = GcslConfig::default();
     let config = GcslConfig {
         updates: args.updates.unwrap_or(defaults.updates),
+        batch_size: args.batch_size.unwrap_or(defaults.batch_size),
         seed: args.seed,
+        keep_obs_dims: args.keep_obs_dims,
         ..defaults
     };
     let eval = FetchEvalConfig {
