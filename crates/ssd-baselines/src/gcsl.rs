@@ -123,6 +123,30 @@ pub struct GcslRun {
     pub eval: ssd_plan::FetchEvalReport,
 }
 
+impl GcslRun {
+    /// One line for people: the training and the evaluation's metrics.
+    pub fn summary(&self) -> String {
+        let r = &self.eval;
+        format!(
+            "{} {} ({} updates in {:.0} s, final loss {:.4}; {} episodes, seed {}): success {:.2} \
+             ± {:.2}, discounted return {:.2} ± {:.2}, final distance {:.3} ± {:.3} (s.e.)",
+            self.method,
+            r.env,
+            self.config.updates,
+            self.train_seconds,
+            self.final_loss,
+            r.episodes,
+            r.seed,
+            r.success,
+            r.success_stderr,
+            r.discounted_return,
+            r.return_stderr,
+            r.final_distance,
+            r.distance_stderr
+        )
+    }
+}
+
 /// Trains GCSL on the Fetch dataset at `path` for `task` (checked against the task's spaces
 /// first) and evaluates it in SSD's evaluation loop with `eval`'s episodes and seed.
 pub fn run_gcsl(

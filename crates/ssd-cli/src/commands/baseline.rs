@@ -65,24 +65,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     });
     bar.finish_and_clear();
     let run = run?;
-    let r = &run.eval;
-    println!(
-        "{} {} ({} updates in {:.0} s, final loss {:.4}; {} episodes, seed {}): success {:.2} ± \
-         {:.2}, discounted return {:.2} ± {:.2}, final distance {:.3} ± {:.3} (s.e.)",
-        run.method,
-        args.env,
-        config.updates,
-        run.train_seconds,
-        run.final_loss,
-        r.episodes,
-        r.seed,
-        r.success,
-        r.success_stderr,
-        r.discounted_return,
-        r.return_stderr,
-        r.final_distance,
-        r.distance_stderr
-    );
+    println!("{}", run.summary());
     if let Some(out) = &args.out {
         std::fs::write(out, serde_json::to_string_pretty(&run)?)?;
         tracing::info!("wrote {}", out.display());
