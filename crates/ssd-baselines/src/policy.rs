@@ -96,9 +96,12 @@ impl PlanSource for GoalPolicy {
         _target_v: f32,
         _rng: &mut ChaCha8Rng,
     ) -> Result<Vec<Plan>, PlanError> {
+        if states.is_empty() {
+            return Ok(Vec::new());
+        }
         let actions = self.act(&states.concat(), &goals.concat());
         Ok(actions
-            .chunks_exact(actions.len() / states.len().max(1))
+            .chunks_exact(actions.len() / states.len())
             .map(|a| Plan { observations: Vec::new(), actions: a.to_vec() })
             .collect())
     }
