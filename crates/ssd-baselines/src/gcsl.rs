@@ -153,7 +153,7 @@ pub fn run_gcsl(
     path: &std::path::Path,
     task: ssd_env::FetchTask,
     (config, eval): (&GcslConfig, ssd_plan::FetchEvalConfig),
-    on_update: impl FnMut(usize, f32),
+    mut on_update: impl FnMut(usize, f32),
 ) -> Result<GcslRun, BaselineError> {
     let data = FetchDataset::read(path).map_err(|e| BaselineError::Settings(e.to_string()))?;
     if data.obs_dim != task.obs_dim() {
@@ -167,7 +167,6 @@ pub fn run_gcsl(
     let device = ssd_model::BackendKind::Flex.device()?;
     let started = std::time::Instant::now();
     let mut final_loss = f32::NAN;
-    let mut on_update = on_update;
     let policy = train_gcsl(&data, config, &device, |u, loss| {
         final_loss = loss;
         on_update(u, loss)

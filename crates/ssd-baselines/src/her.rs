@@ -3,7 +3,7 @@
 //! probability `future_p` the goal is relabelled to an achieved goal uniform over the episode's
 //! later steps `ag[t+1..T]`, otherwise it is the episode's commanded goal `g_t`.
 
-use rand::{Rng, RngExt, SeedableRng};
+use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use ssd_data::{FETCH_ACTION_DIM, FETCH_GOAL_DIM, FetchDataset};
 
@@ -96,11 +96,4 @@ impl<'a> HerSampler<'a> {
         }
         out
     }
-}
-
-/// A random stream for callers that need one beside the sampler's (network initialisation).
-pub(crate) fn stream(seed: u64, which: u64) -> impl Rng {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    rng.set_stream(which);
-    rng
 }

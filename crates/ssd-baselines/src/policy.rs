@@ -7,7 +7,7 @@ use burn::module::{Module, Param};
 use burn::nn::Linear;
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
-use rand::RngExt;
+use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use ssd_plan::{Plan, PlanError, PlanSource};
 
@@ -24,7 +24,9 @@ impl Actor {
     /// Layers of the given widths, Xavier-uniform weights (gain 1) drawn from `seed` and zero
     /// biases, so that a seed gives the same actor on every backend.
     pub fn new(widths: &[usize], seed: u64, device: &Device) -> Self {
-        let mut rng = crate::her::stream(seed, 7);
+        // Stream 7 of the seed: apart from the batches, which the sampler draws from stream 0.
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(7);
         let layers = widths
             .windows(2)
             .map(|w| {

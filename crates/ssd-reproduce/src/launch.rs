@@ -85,12 +85,12 @@ fn start_task(
     std::fs::create_dir_all(&spec.dir).map_err(io(&spec.dir))?;
     let log_path = spec.dir.join("reproduce.log");
     let log = std::fs::File::create(&log_path).map_err(io(&log_path))?;
-    let err = log.try_clone().map_err(io(&log_path))?;
+    let out = log.try_clone().map_err(io(&log_path))?;
     Command::new(&command.program)
         .args(&command.args)
         .arg(spec.index.to_string())
         .env("RAYON_NUM_THREADS", threads.to_string())
-        .stdout(err)
+        .stdout(out)
         .stderr(log)
         .stdin(Stdio::null())
         .spawn()
