@@ -1,7 +1,8 @@
 //! The transitions of GoFAR's Fetch framework (`her_modules/her.py`, `replay_buffer.py`): a
 //! batch of `(o_t, g, a_t)` with the episode uniform and `t` uniform over its actions; with
 //! probability `future_p` the goal is relabelled to an achieved goal uniform over the episode's
-//! later steps `ag[t+1..T]`, otherwise it is the episode's commanded goal `g_t`.
+//! later steps `ag[t+1..T]`, otherwise it is the episode's commanded goal `g_t`. The reward is
+//! gym's `compute_reward`: `-1` unless `||ag[t+1] - g|| <= 0.05`.
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -12,6 +13,9 @@ use crate::error::BaselineError;
 /// GoFAR's clip of raw observations and goals.
 pub const CLIP_OBS: f32 = 200.0;
 
+/// Fetch's success threshold on the achieved goal's distance to the goal (gym's 0.05).
+pub const SUCCESS_DISTANCE: f32 = 0.05;
+
 /// One sampled batch, row-major.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Transitions {
@@ -21,6 +25,10 @@ pub struct Transitions {
     pub goals: Vec<f32>,
     /// Actions `[B, 4]`.
     pub actions: Vec<f32>,
+    /// The next observations `[B, obs]`, clipped as `obs`.
+    pub next_obs: Vec<f32>,
+    /// GoFAR's rewards `[B]`: 0 where the next achieved goal is within 0.05 of the goal, else -1.
+    pub rewards: Vec<f32>,
     /// The relabelling offset `d` of each row (`k - t - 1` for the goal `ag[k]`; 0 where the goal
     /// is the commanded one).
     pub offsets: Vec<usize>,
@@ -72,6 +80,8 @@ impl<'a> HerSampler<'a> {
             obs: Vec::with_capacity(batch * self.keep),
             goals: Vec::with_capacity(batch * FETCH_GOAL_DIM),
             actions: Vec::with_capacity(batch * FETCH_ACTION_DIM),
+            next_obs: Vec::with_capacity(batch * self.keep),
+            rewards: Vec::with_capacity(batch),
             offsets: Vec::with_capacity(batch),
         };
         for _ in 0..batch {
@@ -79,6 +89,8 @@ impl<'a> HerSampler<'a> {
             let t = self.rng.random_range(0..steps);
             let o = &d.o[(ep * t_obs + t) * od..][..self.keep];
             out.obs.extend(o.iter().map(|x| x.clamp(-CLIP_OBS, CLIP_OBS)));
+            let next = &d.o[(ep * t_obs + t + 1) * od..][..self.keep];
+            out.next_obs.extend(next.iter().map(|x| x.clamp(-CLIP_OBS, CLIP_OBS)));
             out.actions
                 .extend_from_slice(&d.u[(ep * steps + t) * FETCH_ACTION_DIM..][..FETCH_ACTION_DIM]);
             let u: f64 = self.rng.random();
@@ -93,6 +105,9 @@ impl<'a> HerSampler<'a> {
                 &d.g[(ep * steps + t) * FETCH_GOAL_DIM..][..FETCH_GOAL_DIM]
             };
             out.goals.extend(g.iter().map(|x| x.clamp(-CLIP_OBS, CLIP_OBS)));
+            let ag_next = &d.ag[(ep * t_obs + t + 1) * FETCH_GOAL_DIM..][..FETCH_GOAL_DIM];
+            let dist = ag_next.iter().zip(g).map(|(a, b)| (a - b) * (a - b)).sum::<f32>().sqrt();
+            out.rewards.push(if dist > SUCCESS_DISTANCE { -1.0 } else { 0.0 });
         }
         out
     }

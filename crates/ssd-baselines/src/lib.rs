@@ -2,22 +2,26 @@
 //! evaluation loop (`ssd_plan`'s, through [`ssd_plan::PlanSource`]), so that a baseline differs
 //! from SSD only where its paper does. Each method is one file that reads like its update rule.
 //!
-//! - [`gcsl`]: GCSL on Fetch, as GoFAR's framework runs it (hindsight relabelling to future
-//!   achieved goals, the actor regressed onto the data's actions);
+//! Fetch, as GoFAR's framework runs them ([`FetchMethod`], [`FetchConfig::of`] its settings,
+//! [`train::run_fetch`] a run):
+//! - `gcsl`: GCSL (hindsight relabelling to future achieved goals, the actor regressed onto the
+//!   data's actions);
+//! - `wgcsl`: WGCSL (the same regression weighted by a TD critic's advantage and the offset);
+//! - `ddpg`: offline DDPG with HER relabelling (the actor ascends a TD critic);
 //! - [`her`]: GoFAR's transition sampler; [`normalizer`]: its running normaliser;
 //! - [`policy`]: its actor and a trained [`policy::GoalPolicy`], a plan source of one-action
-//!   plans.
+//!   plans; [`learner::QNet`]: its critic.
 //!
-//! Not yet: WGCSL, GoFAR, AM and DDPG on Fetch; IQL, Diffuser and its guided variants and
-//! Decision Diffuser on Maze2D.
+//! Not yet: GoFAR and AM on Fetch; IQL, Diffuser and its guided variants and Decision Diffuser
+//! on Maze2D.
 //!
 //! # Example
 //!
-//! GCSL on a synthetic Fetch dataset whose actions point from the gripper to the goal, then
+//! WGCSL on a synthetic Fetch dataset whose actions point from the gripper to the goal, then
 //! evaluated on FetchReach in the evaluation loop:
 //!
 //! ```
-//! use ssd_baselines::gcsl::{GcslConfig, train_gcsl};
+//! use ssd_baselines::{FetchConfig, FetchMethod, train::train_fetch};
 //! use ssd_data::FetchDataset;
 //! use ssd_env::FetchTask;
 //! use ssd_plan::{FetchEvalConfig, evaluate_fetch_with};
@@ -29,9 +33,11 @@
 //!     n_episodes: n, obs_per_episode: t, obs_dim: od, o, ag,
 //!     g: vec![0.5; n * (t - 1) * 3], u: vec![0.1; n * (t - 1) * 4],
 //! };
-//! let config = GcslConfig { updates: 20, batch_size: 16, hidden: vec![32], ..GcslConfig::default() };
+//! let config = FetchConfig {
+//!     updates: 20, batch_size: 16, hidden: vec![32], ..FetchConfig::of(FetchMethod::Wgcsl)
+//! };
 //! let device = ssd_model::BackendKind::Flex.device()?;
-//! let policy = train_gcsl(&data, &config, &device, |_, _| {})?;
+//! let policy = train_fetch(&data, &config, &device, |_, _| {})?;
 //! let eval = FetchEvalConfig { episodes: 2, target_v: 1.0, replan_every: 1, seed: 0 };
 //! let report = evaluate_fetch_with(&policy, od, FetchTask::Reach, eval)?;
 //! assert_eq!(report.episodes, 2);
@@ -39,10 +45,16 @@
 //! ```
 #![deny(missing_docs)]
 
+mod config;
+mod ddpg;
 mod error;
-pub mod gcsl;
+mod gcsl;
 pub mod her;
+pub mod learner;
 pub mod normalizer;
 pub mod policy;
+pub mod train;
+mod wgcsl;
 
+pub use config::{FetchConfig, FetchMethod};
 pub use error::BaselineError;

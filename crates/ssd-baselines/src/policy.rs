@@ -25,34 +25,51 @@ impl Actor {
     /// biases, so that a seed gives the same actor on every backend.
     pub fn new(widths: &[usize], seed: u64, device: &Device) -> Self {
         // Stream 7 of the seed: apart from the batches, which the sampler draws from stream 0.
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        rng.set_stream(7);
-        let layers = widths
-            .windows(2)
-            .map(|w| {
-                let (d_in, d_out) = (w[0], w[1]);
-                let bound = (6.0 / (d_in + d_out) as f32).sqrt();
-                let weight: Vec<f32> =
-                    (0..d_in * d_out).map(|_| rng.random_range(-bound..bound)).collect();
-                let weight = TensorData::new(weight, [d_in, d_out]);
-                Linear {
-                    weight: Param::from_tensor(Tensor::from_data(weight, device)),
-                    bias: Some(Param::from_tensor(Tensor::zeros([d_out], device))),
-                }
-            })
-            .collect();
-        Actor { layers }
+        Actor { layers: xavier_layers(widths, seed, 7, device) }
     }
 
     /// `[B, obs + goal] -> [B, act]` in (-1, 1).
-    pub fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
-        let last = self.layers.len() - 1;
-        for (i, layer) in self.layers.iter().enumerate() {
-            x = layer.forward(x);
-            x = if i < last { relu(x) } else { x.tanh() };
-        }
-        x
+    pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
+        relu_mlp(&self.layers, x).tanh()
     }
+}
+
+/// Linear layers of the given widths with Xavier-uniform weights (gain 1) drawn from stream
+/// `stream` of `seed`, and zero biases (GoFAR's `models.py` initialisation).
+pub(crate) fn xavier_layers(
+    widths: &[usize],
+    seed: u64,
+    stream: u64,
+    device: &Device,
+) -> Vec<Linear> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(stream);
+    widths
+        .windows(2)
+        .map(|w| {
+            let (d_in, d_out) = (w[0], w[1]);
+            let bound = (6.0 / (d_in + d_out) as f32).sqrt();
+            let weight: Vec<f32> =
+                (0..d_in * d_out).map(|_| rng.random_range(-bound..bound)).collect();
+            let weight = TensorData::new(weight, [d_in, d_out]);
+            Linear {
+                weight: Param::from_tensor(Tensor::from_data(weight, device)),
+                bias: Some(Param::from_tensor(Tensor::zeros([d_out], device))),
+            }
+        })
+        .collect()
+}
+
+/// The layers in turn with ReLU between them, the last one linear.
+pub(crate) fn relu_mlp(layers: &[Linear], mut x: Tensor<2>) -> Tensor<2> {
+    let last = layers.len() - 1;
+    for (i, layer) in layers.iter().enumerate() {
+        x = layer.forward(x);
+        if i < last {
+            x = relu(x);
+        }
+    }
+    x
 }
 
 /// A trained policy with its normalisers, ready to act.

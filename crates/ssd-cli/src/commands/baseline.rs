@@ -4,22 +4,23 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use ssd_baselines::gcsl::{GcslConfig, run_gcsl};
+use ssd_baselines::train::run_fetch;
+use ssd_baselines::{FetchConfig, FetchMethod};
 use ssd_env::FetchTask;
 use ssd_plan::FetchEvalConfig;
 
 /// Flags of `ssd baseline`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The method: `gcsl` (goal-conditioned supervised learning, as GoFAR's framework runs it).
-    #[arg(value_parser = ["gcsl"])]
-    pub method: String,
+    /// The method, as GoFAR's framework runs it: `gcsl` (goal-conditioned supervised learning),
+    /// `wgcsl` (GCSL weighted by a TD critic's advantage) or `ddpg` (offline DDPG + HER).
+    pub method: FetchMethod,
     /// A Fetch task: fetch-reach, fetch-push, fetch-pick-and-place or fetch-slide.
     pub env: FetchTask,
     /// The dataset [default: data/<env>.hdf5, from `cargo xtask gen-data <env>`].
     #[arg(long)]
     pub data: Option<PathBuf>,
-    /// Gradient updates [default: GoFAR's 40,000].
+    /// Gradient updates [default: GoFAR's 40,000; the quick and the paper profile alike].
     #[arg(long)]
     pub updates: Option<usize>,
     /// Transitions per update [default: GoFAR's 512].
@@ -42,8 +43,8 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let data = args.data.unwrap_or_else(|| crate::default_dataset_path(args.env.name()));
-    let defaults = GcslConfig::default();
-    let config = GcslConfig {
+    let defaults = FetchConfig::of(args.method);
+    let config = FetchConfig {
         updates: args.updates.unwrap_or(defaults.updates),
         batch_size: args.batch_size.unwrap_or(defaults.batch_size),
         seed: args.seed,
@@ -57,7 +58,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         seed: args.seed,
     };
     let bar = super::progress_bar(config.updates as u64, &format!("{} {}", args.method, args.env));
-    let run = run_gcsl(&data, args.env, (&config, eval), |u, loss| {
+    let run = run_fetch(&data, args.env, (&config, eval), |u, loss| {
         bar.set_position(u as u64);
         if u % 500 == 0 {
             bar.set_message(format!("{} {}: loss {loss:.4}", args.method, args.env));

@@ -1,0 +1,148 @@
+//! The Fetch baselines and their settings: GoFAR's framework defaults per method
+//! (`../shared/reference/baselines.md`, sec. 1 and 6).
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::BaselineError;
+
+/// A Fetch baseline of the paper's Tables 2-3.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FetchMethod {
+    /// Goal-conditioned supervised learning: the actor regressed onto the data's actions.
+    Gcsl,
+    /// Weighted GCSL: the regression weighted by `gamma^d * min(exp(A), 10)`, `A` from a TD critic.
+    Wgcsl,
+    /// Offline DDPG with HER relabelling: the actor ascends a TD critic.
+    Ddpg,
+}
+
+impl FetchMethod {
+    /// Every Fetch method, in the paper's column order.
+    pub const ALL: [FetchMethod; 3] = [FetchMethod::Gcsl, FetchMethod::Wgcsl, FetchMethod::Ddpg];
+
+    /// The name on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            FetchMethod::Gcsl => "gcsl",
+            FetchMethod::Wgcsl => "wgcsl",
+            FetchMethod::Ddpg => "ddpg",
+        }
+    }
+
+    /// Whether the method learns a critic `Q(s, a, g)`.
+    pub fn has_critic(self) -> bool {
+        self != FetchMethod::Gcsl
+    }
+}
+
+impl std::fmt::Display for FetchMethod {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for FetchMethod {
+    type Err = BaselineError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        FetchMethod::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| {
+            let names: Vec<_> = FetchMethod::ALL.iter().map(|m| m.name()).collect();
+            BaselineError::Settings(format!(
+                "unknown Fetch baseline {s:?}; one of {}",
+                names.join(", ")
+            ))
+        })
+    }
+}
+
+/// A Fetch baseline's settings ([`FetchConfig::of`]: GoFAR's for the method).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FetchConfig {
+    /// The method.
+    pub method: FetchMethod,
+    /// Gradient updates (GoFAR: 100 epochs x 20 cycles x 20 = 40,000).
+    pub updates: usize,
+    /// Transitions per update (GoFAR: 512).
+    pub batch_size: usize,
+    /// Adam's learning rate of the actor (GoFAR: 5e-4 GCSL and WGCSL, 1e-3 DDPG).
+    pub actor_lr: f64,
+    /// Adam's learning rate of the critic (GoFAR: as the actor's).
+    pub critic_lr: f64,
+    /// Probability of relabelling a goal to a future achieved goal (GCSL, WGCSL: 1; DDPG: 0.5).
+    pub future_p: f64,
+    /// Hidden widths of the actor and the critic (GoFAR: 3 x 256).
+    pub hidden: Vec<usize>,
+    /// Discount (GoFAR: 0.98); TD targets are clipped to `[-1 / (1 - gamma), 0]`.
+    pub gamma: f64,
+    /// Polyak rate of the target networks (GoFAR: 0.05 ...)
+    pub polyak: f64,
+    /// ... every this many updates (GoFAR: 20, once per cycle).
+    pub target_every: usize,
+    /// DDPG's weight of the squared action in the actor's loss (GoFAR: 1).
+    pub action_l2: f64,
+    /// Seed of the weights and of every batch.
+    pub seed: u64,
+    /// Train and act on the first this many observation dims only (`None`: all of them, as
+    /// GoFAR; SSD's Fetch configs keep 11, the authors' choice).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keep_obs_dims: Option<usize>,
+}
+
+impl FetchConfig {
+    /// GoFAR's settings for `method` (its `train.py` defaults and per-method table).
+    pub fn of(method: FetchMethod) -> Self {
+        let (lr, future_p) = match method {
+            FetchMethod::Gcsl | FetchMethod::Wgcsl => (5e-4, 1.0),
+            FetchMethod::Ddpg => (1e-3, 0.5),
+        };
+        FetchConfig {
+            method,
+            updates: 40_000,
+            batch_size: 512,
+            actor_lr: lr,
+            critic_lr: lr,
+            future_p,
+            hidden: vec![256, 256, 256],
+            gamma: 0.98,
+            polyak: 0.05,
+            target_every: 20,
+            action_l2: 1.0,
+            seed: 0,
+            keep_obs_dims: None,
+        }
+    }
+
+    /// The settings checked against their ranges; returns the observation dims kept of
+    /// `obs_dim`.
+    pub fn check(&self, obs_dim: usize) -> Result<usize, BaselineError> {
+        let bad = |m: String| Err(BaselineError::Settings(format!("{}: {m}", self.method)));
+        if self.updates == 0 || self.batch_size == 0 || self.target_every == 0 {
+            return bad(format!(
+                "updates, batch_size and target_every must be > 0, got {}, {} and {}",
+                self.updates, self.batch_size, self.target_every
+            ));
+        }
+        if !(self.actor_lr > 0.0 && self.critic_lr > 0.0) {
+            return bad(format!(
+                "learning rates must be > 0, got {} and {}",
+                self.actor_lr, self.critic_lr
+            ));
+        }
+        let gamma_ok = self.gamma > 0.0 && self.gamma < 1.0;
+        let polyak_ok = self.polyak > 0.0 && self.polyak <= 1.0;
+        if !(gamma_ok && polyak_ok) {
+            return bad(format!(
+                "gamma must be in (0, 1) and polyak in (0, 1], got {} and {}",
+                self.gamma, self.polyak
+            ));
+        }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return bad(format!("hidden widths must be > 0, got {:?}", self.hidden));
+        }
+        let keep = self.keep_obs_dims.unwrap_or(obs_dim);
+        if keep == 0 || keep > obs_dim {
+            return bad(format!("keep_obs_dims must be in 1..={obs_dim}, got {keep}"));
+        }
+        Ok(keep)
+    }
+}

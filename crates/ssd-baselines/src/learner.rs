@@ -1,0 +1,199 @@
+//! What the Fetch methods share: a batch as tensors, the actor with its optimiser, and for the
+//! methods with a critic, GoFAR's `Q(s, a, g)` (`models.py`: `[s | g | a]` -> 3 x 256 ReLU -> 1),
+//! its TD target `clip(r + gamma Q'(s', pi'(s', g), g), -1 / (1 - gamma), 0)` from the target
+//! networks, and their Polyak steps.
+
+use burn::module::Module;
+use burn::nn::Linear;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor, TensorData};
+use ssd_critic::soft_update;
+use ssd_data::{FETCH_ACTION_DIM, FETCH_GOAL_DIM};
+
+use crate::config::{FetchConfig, FetchMethod};
+use crate::error::BaselineError;
+use crate::her::Transitions;
+use crate::policy::{Actor, relu_mlp, xavier_layers};
+
+/// The critic network `Q(s, a, g)`.
+#[derive(Module, Debug)]
+pub struct QNet {
+    layers: Vec<Linear>,
+}
+
+impl QNet {
+    /// Layers of the given widths (input `obs + goal + act`, output 1), Xavier-uniform weights
+    /// from stream 8 of `seed` (the actor's is 7), zero biases.
+    pub fn new(widths: &[usize], seed: u64, device: &Device) -> Self {
+        QNet { layers: xavier_layers(widths, seed, 8, device) }
+    }
+
+    /// `Q` of `[B, obs + goal]` inputs and `[B, act]` actions: `[B, 1]`, unbounded.
+    pub fn forward(&self, x: Tensor<2>, actions: Tensor<2>) -> Tensor<2> {
+        relu_mlp(&self.layers, Tensor::cat(vec![x, actions], 1))
+    }
+}
+
+/// One sampled batch as tensors, its observations and goals normalised: on the training
+/// (autodiff) device, but for what only the target networks read, on the plain device.
+pub(crate) struct Batch {
+    /// `[B, obs + goal]`: `[s | g]`.
+    pub x: Tensor<2>,
+    /// `[B, obs + goal]`: `[s' | g]`, on the plain device.
+    pub x_next: Tensor<2>,
+    /// The data's actions `[B, 4]`.
+    pub actions: Tensor<2>,
+    /// Rewards `[B, 1]` in {-1, 0}, on the plain device.
+    pub rewards: Tensor<2>,
+    /// `gamma^d` of each row's relabelling offset `d`, `[B, 1]`.
+    pub discounts: Tensor<2>,
+}
+
+impl Batch {
+    /// The tensors of `t` (normalised already), `od` observation dims per row, on the training
+    /// `device` and the `plain` one.
+    pub fn new(
+        t: &Transitions,
+        od: usize,
+        gamma: f64,
+        (device, plain): (&Device, &Device),
+    ) -> Self {
+        let b = t.rewards.len();
+        let join = |obs: &[f32], device: &Device| {
+            let mut rows = Vec::with_capacity(b * (od + FETCH_GOAL_DIM));
+            for i in 0..b {
+                rows.extend_from_slice(&obs[i * od..(i + 1) * od]);
+                rows.extend_from_slice(&t.goals[i * FETCH_GOAL_DIM..(i + 1) * FETCH_GOAL_DIM]);
+            }
+            Tensor::<2>::from_data(TensorData::new(rows, [b, od + FETCH_GOAL_DIM]), device)
+        };
+        let column = |v: Vec<f32>, device: &Device| {
+            Tensor::<2>::from_data(TensorData::new(v, [b, 1]), device)
+        };
+        let discounts = t.offsets.iter().map(|&d| gamma.powi(d as i32) as f32).collect();
+        Batch {
+            x: join(&t.obs, device),
+            x_next: join(&t.next_obs, plain),
+            actions: Tensor::from_data(
+                TensorData::new(t.actions.clone(), [b, FETCH_ACTION_DIM]),
+                device,
+            ),
+            rewards: column(t.rewards.clone(), plain),
+            discounts: column(discounts, device),
+        }
+    }
+}
+
+/// The critic and the target networks (on the plain device) of the methods that learn one.
+pub(crate) struct Critics {
+    pub online: QNet,
+    pub target: QNet,
+    pub actor_target: Actor,
+    optim: ModuleOptimizer,
+}
+
+/// The losses of one update.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Losses {
+    pub actor: f32,
+    pub critic: Option<f32>,
+}
+
+/// The networks being trained, their optimisers and the update count.
+pub(crate) struct Learner {
+    pub config: FetchConfig,
+    /// The training device.
+    device: Device,
+    pub actor: Actor,
+    actor_optim: ModuleOptimizer,
+    pub critic: Option<Critics>,
+    steps: usize,
+}
+
+impl Learner {
+    /// Fresh networks for `od` observation dims on the (autodiff) `device`; the target networks
+    /// live on its plain form.
+    pub fn new(config: &FetchConfig, od: usize, device: &Device) -> Self {
+        let widths = |d_in: usize, d_out: usize| -> Vec<usize> {
+            std::iter::once(d_in).chain(config.hidden.iter().copied()).chain([d_out]).collect()
+        };
+        let actor = Actor::new(&widths(od + FETCH_GOAL_DIM, FETCH_ACTION_DIM), config.seed, device);
+        let critic = config.method.has_critic().then(|| {
+            let online =
+                QNet::new(&widths(od + FETCH_GOAL_DIM + FETCH_ACTION_DIM, 1), config.seed, device);
+            Critics {
+                target: online.valid(),
+                online,
+                actor_target: actor.valid(),
+                optim: AdamConfig::new().init(),
+            }
+        });
+        let actor_optim = AdamConfig::new().init();
+        let device = device.clone();
+        Learner { config: config.clone(), device, actor, actor_optim, critic, steps: 0 }
+    }
+
+    /// One update of the configured method on `batch`; then, every `target_every` updates, the
+    /// Polyak step of the target networks.
+    pub fn update(&mut self, batch: &Batch) -> Result<Losses, BaselineError> {
+        self.steps += 1;
+        let losses = match self.config.method {
+            FetchMethod::Gcsl => crate::gcsl::update(self, batch)?,
+            FetchMethod::Wgcsl => crate::wgcsl::update(self, batch)?,
+            FetchMethod::Ddpg => crate::ddpg::update(self, batch)?,
+        };
+        if let Some(c) = self.critic.as_mut()
+            && self.steps.is_multiple_of(self.config.target_every)
+        {
+            let tau = self.config.polyak;
+            c.target = soft_update(c.target.clone(), &c.online, tau);
+            c.actor_target = soft_update(c.actor_target.clone(), &self.actor, tau);
+        }
+        Ok(losses)
+    }
+
+    /// The critic (a method without one is a bug of this crate).
+    pub fn critics(&self) -> &Critics {
+        self.critic.as_ref().expect("the method learns a critic")
+    }
+
+    /// The TD target `clip(r + gamma Q'(s', pi'(s', g), g), -1 / (1 - gamma), 0)`, no gradient.
+    pub fn td_target(&self, batch: &Batch) -> Tensor<2> {
+        let c = self.critics();
+        let gamma = self.config.gamma;
+        let next_action = c.actor_target.forward(batch.x_next.clone());
+        let q_next = c.target.forward(batch.x_next.clone(), next_action);
+        let y = (batch.rewards.clone() + q_next.mul_scalar(gamma)).clamp(-1.0 / (1.0 - gamma), 0.0);
+        Tensor::from_data(y.into_data(), &self.device)
+    }
+
+    /// An Adam step of the actor on `loss`; returns the loss's value.
+    pub fn actor_step(
+        &mut self,
+        loss: Tensor<1>,
+        what: &'static str,
+    ) -> Result<f32, BaselineError> {
+        let value = self.finite(&loss, what)?;
+        let grads = GradientsParams::from_grads(loss.backward(), &self.actor);
+        self.actor = self.actor_optim.step(self.config.actor_lr, self.actor.clone(), grads);
+        Ok(value)
+    }
+
+    /// An Adam step of the critic on `loss`; returns the loss's value.
+    pub fn critic_step(&mut self, loss: Tensor<1>) -> Result<f32, BaselineError> {
+        let value = self.finite(&loss, "critic loss")?;
+        let lr = self.config.critic_lr;
+        let c = self.critic.as_mut().expect("the method learns a critic");
+        let grads = GradientsParams::from_grads(loss.backward(), &c.online);
+        c.online = c.optim.step(lr, c.online.clone(), grads);
+        Ok(value)
+    }
+
+    fn finite(&self, loss: &Tensor<1>, what: &'static str) -> Result<f32, BaselineError> {
+        let value = loss.clone().detach().into_scalar::<f32>();
+        if !value.is_finite() {
+            return Err(BaselineError::NonFinite { what, value, step: self.steps });
+        }
+        Ok(value)
+    }
+}

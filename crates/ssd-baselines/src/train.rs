@@ -1,0 +1,127 @@
+//! A Fetch baseline trained on a dataset and evaluated in SSD's evaluation loop: GoFAR's loop of
+//! sampled batches (each added to the running normalisers before it is used), one update of
+//! the method per batch.
+
+use burn::module::Module;
+use burn::tensor::Device;
+use serde::Serialize;
+use ssd_data::FetchDataset;
+
+use crate::config::{FetchConfig, FetchMethod};
+use crate::error::BaselineError;
+use crate::her::HerSampler;
+use crate::learner::{Batch, Learner};
+use crate::normalizer::RunningNormalizer;
+use crate::policy::GoalPolicy;
+
+/// Trains `config.method` on `data` on `device`; `on_update` sees each update's number and the
+/// actor's loss.
+pub fn train_fetch(
+    data: &FetchDataset,
+    config: &FetchConfig,
+    device: &Device,
+    mut on_update: impl FnMut(usize, f32),
+) -> Result<GoalPolicy, BaselineError> {
+    let sampler = HerSampler::new(data, config.future_p, config.seed)?;
+    let od = config.check(sampler.obs_dim())?;
+    let mut sampler = sampler.keep_obs_dims(od);
+    let train_device = device.clone().autodiff();
+    let mut learner = Learner::new(config, od, &train_device);
+    let (mut obs_norm, mut goal_norm) = (RunningNormalizer::new(od), RunningNormalizer::new(3));
+    for update in 1..=config.updates {
+        let mut t = sampler.sample(config.batch_size);
+        // GoFAR adds each batch to the normalisers before using it.
+        obs_norm.update(&t.obs);
+        goal_norm.update(&t.goals);
+        obs_norm.normalize(&mut t.obs);
+        obs_norm.normalize(&mut t.next_obs);
+        goal_norm.normalize(&mut t.goals);
+        let losses = learner.update(&Batch::new(&t, od, config.gamma, (&train_device, device)))?;
+        if update % 1000 == 0
+            && let Some(critic) = losses.critic
+        {
+            tracing::debug!(update, actor = losses.actor, critic, "{}", config.method);
+        }
+        on_update(update, losses.actor);
+    }
+    Ok(GoalPolicy { actor: learner.actor.valid(), obs: obs_norm, goal: goal_norm, obs_dim: od })
+}
+
+/// A Fetch baseline's run on a dataset file, trained and evaluated.
+#[derive(Debug, Clone, Serialize)]
+pub struct FetchRun {
+    /// The method.
+    pub method: FetchMethod,
+    /// Its settings.
+    pub config: FetchConfig,
+    /// The dataset file.
+    pub data: std::path::PathBuf,
+    /// The actor's loss at the last update.
+    pub final_loss: f32,
+    /// Seconds of training.
+    pub train_seconds: f64,
+    /// The evaluation by SSD's Fetch protocol.
+    pub eval: ssd_plan::FetchEvalReport,
+}
+
+impl FetchRun {
+    /// One line for people: the training and the evaluation's metrics.
+    pub fn summary(&self) -> String {
+        let r = &self.eval;
+        format!(
+            "{} {} ({} updates in {:.0} s, final loss {:.4}; {} episodes, seed {}): success {:.2} \
+             ± {:.2}, discounted return {:.2} ± {:.2}, final distance {:.3} ± {:.3} (s.e.)",
+            self.method,
+            r.env,
+            self.config.updates,
+            self.train_seconds,
+            self.final_loss,
+            r.episodes,
+            r.seed,
+            r.success,
+            r.success_stderr,
+            r.discounted_return,
+            r.return_stderr,
+            r.final_distance,
+            r.distance_stderr
+        )
+    }
+}
+
+/// Trains `config.method` on the Fetch dataset at `path` for `task` (checked against the task's
+/// spaces and the settings against their ranges first) and evaluates it in SSD's evaluation
+/// loop with `eval`'s episodes and seed.
+pub fn run_fetch(
+    path: &std::path::Path,
+    task: ssd_env::FetchTask,
+    (config, eval): (&FetchConfig, ssd_plan::FetchEvalConfig),
+    mut on_update: impl FnMut(usize, f32),
+) -> Result<FetchRun, BaselineError> {
+    let data = FetchDataset::read(path).map_err(|e| BaselineError::Settings(e.to_string()))?;
+    if data.obs_dim != task.obs_dim() {
+        return Err(BaselineError::Settings(format!(
+            "{} holds observations of {} dims; {task} has {}",
+            path.display(),
+            data.obs_dim,
+            task.obs_dim()
+        )));
+    }
+    config.check(data.obs_dim)?;
+    let device = ssd_model::BackendKind::Flex.device()?;
+    let started = std::time::Instant::now();
+    let mut final_loss = f32::NAN;
+    let policy = train_fetch(&data, config, &device, |u, loss| {
+        final_loss = loss;
+        on_update(u, loss)
+    })?;
+    let train_seconds = started.elapsed().as_secs_f64();
+    let eval = ssd_plan::evaluate_fetch_with(&policy, policy.obs_dim, task, eval)?;
+    Ok(FetchRun {
+        method: config.method,
+        config: config.clone(),
+        data: path.to_path_buf(),
+        final_loss,
+        train_seconds,
+        eval,
+    })
+}

@@ -1,0 +1,28 @@
+//! WGCSL (Yang et al. 2022) as GoFAR's framework runs it (`gcsl_agent.py`, method `wgcsl`, at
+//! its commit "fix wgcsl implementation"): every goal relabelled to a future achieved goal, a TD
+//! critic, and the GCSL regression weighted per transition,
+//!
+//! `A = y - clip(Q(s, pi(s, g), g), -50, 0)`, `w = gamma^d * min(exp(A), 10)`,
+//! `L_pi = mean(w * (pi(s, g) - a)^2)`, `L_Q = mean((y - Q(s, a, g))^2)`,
+//!
+//! with `y` the TD target and `d` the relabelling offset; the actor's step, then the critic's.
+//! No best-advantage filter and no constant `C` (the WGCSL paper's; GoFAR's code has neither).
+
+use crate::error::BaselineError;
+use crate::learner::{Batch, Learner, Losses};
+
+/// The cap of the exponentiated advantage.
+const MAX_WEIGHT: f32 = 10.0;
+
+pub(crate) fn update(l: &mut Learner, b: &Batch) -> Result<Losses, BaselineError> {
+    let y = l.td_target(b);
+    let clip = 1.0 / (1.0 - l.config.gamma);
+    let q_pi = l.critics().online.forward(b.x.clone(), l.actor.forward(b.x.clone()).detach());
+    let advantage = y.clone() - q_pi.clamp(-clip, 0.0).detach();
+    let weight = (b.discounts.clone() * advantage.exp().clamp_max(MAX_WEIGHT)).detach();
+    let error = (l.actor.forward(b.x.clone()) - b.actions.clone()).powi_scalar(2).mean_dim(1);
+    let actor = l.actor_step((error * weight).mean(), "WGCSL actor loss")?;
+    let q = l.critics().online.forward(b.x.clone(), b.actions.clone());
+    let critic = l.critic_step((q - y).powi_scalar(2).mean())?;
+    Ok(Losses { actor, critic: Some(critic) })
+}

@@ -1,0 +1,128 @@
+//! The Fetch methods on synthetic data whose actions move a point toward later positions: each
+//! must learn to act toward a goal, and the sampler's rewards and settings' checks must hold.
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use ssd_baselines::her::HerSampler;
+use ssd_baselines::train::train_fetch;
+use ssd_baselines::{FetchConfig, FetchMethod};
+use ssd_data::FetchDataset;
+
+const T: usize = 10;
+const OD: usize = 10;
+
+/// Episodes of a point (observation dims 0..3, the achieved goal) moving by `0.05 a` per step:
+/// half of them in one random direction `a`, half by a new random `a` every step (so that a
+/// critic sees actions away from a goal too); the commanded goal is a random point.
+fn straight_lines(n: usize, seed: u64) -> FetchDataset {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (mut o, mut ag, mut g, mut u) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for ep in 0..n {
+        let mut p: [f32; 3] = std::array::from_fn(|_| rng.random_range(-0.5..0.5));
+        let mut a: [f32; 3] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+        let goal: [f32; 3] = std::array::from_fn(|_| rng.random_range(-0.5..0.5));
+        for t in 0..T {
+            o.extend(p);
+            o.extend([0.0; OD - 3]);
+            ag.extend(p);
+            if t + 1 < T {
+                if ep % 2 == 1 {
+                    a = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+                }
+                g.extend(goal);
+                u.extend([a[0], a[1], a[2], 0.0]);
+                (0..3).for_each(|j| p[j] += 0.05 * a[j]);
+            }
+        }
+    }
+    FetchDataset { n_episodes: n, obs_per_episode: T, obs_dim: OD, o, ag, g, u }
+}
+
+/// Mean cosine between the policy's movement and the direction from a point to its goal.
+fn alignment(method: FetchMethod, updates: usize) -> f32 {
+    let data = straight_lines(256, 1);
+    let config =
+        FetchConfig { updates, batch_size: 128, hidden: vec![64, 64], ..FetchConfig::of(method) };
+    let device = ssd_model::BackendKind::Flex.device().unwrap();
+    let policy = train_fetch(&data, &config, &device, |_, loss| assert!(loss.is_finite())).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let (mut obs, mut goals, mut dirs) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..100 {
+        let p: [f32; 3] = std::array::from_fn(|_| rng.random_range(-0.4..0.4));
+        let d: [f32; 3] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+        obs.extend(p);
+        obs.extend([0.0; OD - 3]);
+        goals.extend((0..3).map(|j| p[j] + 0.2 * d[j]));
+        dirs.push(d);
+    }
+    let actions = policy.act(&obs, &goals);
+    let cos = |a: &[f32], d: &[f32; 3]| {
+        let dot: f32 = (0..3).map(|j| a[j] * d[j]).sum();
+        let norm = |v: &[f32]| v[..3].iter().map(|x| x * x).sum::<f32>().sqrt().max(1e-6);
+        dot / (norm(a) * norm(d))
+    };
+    actions.chunks(4).zip(&dirs).map(|(a, d)| cos(a, d)).sum::<f32>() / dirs.len() as f32
+}
+
+#[test]
+fn gcsl_and_wgcsl_learn_to_move_toward_the_goal() {
+    for method in [FetchMethod::Gcsl, FetchMethod::Wgcsl] {
+        let cos = alignment(method, 400);
+        assert!(cos > 0.8, "{method}: mean cosine to the goal's direction {cos}");
+    }
+}
+
+#[test]
+fn ddpg_learns_to_move_toward_the_goal() {
+    // Slower than the regressions: the actor follows a critic that must learn first.
+    let cos = alignment(FetchMethod::Ddpg, 2000);
+    assert!(cos > 0.5, "ddpg: mean cosine to the goal's direction {cos}");
+}
+
+#[test]
+fn rewards_are_zero_where_the_next_achieved_goal_is_within_the_threshold() {
+    let mut data = straight_lines(8, 3);
+    // Even episodes command the next achieved goal at every step (reward 0), odd ones a random
+    // point (reward -1 but by chance).
+    for ep in (0..8).step_by(2) {
+        for t in 0..T - 1 {
+            let next = data.ag[(ep * T + t + 1) * 3..][..3].to_vec();
+            data.g[(ep * (T - 1) + t) * 3..][..3].copy_from_slice(&next);
+        }
+    }
+    let mut sampler = HerSampler::new(&data, 0.0, 0).unwrap();
+    let batch = sampler.sample(200);
+    assert!(batch.rewards.contains(&0.0) && batch.rewards.contains(&-1.0));
+    for i in 0..200 {
+        let o_next = &batch.next_obs[i * OD..][..3];
+        let g = &batch.goals[i * 3..][..3];
+        let dist = (0..3).map(|j| (o_next[j] - g[j]).powi(2)).sum::<f32>().sqrt();
+        assert_eq!(batch.rewards[i], if dist > 0.05 { -1.0 } else { 0.0 }, "row {i}: {dist}");
+        assert_eq!(batch.offsets[i], 0);
+    }
+    // All relabelled: the goal is a later achieved goal, `offset` steps after the next one.
+    let mut sampler = HerSampler::new(&data, 1.0, 0).unwrap();
+    let batch = sampler.sample(200);
+    assert!(batch.offsets.iter().all(|d| *d < T - 1) && batch.offsets.iter().any(|d| *d > 0));
+    for i in (0..200).filter(|i| batch.offsets[*i] == 0) {
+        assert_eq!(batch.rewards[i], 0.0, "row {i}: the goal is the next achieved goal");
+    }
+}
+
+#[test]
+fn settings_out_of_range_and_unknown_methods_are_clear_errors() {
+    let data = straight_lines(4, 0);
+    let device = ssd_model::BackendKind::Flex.device().unwrap();
+    let bad = [
+        FetchConfig { gamma: 1.0, ..FetchConfig::of(FetchMethod::Wgcsl) },
+        FetchConfig { updates: 0, ..FetchConfig::of(FetchMethod::Gcsl) },
+        FetchConfig { keep_obs_dims: Some(11), ..FetchConfig::of(FetchMethod::Ddpg) },
+    ];
+    for (config, says) in bad.iter().zip(["gamma must be in (0, 1)", "updates", "1..=10"]) {
+        let err = train_fetch(&data, config, &device, |_, _| {}).unwrap_err().to_string();
+        assert!(err.contains(says) && err.starts_with(config.method.name()), "{err}");
+    }
+    let err = "gofar2".parse::<FetchMethod>().unwrap_err().to_string();
+    assert!(err.contains("gcsl, wgcsl, ddpg"), "{err}");
+    assert_eq!("wgcsl".parse::<FetchMethod>().unwrap(), FetchMethod::Wgcsl);
+}
