@@ -62,7 +62,13 @@ pub struct FetchRun {
     pub train_seconds: f64,
     /// The evaluation by SSD's Fetch protocol.
     pub eval: ssd_plan::FetchEvalReport,
+    /// The diagnostic of its first actions along the scripted expert's episodes (the
+    /// evaluation's starts and goals, at most [`AGREEMENT_EPISODES`]).
+    pub agreement: ssd_plan::AgreementReport,
 }
+
+/// Episodes of the expert-agreement diagnostic of a run.
+pub const AGREEMENT_EPISODES: usize = 20;
 
 impl FetchRun {
     /// One line for people: the training and the evaluation's metrics.
@@ -115,8 +121,12 @@ pub fn run_fetch(
         on_update(u, loss)
     })?;
     let train_seconds = started.elapsed().as_secs_f64();
+    let shadow =
+        ssd_plan::FetchEvalConfig { episodes: eval.episodes.min(AGREEMENT_EPISODES), ..eval };
+    let agreement = ssd_plan::expert_agreement(&policy, policy.obs_dim, task, shadow)?;
     let eval = ssd_plan::evaluate_fetch_with(&policy, policy.obs_dim, task, eval)?;
     Ok(FetchRun {
+        agreement,
         method: config.method,
         config: config.clone(),
         data: path.to_path_buf(),

@@ -335,6 +335,20 @@ fn ssd_trains_and_evaluates_on_fetch() {
     let out = ssd(dir.path(), &["eval", "runs/fetch-push/default", "--multi"]);
     assert_clear_failure(&out, &["--single and --multi are the Maze2D protocols"]);
 
+    // `ssd diagnose fetch`: its plans along the expert's episodes, one line per target value.
+    let args = ["diagnose", "fetch", "runs/fetch-push/default", "--target-v", "0.2,1"];
+    let out = ssd(dir.path(), &[&args[..], &["--episodes", "2"]].concat());
+    let t = text(&out);
+    assert!(out.status.success(), "{t}");
+    assert_eq!(t.lines().filter(|l| l.contains("first planned movement")).count(), 2, "{t}");
+    let agreement: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(run.join("diagnostics/agreement.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(agreement[1]["target_v"], 1.0);
+    let cosine = agreement[0]["cosine"].as_f64().unwrap();
+    assert!((-1.0..=1.0).contains(&cosine), "{agreement}");
+
     // A Maze2D dataset key in a Fetch config is named.
     let bad = FETCH_CONFIG.replace("episodes = 40\n", "episodes = 40\nsamples = 100\n");
     std::fs::write(dir.path().join("bad.toml"), bad).unwrap();

@@ -11,7 +11,9 @@
 //! - [`evaluate_maze2d`]: the batched Maze2D protocols (single-task and Multi2D), D4RL's
 //!   normalised score; [`sample_first_plans`] for drawing;
 //! - [`fetch::evaluate_fetch`]: the batched Fetch protocol (a plan every step, its first action
-//!   executed), success, discounted return and final distance.
+//!   executed), success, discounted return and final distance;
+//! - [`expert_agreement`]: a diagnostic: the scripted expert drives Fetch episodes and each
+//!   step's first planned movement is compared with the expert's.
 //!
 //! The planner knows nothing of run folders, config files or HDF5: it borrows networks and
 //! normalisers that the caller made or loaded, and evaluations return plain reports.
@@ -42,6 +44,7 @@
 //! ```
 #![deny(missing_docs)]
 
+mod agreement;
 mod error;
 pub mod fetch;
 mod follower;
@@ -50,6 +53,7 @@ mod lockstep;
 mod maze;
 mod planner;
 
+pub use agreement::{AgreementReport, expert_agreement};
 pub use error::PlanError;
 pub use fetch::{FetchEvalConfig, FetchEvalReport, evaluate_fetch, evaluate_fetch_with};
 pub use follower::{Follower, goal_hold_action, waypoint_action};

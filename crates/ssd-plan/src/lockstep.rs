@@ -38,7 +38,8 @@ pub trait PlanSource {
 }
 
 impl PlanSource for Planner<'_> {
-    /// The planner's candidates for each episode sampled in one call, and the one it chooses.
+    /// The planner's candidates for each episode sampled in one call, and the one it chooses
+    /// (an empty batch gets no plans and draws nothing).
     fn plans(
         &self,
         states: &[Vec<f32>],
@@ -46,6 +47,9 @@ impl PlanSource for Planner<'_> {
         target_v: f32,
         rng: &mut ChaCha8Rng,
     ) -> Result<Vec<Plan>, PlanError> {
+        if states.is_empty() {
+            return Ok(Vec::new());
+        }
         let k = self.candidates();
         let (mut rows, mut goal_rows) = (Vec::new(), Vec::new());
         for (state, goal) in states.iter().zip(goals) {

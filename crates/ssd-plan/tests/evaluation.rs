@@ -61,8 +61,9 @@ fn candidates_without_a_critic_and_a_model_of_the_wrong_size_are_errors() {
     assert!(err.to_string().contains("fetch-reach"), "{err}");
 }
 
-/// A scripted FetchReach "policy" as a plan source: each plan is one action toward the goal.
-struct ReachToward;
+/// A scripted FetchReach "policy" as a plan source: each plan is one action toward the goal
+/// (away from it with `ReachToward(-1.0)`).
+struct ReachToward(f32);
 
 impl ssd_plan::PlanSource for ReachToward {
     fn plans(
@@ -76,7 +77,7 @@ impl ssd_plan::PlanSource for ReachToward {
             .iter()
             .zip(goals)
             .map(|(s, g)| {
-                let step = |k: usize| (10.0 * (g[k] - s[k])).clamp(-1.0, 1.0);
+                let step = |k: usize| (10.0 * self.0 * (g[k] - s[k])).clamp(-1.0, 1.0);
                 ssd_plan::Plan {
                     observations: Vec::new(),
                     actions: vec![step(0), step(1), step(2), 0.0],
@@ -90,7 +91,31 @@ impl ssd_plan::PlanSource for ReachToward {
 fn the_one_loop_evaluates_any_plan_source() {
     // The gripper position is the first 3 observation dims of FetchReach.
     let config = FetchEvalConfig { episodes: 6, target_v: 1.0, replan_every: 1, seed: 3 };
-    let report = ssd_plan::evaluate_fetch_with(&ReachToward, 3, FetchTask::Reach, config).unwrap();
+    let report =
+        ssd_plan::evaluate_fetch_with(&ReachToward(1.0), 3, FetchTask::Reach, config).unwrap();
     assert_eq!(report.success, 1.0, "{}", report.summary());
     assert!(report.plans >= 6 && report.final_distance < 0.05, "{}", report.summary());
+}
+
+#[test]
+fn expert_agreement_tells_a_source_that_steers_as_the_expert_from_one_that_does_not() {
+    let config = FetchEvalConfig { episodes: 4, target_v: 1.0, replan_every: 1, seed: 3 };
+    let toward =
+        ssd_plan::expert_agreement(&ReachToward(1.0), 3, FetchTask::Reach, config).unwrap();
+    assert_eq!(toward.expert_success, 1.0, "{}", toward.summary());
+    assert!(toward.compared >= 4 && toward.cosine > 0.95, "{}", toward.summary());
+    let away = ssd_plan::expert_agreement(&ReachToward(-1.0), 3, FetchTask::Reach, config).unwrap();
+    assert!(away.cosine < -0.95, "{}", away.summary());
+    assert_eq!(away.cosine_by_step.len(), 50);
+}
+
+#[test]
+fn a_planner_given_no_episodes_plans_nothing() {
+    let shape = TrajectoryShape { obs_dim: 3, action_dim: 4, goal_dim: 3, horizon: 4 };
+    let (model, diffusion) = network(shape);
+    let normalizers = boxes(3, 4, 3);
+    let planner = Planner::new(&model, &diffusion, &normalizers);
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+    let plans = ssd_plan::PlanSource::plans(&planner, &[], &[], 1.0, &mut rng).unwrap();
+    assert!(plans.is_empty());
 }

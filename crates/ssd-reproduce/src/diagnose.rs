@@ -1,7 +1,8 @@
 //! Why a Maze2D run plans as it does, measured: how far its critic's value reaches toward a goal
 //! (per maze cell and against the geodesic distance), whether its first plans cross walls, and
-//! the same value profile for a critic trained alone under any settings. The measurements are
-//! `ssd_train::diagnose`'s; this module draws and writes them.
+//! the same value profile for a critic trained alone under any settings; and whether a Fetch
+//! run's first actions point where the scripted expert's do. The measurements are
+//! `ssd_train::diagnose`'s and `ssd_plan`'s; this module draws and writes them.
 
 use std::path::{Path, PathBuf};
 
@@ -61,28 +62,7 @@ pub fn diagnose_run(
     let config_path = dir.config_path();
     let config = ExperimentConfig::load(&config_path)?;
     let grid = maze_grid(&config)?;
-    let checkpoint = match &args.checkpoint {
-        Some(name) => {
-            let all = dir.checkpoints()?;
-            all.iter()
-                .find(|c| c.file_name().is_some_and(|n| n == name.as_str()))
-                .cloned()
-                .ok_or_else(|| {
-                    let names: Vec<String> = all
-                        .iter()
-                        .filter_map(|c| Some(c.file_name()?.to_string_lossy().into_owned()))
-                        .collect();
-                    ReproduceError::File {
-                        path: args.run.clone(),
-                        message: format!("has no checkpoint {name}; it has: {}", names.join(", ")),
-                    }
-                })?
-        }
-        None => dir.latest_checkpoint()?.ok_or_else(|| ReproduceError::File {
-            path: args.run.clone(),
-            message: "has no checkpoint yet".into(),
-        })?,
-    };
+    let checkpoint = find_checkpoint(&dir, &args.run, args.checkpoint.as_deref())?;
     let prepared = experiment::prepare_dataset(&config, &config_path, &())?;
     let shape = ssd_train::trainer::trajectory_shape(&config, &prepared);
     let device = ssd_model::BackendKind::Flex.device().map_err(TrainError::from)?;
@@ -104,6 +84,93 @@ pub fn diagnose_run(
     report(&config, (&grid, &profile), (&title, &folder), out)?;
     check_first_plans(&checkpoint, &config, &grid, args, (&title, &folder), out)?;
     Ok(())
+}
+
+/// The run's checkpoint folder called `name`, or its newest (`None`).
+fn find_checkpoint(
+    dir: &RunDir,
+    run: &Path,
+    name: Option<&str>,
+) -> Result<PathBuf, ReproduceError> {
+    let Some(name) = name else {
+        return dir.latest_checkpoint()?.ok_or_else(|| ReproduceError::File {
+            path: run.to_path_buf(),
+            message: "has no checkpoint yet".into(),
+        });
+    };
+    let all = dir.checkpoints()?;
+    all.iter().find(|c| c.file_name().is_some_and(|n| n == name)).cloned().ok_or_else(|| {
+        let names: Vec<String> = all
+            .iter()
+            .filter_map(|c| Some(c.file_name()?.to_string_lossy().into_owned()))
+            .collect();
+        ReproduceError::File {
+            path: run.to_path_buf(),
+            message: format!("has no checkpoint {name}; it has: {}", names.join(", ")),
+        }
+    })
+}
+
+/// What [`diagnose_fetch_run`] measures of a Fetch run.
+#[derive(Debug, Clone)]
+pub struct FetchDiagnosis {
+    /// The run folder, e.g. `runs/fetch-push/default`.
+    pub run: PathBuf,
+    /// A checkpoint of the run by name (`None`: the newest).
+    pub checkpoint: Option<String>,
+    /// The target values to plan at (empty: the config's `eval.target_v`).
+    pub target_values: Vec<f32>,
+    /// Expert episodes per target value.
+    pub episodes: usize,
+    /// Seed of the episodes and of the sampling noise.
+    pub seed: u64,
+    /// Where to write (`None`: `<run>/diagnostics`).
+    pub out: Option<PathBuf>,
+}
+
+/// A Fetch run's newest (or named) checkpoint planning along the scripted expert's episodes
+/// ([`ssd_plan::expert_agreement`]), at each target value: whether its first actions point where
+/// the expert's do. One line per value to `out`; the reports to `agreement.json`.
+pub fn diagnose_fetch_run(
+    args: &FetchDiagnosis,
+    out: &mut dyn FnMut(String),
+) -> Result<Vec<ssd_plan::AgreementReport>, ReproduceError> {
+    let dir = RunDir::create(&args.run)?;
+    let config = ExperimentConfig::load(dir.config_path())?;
+    let EnvKind::Fetch(task) = config.env_kind() else {
+        return Err(ReproduceError::File {
+            path: args.run.clone(),
+            message: format!("is a {} run; `diagnose fetch` reads Fetch runs", config.env),
+        });
+    };
+    let checkpoint = find_checkpoint(&dir, &args.run, args.checkpoint.as_deref())?;
+    let (model, diffusion, normalizers, _) = load_planner(&checkpoint, &config)?;
+    let planner = ssd_plan::Planner::new(&model, &diffusion, &normalizers)
+        .with_slices(config.eval.data_parallel);
+    let obs_dim = model.shape().obs_dim;
+    let values = if args.target_values.is_empty() {
+        vec![config.eval.target_v]
+    } else {
+        args.target_values.clone()
+    };
+    let mut reports = Vec::new();
+    for target_v in values {
+        let eval = ssd_plan::FetchEvalConfig {
+            episodes: args.episodes,
+            target_v,
+            replan_every: 1,
+            seed: args.seed,
+        };
+        let report =
+            ssd_plan::expert_agreement(&planner, obs_dim, task, eval).map_err(TrainError::from)?;
+        out(report.summary());
+        reports.push(report);
+    }
+    let folder = args.out.clone().unwrap_or_else(|| args.run.join("diagnostics"));
+    std::fs::create_dir_all(&folder).map_err(io(&folder))?;
+    let json = folder.join("agreement.json");
+    std::fs::write(&json, pretty(&reports)).map_err(io(&json))?;
+    Ok(reports)
 }
 
 /// Samples the first plan of `args.plans` episodes per protocol, prints how many cross a wall

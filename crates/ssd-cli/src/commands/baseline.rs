@@ -67,6 +67,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     bar.finish_and_clear();
     let run = run?;
     println!("{}", run.summary());
+    println!("{}", run.agreement.summary());
     if let Some(out) = &args.out {
         std::fs::write(out, serde_json::to_string_pretty(&run)?)?;
         tracing::info!("wrote {}", out.display());

@@ -1,10 +1,13 @@
-//! `ssd diagnose`: why a Maze2D run plans badly, measured: how far its critic's value reaches
-//! (`run`), and the same for a critic trained alone under any settings (`critic-fit`).
+//! `ssd diagnose`: why a run plans badly, measured: how far a Maze2D run's critic's value
+//! reaches (`run`), the same for a critic trained alone under any settings (`critic-fit`), and
+//! whether a Fetch run's first actions point where the scripted expert's do (`fetch`).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use ssd_reproduce::diagnose::{CriticFitOptions, RunDiagnosis, critic_fit, diagnose_run};
+use ssd_reproduce::diagnose::{
+    CriticFitOptions, FetchDiagnosis, RunDiagnosis, critic_fit, diagnose_fetch_run, diagnose_run,
+};
 
 /// Subcommands of `ssd diagnose`.
 #[derive(Debug, clap::Subcommand)]
@@ -20,6 +23,35 @@ pub enum Command {
     /// the experiment behind the critic's settings, e.g. `ssd diagnose critic-fit maze2d-large
     /// --set critic.gamma=0.99`.
     CriticFit(FitArgs),
+    /// A Fetch run's newest checkpoint planning along the scripted expert's episodes: the
+    /// expert acts, and at each step the run plans from the same state and goal; prints the
+    /// cosine of the first planned movement with the expert's (near 1: it steers as the expert
+    /// does; near 0: it does not steer) at each target value. Written to
+    /// <RUN>/diagnostics/agreement.json.
+    Fetch(FetchArgs),
+}
+
+/// Flags of `ssd diagnose fetch`.
+#[derive(Debug, clap::Args)]
+pub struct FetchArgs {
+    /// The run folder, e.g. runs/fetch-push/default.
+    pub run: PathBuf,
+    /// Target values to plan at, comma-separated, each in (0, 1] (default: the config's
+    /// `eval.target_v`).
+    #[arg(long, value_delimiter = ',', value_parser = super::target_value)]
+    pub target_v: Vec<f32>,
+    /// Expert episodes per target value.
+    #[arg(long, default_value_t = 20)]
+    pub episodes: usize,
+    /// Seed of the episodes and of the sampling noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// A checkpoint of the run by name, e.g. `step-00005000` (default: the newest).
+    #[arg(long)]
+    pub checkpoint: Option<String>,
+    /// Where to write (default: <RUN>/diagnostics).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 /// Flags of `ssd diagnose run`.
@@ -74,6 +106,12 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
             let RunArgs { run, states, out, plans, target_v, seed, checkpoint } = a;
             let diagnosis = RunDiagnosis { run, states, out, plans, target_v, seed, checkpoint };
             diagnose_run(&diagnosis, &mut say)?;
+        }
+        Command::Fetch(a) => {
+            let FetchArgs { run, target_v, episodes, seed, checkpoint, out } = a;
+            let diagnosis =
+                FetchDiagnosis { run, checkpoint, target_values: target_v, episodes, seed, out };
+            diagnose_fetch_run(&diagnosis, &mut say)?;
         }
         Command::CriticFit(a) => {
             let (config, path) = a.experiment.resolve([])?;
