@@ -15,11 +15,15 @@ pub enum FetchMethod {
     Wgcsl,
     /// Offline DDPG with HER relabelling: the actor ascends a TD critic.
     Ddpg,
+    /// GoFAR: no relabelling; a discriminator's reward, the chi-square dual of occupancy
+    /// matching for a value `V(s, g)`, and the regression weighted by `max(0, e + 1)`.
+    Gofar,
 }
 
 impl FetchMethod {
     /// Every Fetch method, in the paper's column order.
-    pub const ALL: [FetchMethod; 3] = [FetchMethod::Gcsl, FetchMethod::Wgcsl, FetchMethod::Ddpg];
+    pub const ALL: [FetchMethod; 4] =
+        [FetchMethod::Gcsl, FetchMethod::Wgcsl, FetchMethod::Gofar, FetchMethod::Ddpg];
 
     /// The name on the command line and in reports.
     pub fn name(self) -> &'static str {
@@ -27,12 +31,13 @@ impl FetchMethod {
             FetchMethod::Gcsl => "gcsl",
             FetchMethod::Wgcsl => "wgcsl",
             FetchMethod::Ddpg => "ddpg",
+            FetchMethod::Gofar => "gofar",
         }
     }
 
-    /// Whether the method learns a critic `Q(s, a, g)`.
+    /// Whether the method learns a critic `Q(s, a, g)` by TD.
     pub fn has_critic(self) -> bool {
-        self != FetchMethod::Gcsl
+        matches!(self, FetchMethod::Wgcsl | FetchMethod::Ddpg)
     }
 }
 
@@ -80,6 +85,10 @@ pub struct FetchConfig {
     pub target_every: usize,
     /// DDPG's weight of the squared action in the actor's loss (GoFAR: 1).
     pub action_l2: f64,
+    /// GoFAR's discriminator: Adam's learning rate (5e-4) ...
+    pub discriminator_lr: f64,
+    /// ... and the weight of its gradient penalty (0.01).
+    pub gradient_penalty: f64,
     /// Seed of the weights and of every batch.
     pub seed: u64,
     /// Train and act on the first this many observation dims only (`None`: all of them, as
@@ -94,6 +103,7 @@ impl FetchConfig {
         let (lr, future_p) = match method {
             FetchMethod::Gcsl | FetchMethod::Wgcsl => (5e-4, 1.0),
             FetchMethod::Ddpg => (1e-3, 0.5),
+            FetchMethod::Gofar => (1e-3, 0.0),
         };
         FetchConfig {
             method,
@@ -107,6 +117,8 @@ impl FetchConfig {
             polyak: 0.05,
             target_every: 20,
             action_l2: 1.0,
+            discriminator_lr: 5e-4,
+            gradient_penalty: 0.01,
             seed: 0,
             keep_obs_dims: None,
         }
@@ -122,10 +134,10 @@ impl FetchConfig {
                 self.updates, self.batch_size, self.target_every
             ));
         }
-        if !(self.actor_lr > 0.0 && self.critic_lr > 0.0) {
+        if !(self.actor_lr > 0.0 && self.critic_lr > 0.0 && self.discriminator_lr > 0.0) {
             return bad(format!(
-                "learning rates must be > 0, got {} and {}",
-                self.actor_lr, self.critic_lr
+                "learning rates must be > 0, got {}, {} and {}",
+                self.actor_lr, self.critic_lr, self.discriminator_lr
             ));
         }
         let gamma_ok = self.gamma > 0.0 && self.gamma < 1.0;

@@ -29,6 +29,12 @@ pub struct Transitions {
     pub next_obs: Vec<f32>,
     /// GoFAR's rewards `[B]`: 0 where the next achieved goal is within 0.05 of the goal, else -1.
     pub rewards: Vec<f32>,
+    /// The achieved goals at `t`, `[B, 3]`, clipped as the goals (GoFAR's discriminator's
+    /// negatives).
+    pub achieved: Vec<f32>,
+    /// The first observation of each row's episode, `[B, obs]`, clipped as `obs` (GoFAR's
+    /// initial-state term).
+    pub first_obs: Vec<f32>,
     /// The relabelling offset `d` of each row (`k - t - 1` for the goal `ag[k]`; 0 where the goal
     /// is the commanded one).
     pub offsets: Vec<usize>,
@@ -82,6 +88,8 @@ impl<'a> HerSampler<'a> {
             actions: Vec::with_capacity(batch * FETCH_ACTION_DIM),
             next_obs: Vec::with_capacity(batch * self.keep),
             rewards: Vec::with_capacity(batch),
+            achieved: Vec::with_capacity(batch * FETCH_GOAL_DIM),
+            first_obs: Vec::with_capacity(batch * self.keep),
             offsets: Vec::with_capacity(batch),
         };
         for _ in 0..batch {
@@ -91,6 +99,10 @@ impl<'a> HerSampler<'a> {
             out.obs.extend(o.iter().map(|x| x.clamp(-CLIP_OBS, CLIP_OBS)));
             let next = &d.o[(ep * t_obs + t + 1) * od..][..self.keep];
             out.next_obs.extend(next.iter().map(|x| x.clamp(-CLIP_OBS, CLIP_OBS)));
+            let first = &d.o[ep * t_obs * od..][..self.keep];
+            out.first_obs.extend(first.iter().map(|x| x.clamp(-CLIP_OBS, CLIP_OBS)));
+            let ag = &d.ag[(ep * t_obs + t) * FETCH_GOAL_DIM..][..FETCH_GOAL_DIM];
+            out.achieved.extend(ag.iter().map(|x| x.clamp(-CLIP_OBS, CLIP_OBS)));
             out.actions
                 .extend_from_slice(&d.u[(ep * steps + t) * FETCH_ACTION_DIM..][..FETCH_ACTION_DIM]);
             let u: f64 = self.rng.random();

@@ -30,7 +30,12 @@ impl QNet {
 
     /// `Q` of `[B, obs + goal]` inputs and `[B, act]` actions: `[B, 1]`, unbounded.
     pub fn forward(&self, x: Tensor<2>, actions: Tensor<2>) -> Tensor<2> {
-        relu_mlp(&self.layers, Tensor::cat(vec![x, actions], 1))
+        self.forward_input(Tensor::cat(vec![x, actions], 1))
+    }
+
+    /// The network of its whole input row (GoFAR's value `V(s, g)` is one without actions).
+    pub fn forward_input(&self, x: Tensor<2>) -> Tensor<2> {
+        relu_mlp(&self.layers, x)
     }
 }
 
@@ -47,6 +52,12 @@ pub(crate) struct Batch {
     pub rewards: Tensor<2>,
     /// `gamma^d` of each row's relabelling offset `d`, `[B, 1]`.
     pub discounts: Tensor<2>,
+    /// `[s_0 | g]`, the row's episode's first state.
+    pub x_first: Tensor<2>,
+    /// `[ag_t | g]`.
+    pub achieved_goal: Tensor<2>,
+    /// `[g | g]`.
+    pub goal_goal: Tensor<2>,
 }
 
 impl Batch {
@@ -71,6 +82,14 @@ impl Batch {
             Tensor::<2>::from_data(TensorData::new(v, [b, 1]), device)
         };
         let discounts = t.offsets.iter().map(|&d| gamma.powi(d as i32) as f32).collect();
+        let pairs = |first: &[f32]| {
+            let mut rows = Vec::with_capacity(b * 2 * FETCH_GOAL_DIM);
+            for i in 0..b {
+                rows.extend_from_slice(&first[i * FETCH_GOAL_DIM..(i + 1) * FETCH_GOAL_DIM]);
+                rows.extend_from_slice(&t.goals[i * FETCH_GOAL_DIM..(i + 1) * FETCH_GOAL_DIM]);
+            }
+            Tensor::<2>::from_data(TensorData::new(rows, [b, 2 * FETCH_GOAL_DIM]), device)
+        };
         Batch {
             x: join(&t.obs, device),
             x_next: join(&t.next_obs, plain),
@@ -80,6 +99,9 @@ impl Batch {
             ),
             rewards: column(t.rewards.clone(), plain),
             discounts: column(discounts, device),
+            x_first: join(&t.first_obs, device),
+            achieved_goal: pairs(&t.achieved),
+            goal_goal: pairs(&t.goals),
         }
     }
 }
@@ -107,6 +129,8 @@ pub(crate) struct Learner {
     pub actor: Actor,
     actor_optim: ModuleOptimizer,
     pub critic: Option<Critics>,
+    /// GoFAR's value and discriminator.
+    pub gofar: Option<crate::gofar::Nets>,
     steps: usize,
 }
 
@@ -128,9 +152,11 @@ impl Learner {
                 optim: AdamConfig::new().init(),
             }
         });
+        let gofar = (config.method == FetchMethod::Gofar)
+            .then(|| crate::gofar::Nets::new(od, &config.hidden, config.seed, device));
         let actor_optim = AdamConfig::new().init();
         let device = device.clone();
-        Learner { config: config.clone(), device, actor, actor_optim, critic, steps: 0 }
+        Learner { config: config.clone(), device, actor, actor_optim, critic, gofar, steps: 0 }
     }
 
     /// One update of the configured method on `batch`; then, every `target_every` updates, the
@@ -141,6 +167,7 @@ impl Learner {
             FetchMethod::Gcsl => crate::gcsl::update(self, batch)?,
             FetchMethod::Wgcsl => crate::wgcsl::update(self, batch)?,
             FetchMethod::Ddpg => crate::ddpg::update(self, batch)?,
+            FetchMethod::Gofar => crate::gofar::update(self, batch)?,
         };
         if let Some(c) = self.critic.as_mut()
             && self.steps.is_multiple_of(self.config.target_every)
@@ -148,6 +175,11 @@ impl Learner {
             let tau = self.config.polyak;
             c.target = soft_update(c.target.clone(), &c.online, tau);
             c.actor_target = soft_update(c.actor_target.clone(), &self.actor, tau);
+        }
+        if let Some(g) = self.gofar.as_mut()
+            && self.steps.is_multiple_of(self.config.target_every)
+        {
+            g.value_target = soft_update(g.value_target.clone(), &g.value, self.config.polyak);
         }
         Ok(losses)
     }

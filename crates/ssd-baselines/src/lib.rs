@@ -7,12 +7,14 @@
 //! - `gcsl`: GCSL (hindsight relabelling to future achieved goals, the actor regressed onto the
 //!   data's actions);
 //! - `wgcsl`: WGCSL (the same regression weighted by a TD critic's advantage and the offset);
+//! - `gofar`: GoFAR (no relabelling; a discriminator's reward, a value on the chi-square dual,
+//!   the regression weighted by `max(0, e + 1)`; [`gofar::Discriminator`]);
 //! - `ddpg`: offline DDPG with HER relabelling (the actor ascends a TD critic);
 //! - [`her`]: GoFAR's transition sampler; [`normalizer`]: its running normaliser;
 //! - [`policy`]: its actor and a trained [`policy::GoalPolicy`], a plan source of one-action
 //!   plans; [`learner::QNet`]: its critic.
 //!
-//! Not yet: GoFAR and AM on Fetch; IQL, Diffuser and its guided variants and Decision Diffuser
+//! Not yet: AM on Fetch; IQL, Diffuser and its guided variants and Decision Diffuser
 //! on Maze2D.
 //!
 //! # Example
@@ -49,6 +51,7 @@ mod config;
 mod ddpg;
 mod error;
 mod gcsl;
+pub mod gofar;
 pub mod her;
 pub mod learner;
 pub mod normalizer;

@@ -29,13 +29,26 @@ pub fn train_fetch(
     let mut learner = Learner::new(config, od, &train_device);
     let (mut obs_norm, mut goal_norm) = (RunningNormalizer::new(od), RunningNormalizer::new(3));
     for update in 1..=config.updates {
+        if config.method == FetchMethod::Gofar && (update - 1) % config.target_every == 0 {
+            // GoFAR: a cycle's discriminator steps first, each on a batch of its own
+            // (normalised, not added to the normalisers).
+            for _ in 0..config.target_every {
+                let mut t = sampler.sample(config.batch_size);
+                goal_norm.normalize(&mut t.goals);
+                goal_norm.normalize(&mut t.achieved);
+                let batch = Batch::new(&t, od, config.gamma, (&train_device, device));
+                crate::gofar::discriminator_step(&mut learner, &batch)?;
+            }
+        }
         let mut t = sampler.sample(config.batch_size);
         // GoFAR adds each batch to the normalisers before using it.
         obs_norm.update(&t.obs);
         goal_norm.update(&t.goals);
         obs_norm.normalize(&mut t.obs);
         obs_norm.normalize(&mut t.next_obs);
+        obs_norm.normalize(&mut t.first_obs);
         goal_norm.normalize(&mut t.goals);
+        goal_norm.normalize(&mut t.achieved);
         let losses = learner.update(&Batch::new(&t, od, config.gamma, (&train_device, device)))?;
         if update % 1000 == 0
             && let Some(critic) = losses.critic

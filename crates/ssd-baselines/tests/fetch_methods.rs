@@ -13,14 +13,13 @@ const OD: usize = 10;
 
 /// Episodes of a point (observation dims 0..3, the achieved goal) moving by `0.05 a` per step:
 /// half of them in one random direction `a`, half by a new random `a` every step (so that a
-/// critic sees actions away from a goal too); the commanded goal is a random point.
+/// critic sees actions away from a goal too); the commanded goal is where the episode ends.
 fn straight_lines(n: usize, seed: u64) -> FetchDataset {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (mut o, mut ag, mut g, mut u) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for ep in 0..n {
         let mut p: [f32; 3] = std::array::from_fn(|_| rng.random_range(-0.5..0.5));
         let mut a: [f32; 3] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
-        let goal: [f32; 3] = std::array::from_fn(|_| rng.random_range(-0.5..0.5));
         for t in 0..T {
             o.extend(p);
             o.extend([0.0; OD - 3]);
@@ -29,11 +28,11 @@ fn straight_lines(n: usize, seed: u64) -> FetchDataset {
                 if ep % 2 == 1 {
                     a = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
                 }
-                g.extend(goal);
                 u.extend([a[0], a[1], a[2], 0.0]);
                 (0..3).for_each(|j| p[j] += 0.05 * a[j]);
             }
         }
+        (0..T - 1).for_each(|_| g.extend(p));
     }
     FetchDataset { n_episodes: n, obs_per_episode: T, obs_dim: OD, o, ag, g, u }
 }
@@ -65,8 +64,8 @@ fn alignment(method: FetchMethod, updates: usize) -> f32 {
 }
 
 #[test]
-fn gcsl_and_wgcsl_learn_to_move_toward_the_goal() {
-    for method in [FetchMethod::Gcsl, FetchMethod::Wgcsl] {
+fn the_weighted_regressions_learn_to_move_toward_the_goal() {
+    for method in [FetchMethod::Gcsl, FetchMethod::Wgcsl, FetchMethod::Gofar] {
         let cos = alignment(method, 400);
         assert!(cos > 0.8, "{method}: mean cosine to the goal's direction {cos}");
     }
@@ -82,8 +81,8 @@ fn ddpg_learns_to_move_toward_the_goal() {
 #[test]
 fn rewards_are_zero_where_the_next_achieved_goal_is_within_the_threshold() {
     let mut data = straight_lines(8, 3);
-    // Even episodes command the next achieved goal at every step (reward 0), odd ones a random
-    // point (reward -1 but by chance).
+    // Even episodes command the next achieved goal at every step (reward 0), odd ones their
+    // last position (reward -1 but at the last step).
     for ep in (0..8).step_by(2) {
         for t in 0..T - 1 {
             let next = data.ag[(ep * T + t + 1) * 3..][..3].to_vec();
@@ -123,6 +122,6 @@ fn settings_out_of_range_and_unknown_methods_are_clear_errors() {
         assert!(err.contains(says) && err.starts_with(config.method.name()), "{err}");
     }
     let err = "gofar2".parse::<FetchMethod>().unwrap_err().to_string();
-    assert!(err.contains("gcsl, wgcsl, ddpg"), "{err}");
+    assert!(err.contains("gcsl, wgcsl, gofar, ddpg"), "{err}");
     assert_eq!("wgcsl".parse::<FetchMethod>().unwrap(), FetchMethod::Wgcsl);
 }
