@@ -18,12 +18,20 @@ pub enum FetchMethod {
     /// GoFAR: no relabelling; a discriminator's reward, the chi-square dual of occupancy
     /// matching for a value `V(s, g)`, and the regression weighted by `max(0, e + 1)`.
     Gofar,
+    /// Actionable Models, offline: a TD critic with goal chaining and a conservative term, the
+    /// actor ascending it.
+    Am,
 }
 
 impl FetchMethod {
     /// Every Fetch method, in the paper's column order.
-    pub const ALL: [FetchMethod; 4] =
-        [FetchMethod::Gcsl, FetchMethod::Wgcsl, FetchMethod::Gofar, FetchMethod::Ddpg];
+    pub const ALL: [FetchMethod; 5] = [
+        FetchMethod::Gcsl,
+        FetchMethod::Wgcsl,
+        FetchMethod::Gofar,
+        FetchMethod::Am,
+        FetchMethod::Ddpg,
+    ];
 
     /// The name on the command line and in reports.
     pub fn name(self) -> &'static str {
@@ -32,12 +40,13 @@ impl FetchMethod {
             FetchMethod::Wgcsl => "wgcsl",
             FetchMethod::Ddpg => "ddpg",
             FetchMethod::Gofar => "gofar",
+            FetchMethod::Am => "am",
         }
     }
 
     /// Whether the method learns a critic `Q(s, a, g)` by TD.
     pub fn has_critic(self) -> bool {
-        matches!(self, FetchMethod::Wgcsl | FetchMethod::Ddpg)
+        matches!(self, FetchMethod::Wgcsl | FetchMethod::Ddpg | FetchMethod::Am)
     }
 }
 
@@ -85,6 +94,8 @@ pub struct FetchConfig {
     pub target_every: usize,
     /// DDPG's weight of the squared action in the actor's loss (GoFAR: 1).
     pub action_l2: f64,
+    /// Actionable Models' weight of the conservative term in the critic's loss (GoFAR: 1).
+    pub conservative_weight: f64,
     /// GoFAR's discriminator: Adam's learning rate (5e-4) ...
     pub discriminator_lr: f64,
     /// ... and the weight of its gradient penalty (0.01).
@@ -102,7 +113,7 @@ impl FetchConfig {
     pub fn of(method: FetchMethod) -> Self {
         let (lr, future_p) = match method {
             FetchMethod::Gcsl | FetchMethod::Wgcsl => (5e-4, 1.0),
-            FetchMethod::Ddpg => (1e-3, 0.5),
+            FetchMethod::Ddpg | FetchMethod::Am => (1e-3, 0.5),
             FetchMethod::Gofar => (1e-3, 0.0),
         };
         FetchConfig {
@@ -117,6 +128,7 @@ impl FetchConfig {
             polyak: 0.05,
             target_every: 20,
             action_l2: 1.0,
+            conservative_weight: 1.0,
             discriminator_lr: 5e-4,
             gradient_penalty: 0.01,
             seed: 0,

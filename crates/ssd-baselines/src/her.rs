@@ -32,12 +32,40 @@ pub struct Transitions {
     /// The achieved goals at `t`, `[B, 3]`, clipped as the goals (GoFAR's discriminator's
     /// negatives).
     pub achieved: Vec<f32>,
+    /// The achieved goals at `t + 1`, `[B, 3]`, unclipped (the rewards' input).
+    pub next_achieved: Vec<f32>,
     /// The first observation of each row's episode, `[B, obs]`, clipped as `obs` (GoFAR's
     /// initial-state term).
     pub first_obs: Vec<f32>,
     /// The relabelling offset `d` of each row (`k - t - 1` for the goal `ag[k]`; 0 where the goal
     /// is the commanded one).
     pub offsets: Vec<usize>,
+}
+
+/// Gym's `compute_reward`: `0` where `achieved` is within [`SUCCESS_DISTANCE`] of `goal`, else `-1`.
+pub fn reward(achieved: &[f32], goal: &[f32]) -> f32 {
+    let dist = achieved.iter().zip(goal).map(|(a, b)| (a - b) * (a - b)).sum::<f32>().sqrt();
+    if dist > SUCCESS_DISTANCE { -1.0 } else { 0.0 }
+}
+
+impl Transitions {
+    /// Actionable Models' goal chaining: the goals of the second half of the rows permuted
+    /// among themselves (each row a goal drawn from another trajectory), their rewards and
+    /// offsets recomputed for the new goals.
+    pub fn chain_goals(&mut self, rng: &mut impl rand::Rng) {
+        let b = self.rewards.len();
+        let half: Vec<usize> = (b / 2..b).collect();
+        let mut order = half.clone();
+        rand::seq::SliceRandom::shuffle(order.as_mut_slice(), rng);
+        let old = self.goals.clone();
+        for (&row, &from) in half.iter().zip(&order) {
+            let g = &old[from * FETCH_GOAL_DIM..(from + 1) * FETCH_GOAL_DIM];
+            self.goals[row * FETCH_GOAL_DIM..(row + 1) * FETCH_GOAL_DIM].copy_from_slice(g);
+            let ag = &self.next_achieved[row * FETCH_GOAL_DIM..(row + 1) * FETCH_GOAL_DIM];
+            self.rewards[row] = reward(ag, g);
+            self.offsets[row] = 0;
+        }
+    }
 }
 
 /// Samples [`Transitions`] from a Fetch dataset.
@@ -89,6 +117,7 @@ impl<'a> HerSampler<'a> {
             next_obs: Vec::with_capacity(batch * self.keep),
             rewards: Vec::with_capacity(batch),
             achieved: Vec::with_capacity(batch * FETCH_GOAL_DIM),
+            next_achieved: Vec::with_capacity(batch * FETCH_GOAL_DIM),
             first_obs: Vec::with_capacity(batch * self.keep),
             offsets: Vec::with_capacity(batch),
         };
@@ -118,8 +147,8 @@ impl<'a> HerSampler<'a> {
             };
             out.goals.extend(g.iter().map(|x| x.clamp(-CLIP_OBS, CLIP_OBS)));
             let ag_next = &d.ag[(ep * t_obs + t + 1) * FETCH_GOAL_DIM..][..FETCH_GOAL_DIM];
-            let dist = ag_next.iter().zip(g).map(|(a, b)| (a - b) * (a - b)).sum::<f32>().sqrt();
-            out.rewards.push(if dist > SUCCESS_DISTANCE { -1.0 } else { 0.0 });
+            out.rewards.push(reward(ag_next, g));
+            out.next_achieved.extend_from_slice(ag_next);
         }
         out
     }

@@ -168,6 +168,7 @@ impl Learner {
             FetchMethod::Wgcsl => crate::wgcsl::update(self, batch)?,
             FetchMethod::Ddpg => crate::ddpg::update(self, batch)?,
             FetchMethod::Gofar => crate::gofar::update(self, batch)?,
+            FetchMethod::Am => crate::am::update(self, batch)?,
         };
         if let Some(c) = self.critic.as_mut()
             && self.steps.is_multiple_of(self.config.target_every)
@@ -182,6 +183,11 @@ impl Learner {
             g.value_target = soft_update(g.value_target.clone(), &g.value, self.config.polyak);
         }
         Ok(losses)
+    }
+
+    /// Updates so far (counting the one under way).
+    pub fn steps(&self) -> usize {
+        self.steps
     }
 
     /// The critic (a method without one is a bug of this crate).

@@ -9,12 +9,14 @@
 //! - `wgcsl`: WGCSL (the same regression weighted by a TD critic's advantage and the offset);
 //! - `gofar`: GoFAR (no relabelling; a discriminator's reward, a value on the chi-square dual,
 //!   the regression weighted by `max(0, e + 1)`; [`gofar::Discriminator`]);
+//! - `am`: Actionable Models, offline (a TD critic with goal chaining and a conservative term,
+//!   the actor ascending it);
 //! - `ddpg`: offline DDPG with HER relabelling (the actor ascends a TD critic);
 //! - [`her`]: GoFAR's transition sampler; [`normalizer`]: its running normaliser;
 //! - [`policy`]: its actor and a trained [`policy::GoalPolicy`], a plan source of one-action
 //!   plans; [`learner::QNet`]: its critic.
 //!
-//! Not yet: AM on Fetch; IQL, Diffuser and its guided variants and Decision Diffuser
+//! Not yet: IQL, Diffuser and its guided variants and Decision Diffuser
 //! on Maze2D.
 //!
 //! # Example
@@ -47,6 +49,7 @@
 //! ```
 #![deny(missing_docs)]
 
+mod am;
 mod config;
 mod ddpg;
 mod error;

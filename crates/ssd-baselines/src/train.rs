@@ -4,6 +4,7 @@
 
 use burn::module::Module;
 use burn::tensor::Device;
+use rand::SeedableRng;
 use serde::Serialize;
 use ssd_data::FetchDataset;
 
@@ -28,6 +29,9 @@ pub fn train_fetch(
     let train_device = device.clone().autodiff();
     let mut learner = Learner::new(config, od, &train_device);
     let (mut obs_norm, mut goal_norm) = (RunningNormalizer::new(od), RunningNormalizer::new(3));
+    // Actionable Models' permutations: stream 12 of the seed.
+    let mut chain_rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed);
+    chain_rng.set_stream(12);
     for update in 1..=config.updates {
         if config.method == FetchMethod::Gofar && (update - 1) % config.target_every == 0 {
             // GoFAR: a cycle's discriminator steps first, each on a batch of its own
@@ -41,6 +45,9 @@ pub fn train_fetch(
             }
         }
         let mut t = sampler.sample(config.batch_size);
+        if config.method == FetchMethod::Am {
+            t.chain_goals(&mut chain_rng);
+        }
         // GoFAR adds each batch to the normalisers before using it.
         obs_norm.update(&t.obs);
         goal_norm.update(&t.goals);

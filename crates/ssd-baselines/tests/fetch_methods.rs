@@ -38,10 +38,9 @@ fn straight_lines(n: usize, seed: u64) -> FetchDataset {
 }
 
 /// Mean cosine between the policy's movement and the direction from a point to its goal.
-fn alignment(method: FetchMethod, updates: usize) -> f32 {
+fn alignment(config: FetchConfig) -> f32 {
     let data = straight_lines(256, 1);
-    let config =
-        FetchConfig { updates, batch_size: 128, hidden: vec![64, 64], ..FetchConfig::of(method) };
+    let config = FetchConfig { batch_size: 128, hidden: vec![64, 64], ..config };
     let device = ssd_model::BackendKind::Flex.device().unwrap();
     let policy = train_fetch(&data, &config, &device, |_, loss| assert!(loss.is_finite())).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(2);
@@ -66,16 +65,24 @@ fn alignment(method: FetchMethod, updates: usize) -> f32 {
 #[test]
 fn the_weighted_regressions_learn_to_move_toward_the_goal() {
     for method in [FetchMethod::Gcsl, FetchMethod::Wgcsl, FetchMethod::Gofar] {
-        let cos = alignment(method, 400);
+        let cos = alignment(FetchConfig { updates: 400, ..FetchConfig::of(method) });
         assert!(cos > 0.8, "{method}: mean cosine to the goal's direction {cos}");
     }
 }
 
 #[test]
-fn ddpg_learns_to_move_toward_the_goal() {
-    // Slower than the regressions: the actor follows a critic that must learn first.
-    let cos = alignment(FetchMethod::Ddpg, 2000);
-    assert!(cos > 0.5, "ddpg: mean cosine to the goal's direction {cos}");
+fn the_actor_critics_learn_to_move_toward_the_goal() {
+    // Slower than the regressions: the actor follows a critic that must learn first. AM's
+    // conservative term (linear in Q at random actions) swamps this toy's critic, whose data
+    // actions are as random as the term's: AM is checked with goal chaining alone.
+    let ddpg = FetchConfig { updates: 2000, ..FetchConfig::of(FetchMethod::Ddpg) };
+    let am = FetchConfig { conservative_weight: 0.0, ..ddpg.clone() };
+    let am = FetchConfig { method: FetchMethod::Am, ..am };
+    for config in [ddpg, am] {
+        let method = config.method;
+        let cos = alignment(config);
+        assert!(cos > 0.5, "{method}: mean cosine to the goal's direction {cos}");
+    }
 }
 
 #[test]
@@ -106,6 +113,21 @@ fn rewards_are_zero_where_the_next_achieved_goal_is_within_the_threshold() {
     for i in (0..200).filter(|i| batch.offsets[*i] == 0) {
         assert_eq!(batch.rewards[i], 0.0, "row {i}: the goal is the next achieved goal");
     }
+    // Actionable Models' chaining: the second half's goals permuted among themselves, their
+    // rewards recomputed; the first half untouched.
+    let mut chained = batch.clone();
+    chained.chain_goals(&mut ChaCha8Rng::seed_from_u64(4));
+    assert_eq!(chained.goals[..300], batch.goals[..300]);
+    assert_ne!(chained.goals[300..], batch.goals[300..]);
+    let (mut a, mut b) = (chained.goals[300..].to_vec(), batch.goals[300..].to_vec());
+    a.sort_by(f32::total_cmp);
+    b.sort_by(f32::total_cmp);
+    assert_eq!(a, b, "a permutation");
+    for i in 100..200 {
+        let ag = &chained.next_achieved[i * 3..][..3];
+        let reward = ssd_baselines::her::reward(ag, &chained.goals[i * 3..][..3]);
+        assert_eq!(chained.rewards[i], reward, "row {i}");
+    }
 }
 
 #[test]
@@ -122,6 +144,6 @@ fn settings_out_of_range_and_unknown_methods_are_clear_errors() {
         assert!(err.contains(says) && err.starts_with(config.method.name()), "{err}");
     }
     let err = "gofar2".parse::<FetchMethod>().unwrap_err().to_string();
-    assert!(err.contains("gcsl, wgcsl, gofar, ddpg"), "{err}");
+    assert!(err.contains("gcsl, wgcsl, gofar, am, ddpg"), "{err}");
     assert_eq!("wgcsl".parse::<FetchMethod>().unwrap(), FetchMethod::Wgcsl);
 }

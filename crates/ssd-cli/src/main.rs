@@ -48,7 +48,7 @@ enum Command {
     /// SVG) under results/<profile>/.
     ReproduceTables(commands::reproduce::Args),
     /// Train and evaluate one of the paper's baselines on our data, in SSD's evaluation loop
-    /// (for now GCSL, WGCSL and DDPG on Fetch: `ssd baseline wgcsl fetch-push`).
+    /// (for now the Fetch methods GCSL, WGCSL, GoFAR, AM and DDPG: `ssd baseline wgcsl fetch-push`).
     Baseline(commands::baseline::Args),
     /// Why a Maze2D run plans as it does: its critic's value toward the goal per maze cell and
     /// against the geodesic distance (figures under <RUN>/diagnostics/), or the same for a

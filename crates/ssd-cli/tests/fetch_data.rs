@@ -379,7 +379,7 @@ fn a_baseline_trains_and_evaluates_in_the_evaluation_loop() {
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("k.json")).unwrap()).unwrap();
     assert_eq!(k["config"]["keep_obs_dims"], 6);
     // The methods with a critic, at GoFAR's settings for each.
-    for (method, lr) in [("wgcsl", 5e-4), ("gofar", 1e-3), ("ddpg", 1e-3)] {
+    for (method, lr) in [("wgcsl", 5e-4), ("gofar", 1e-3), ("am", 1e-3), ("ddpg", 1e-3)] {
         let args = ["baseline", method, "fetch-reach", "--data", "reach.hdf5", "--updates", "30"];
         let out = ssd(dir.path(), &[&args[..], &["--episodes", "1", "--out", "m.json"]].concat());
         assert!(out.status.success(), "{}", text(&out));
@@ -390,7 +390,7 @@ fn a_baseline_trains_and_evaluates_in_the_evaluation_loop() {
         assert_eq!(m["config"]["critic_lr"], lr);
     }
     let unknown = ssd(dir.path(), &["baseline", "gofar2", "fetch-reach"]);
-    assert!(!unknown.status.success() && text(&unknown).contains("gcsl, wgcsl, gofar, ddpg"));
+    assert!(!unknown.status.success() && text(&unknown).contains("gcsl, wgcsl, gofar, am, ddpg"));
     // Data of another task's spaces is a clear error, before any training.
     let wrong = ssd(dir.path(), &["baseline", "gcsl", "fetch-push", "--data", "reach.hdf5"]);
     let t = text(&wrong);

@@ -13,7 +13,9 @@ use ssd_plan::FetchEvalConfig;
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The method, as GoFAR's framework runs it: `gcsl` (goal-conditioned supervised learning),
-    /// `wgcsl` (GCSL weighted by a TD critic's advantage) or `ddpg` (offline DDPG + HER).
+    /// `wgcsl` (GCSL weighted by a TD critic's advantage), `gofar` (occupancy matching with a
+    /// discriminator's reward), `am` (Actionable Models: goal chaining, conservative term) or
+    /// `ddpg` (offline DDPG + HER).
     pub method: FetchMethod,
     /// A Fetch task: fetch-reach, fetch-push, fetch-pick-and-place or fetch-slide.
     pub env: FetchTask,
