@@ -19,7 +19,21 @@ pub(crate) fn update(l: &mut Learner, b: &Batch) -> Result<Losses, BaselineError
     let clip = 1.0 / (1.0 - l.config.gamma);
     let q_pi = l.critics().online.forward(b.x.clone(), l.actor.forward(b.x.clone()).detach());
     let advantage = y.clone() - q_pi.clamp(-clip, 0.0).detach();
-    let weight = (b.discounts.clone() * advantage.exp().clamp_max(MAX_WEIGHT)).detach();
+    let weight = (b.discounts.clone() * advantage.clone().exp().clamp_max(MAX_WEIGHT)).detach();
+    if l.steps().is_multiple_of(1000) {
+        // `RUST_LOG=ssd_baselines=debug`: the weights' mean and how many hit the cap.
+        let w: Vec<f32> = weight.clone().into_data().try_to_vec().expect("f32");
+        let a: Vec<f32> = advantage.into_data().try_to_vec().expect("f32");
+        let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+        let capped = a.iter().filter(|x| x.exp() >= MAX_WEIGHT).count();
+        tracing::debug!(
+            step = l.steps(),
+            weight = mean(&w),
+            advantage = mean(&a),
+            capped,
+            "WGCSL weights"
+        );
+    }
     let error = (l.actor.forward(b.x.clone()) - b.actions.clone()).powi_scalar(2).mean_dim(1);
     let actor = l.actor_step((error * weight).mean(), "WGCSL actor loss")?;
     let q = l.critics().online.forward(b.x.clone(), b.actions.clone());
