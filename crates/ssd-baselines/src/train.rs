@@ -143,7 +143,7 @@ pub fn run_fetch(
     let train_seconds = started.elapsed().as_secs_f64();
     let shadow =
         ssd_plan::FetchEvalConfig { episodes: eval.episodes.min(AGREEMENT_EPISODES), ..eval };
-    let agreement = ssd_plan::expert_agreement(&policy, policy.obs_dim, task, shadow)?;
+    let agreement = ssd_plan::expert_agreement(&policy, None, policy.obs_dim, task, (shadow, 1))?;
     let eval = ssd_plan::evaluate_fetch_with(&policy, policy.obs_dim, task, eval)?;
     Ok(FetchRun {
         agreement,

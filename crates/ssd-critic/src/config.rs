@@ -91,6 +91,12 @@ pub struct CriticConfig {
     /// value must propagate far: see `ssd diagnose critic-fit`.
     #[serde(default = "one")]
     pub updates_per_step: usize,
+    /// Feed the heads normalised inputs (ours): each of `[s | a | g]` mapped by the dataset's
+    /// normalisers, which the trainer hands over ([`crate::Critic::set_input_scaling`]). The
+    /// paper is silent and the authors' critic sees raw values; on Fetch, whose positions vary
+    /// by centimetres around offsets of a metre, raw inputs leave the critic near its mean.
+    #[serde(default)]
+    pub normalize_inputs: bool,
 }
 
 fn one() -> usize {
@@ -110,6 +116,7 @@ impl Default for CriticConfig {
             target_heads: TargetHeads::Min,
             conservative: None,
             updates_per_step: 1,
+            normalize_inputs: false,
         }
     }
 }

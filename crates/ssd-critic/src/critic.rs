@@ -87,6 +87,15 @@ pub struct Critic {
     target: TwinQ,
     optim: ModuleOptimizer,
     steps: usize,
+    scaling: Option<InputScaling>,
+}
+
+/// A per-column affine map of the heads' input rows `[s | a | g]`:
+/// `x' = (x - shift) * scale - offset` (the form of a fitted normaliser).
+#[derive(Debug, Clone, PartialEq)]
+pub struct InputScaling {
+    /// `(shift, scale, offset)` of each input column.
+    pub columns: Vec<(f32, f32, f32)>,
 }
 
 impl std::fmt::Debug for Critic {
@@ -135,7 +144,21 @@ impl Critic {
         };
         let target = target.map(|t| t.valid().to_device(device)).unwrap_or_else(|| online.valid());
         let optim = optim.unwrap_or_else(|| AdamConfig::new().init());
-        Critic { config, dims, device: device.clone(), online, target, optim, steps }
+        Critic { config, dims, device: device.clone(), online, target, optim, steps, scaling: None }
+    }
+
+    /// Maps every input row by `scaling` from now on (see [`CriticConfig::normalize_inputs`]);
+    /// an error unless it has one column per input.
+    pub fn set_input_scaling(&mut self, scaling: InputScaling) -> Result<(), CriticError> {
+        if scaling.columns.len() != self.dims.input() {
+            return Err(CriticError::Shape(format!(
+                "an input scaling of {} columns for inputs of {}",
+                scaling.columns.len(),
+                self.dims.input()
+            )));
+        }
+        self.scaling = Some(scaling);
+        Ok(())
     }
 
     /// The options.
@@ -378,6 +401,13 @@ impl Critic {
             rows.extend_from_slice(&actions[i * d.action_dim..(i + 1) * d.action_dim]);
             rows.extend_from_slice(&goals[i * d.goal_dim..(i + 1) * d.goal_dim]);
         }
+        if let Some(scaling) = &self.scaling {
+            for row in rows.chunks_exact_mut(d.input()) {
+                for (x, &(shift, scale, offset)) in row.iter_mut().zip(&scaling.columns) {
+                    *x = (*x - shift) * scale - offset;
+                }
+            }
+        }
         if let Some(bad) = rows.iter().position(|v| !v.is_finite()) {
             return Err(CriticError::Shape(format!(
                 "row {} holds a non-finite input {}",
@@ -490,6 +520,23 @@ mod tests {
 
     fn target_min(c: &Critic, s: &[f32], a: &[f32], g: &[f32]) -> f32 {
         c.target_q(s, a, g).unwrap()[0]
+    }
+
+    #[test]
+    fn an_input_scaling_maps_every_row_before_the_heads() {
+        let mut c = critic(TargetKind::GoalChaining);
+        let plain = c.value(&[0.5, 1.0], &[0.0], &[0.5]).unwrap()[0];
+        // (x - shift) * scale - offset per column: state (2, 0.5, 0) maps 0.5 -> -0.75 and
+        // 1.0 -> -0.5; the action's column is the identity; the goal (0, 1, 1) 0.5 -> -0.5.
+        let columns = vec![(2.0, 0.5, 0.0), (2.0, 0.5, 0.0), (0.0, 1.0, 0.0), (0.0, 1.0, 1.0)];
+        c.set_input_scaling(InputScaling { columns }).unwrap();
+        let scaled = c.value(&[0.5, 1.0], &[0.0], &[0.5]).unwrap()[0];
+        let mut reference = critic(TargetKind::GoalChaining);
+        assert_eq!(scaled, reference.value(&[-0.75, -0.5], &[0.0], &[-0.5]).unwrap()[0]);
+        assert_ne!(scaled, plain);
+        let wrong = InputScaling { columns: vec![(0.0, 1.0, 0.0); 3] };
+        let err = reference.set_input_scaling(wrong).unwrap_err().to_string();
+        assert!(err.contains("3 columns for inputs of 4"), "{err}");
     }
 
     #[test]

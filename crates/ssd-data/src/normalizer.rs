@@ -91,6 +91,11 @@ impl Normalizer {
         }
     }
 
+    /// `(shift, scale, offset)` of every dimension: normalised = `(x - shift) * scale - offset`.
+    pub fn coefficients(&self) -> Vec<(f32, f32, f32)> {
+        (0..self.dim()).map(|j| self.affine(j)).collect()
+    }
+
     /// Normalises row-major `data` (`[*, dim]`) in place.
     pub fn normalize(&self, data: &mut [f32]) {
         let dim = self.dim();

@@ -39,10 +39,38 @@ pub struct AgreementReport {
     pub cosine_by_step: Vec<Option<f64>>,
     /// Mean ratio of the planned movement's length to the expert's.
     pub length_ratio: f64,
+    /// Plans sampled per step and episode (each compared on its own above).
+    pub samples: usize,
+    /// Over the first 10 steps: the mean cosine of the planned movement with the direction from
+    /// the achieved goal to the goal (the push's direction; for Reach, the expert's own) ...
+    pub early_toward_goal: f64,
+    /// ... and with the direction from the gripper to the object (`None` for Reach).
+    pub early_toward_object: Option<f64>,
+    /// With a critic: its value of the expert's actions against the discounted value they
+    /// earned, by the steps the expert still needed.
+    pub critic_reach: Vec<ReachBucket>,
+    /// With several samples: the mean cosine of their *average* first movement with the
+    /// expert's (near 1 where `cosine` is low: the plans scatter around the expert's action).
+    pub mean_action_cosine: Option<f64>,
     /// Steps compared over all episodes.
     pub compared: usize,
     /// The expert's own success on these episodes.
     pub expert_success: f64,
+}
+
+/// The critic's value of the expert's actions `n` steps before success, `n` in `first..=last`.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReachBucket {
+    /// Fewest steps to success in the bucket.
+    pub first: usize,
+    /// Most steps to success in the bucket.
+    pub last: usize,
+    /// Steps in the bucket.
+    pub steps: usize,
+    /// Mean `min(Q1, Q2)(s, a_expert, g)`.
+    pub critic: f64,
+    /// Mean `gamma^(n - 1)`, the value the critic is trained toward.
+    pub earned: f64,
 }
 
 impl AgreementReport {
@@ -54,7 +82,7 @@ impl AgreementReport {
         format!(
             "{} ({} expert episodes, v = {}, seed {}, expert success {:.2}): first planned \
              movement against the expert's: cosine {:.2} ± {:.2} over {} steps (steps 0-9 {:.2}, \
-             later {:.2}), length ratio {:.2}",
+             later {:.2}), length ratio {:.2}; steps 0-9 against the push's direction {:.2}{}{}",
             self.env,
             self.episodes,
             self.target_v,
@@ -65,7 +93,14 @@ impl AgreementReport {
             self.compared,
             mean(&early),
             mean(&late),
-            self.length_ratio
+            self.length_ratio,
+            self.early_toward_goal,
+            self.early_toward_object
+                .map_or(String::new(), |c| format!(", toward the object {c:.2}")),
+            self.mean_action_cosine.map_or(String::new(), |c| format!(
+                "; the average of {} plans' first movements: cosine {c:.2}",
+                self.samples
+            ))
         )
     }
 }
@@ -73,13 +108,16 @@ impl AgreementReport {
 /// Runs `config.episodes` episodes of `task` driven by the scripted expert, from the starts and
 /// goals that [`crate::evaluate_fetch_with`] uses for `config.seed`, and asks `source` for a plan
 /// (on the first `obs_dim` observation dims, at `config.target_v`) at every step before the goal
-/// is reached; compares each plan's first movement with the expert's.
+/// is reached; compares each plan's first movement with the expert's. With `samples > 1`, that
+/// many plans per step and episode, each compared, and their average compared too.
 pub fn expert_agreement(
     source: &dyn PlanSource,
+    critic: Option<&ssd_critic::Critic>,
     obs_dim: usize,
     task: FetchTask,
-    config: FetchEvalConfig,
+    (config, samples): (FetchEvalConfig, usize),
 ) -> Result<AgreementReport, PlanError> {
+    let samples = samples.max(1);
     let n = config.episodes;
     let (mut envs, mut experts, mut obs) = (Vec::new(), Vec::new(), Vec::new());
     for i in 0..n {
@@ -99,7 +137,11 @@ pub fn expert_agreement(
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     let mut per_episode = vec![Vec::new(); n];
     let (mut by_step, mut ratios) = (Vec::with_capacity(MAX_EPISODE_STEPS), Vec::new());
-    for _ in 0..MAX_EPISODE_STEPS {
+    let mut mean_cosines = Vec::new();
+    let (mut toward_goal, mut toward_object) = (Vec::new(), Vec::new());
+    // Per episode: the critic's value of each compared step, and the step it succeeded at.
+    let (mut valued, mut succeeded) = (vec![Vec::new(); n], vec![None; n]);
+    for t in 0..MAX_EPISODE_STEPS {
         let goals: Vec<[f64; 3]> = envs.iter().map(|e| e.target()).collect();
         let actions: Vec<[f64; 4]> =
             (0..n).map(|i| experts[i].action(&obs[i], &goals[i])).collect();
@@ -107,23 +149,51 @@ pub fn expert_agreement(
             .filter(|&i| goal_distance(&envs[i].achieved_goal(), &goals[i]) > 0.05)
             .filter(|&i| norm(&actions[i][..3]) > LEAST_MOVEMENT)
             .collect();
+        let rows: Vec<usize> = open.iter().flat_map(|&i| std::iter::repeat_n(i, samples)).collect();
         let states: Vec<Vec<f32>> =
-            open.iter().map(|&i| obs[i][..obs_dim].iter().map(|&x| x as f32).collect()).collect();
+            rows.iter().map(|&i| obs[i][..obs_dim].iter().map(|&x| x as f32).collect()).collect();
         let goal_rows: Vec<Vec<f32>> =
-            open.iter().map(|&i| goals[i].map(|x| x as f32).to_vec()).collect();
+            rows.iter().map(|&i| goals[i].map(|x| x as f32).to_vec()).collect();
         let plans = source.plans(&states, &goal_rows, config.target_v, &mut rng)?;
+        if let Some(critic) = critic {
+            let s: Vec<f32> =
+                open.iter().flat_map(|&i| obs[i][..obs_dim].iter().map(|&x| x as f32)).collect();
+            let a: Vec<f32> = open.iter().flat_map(|&i| actions[i].map(|x| x as f32)).collect();
+            let g: Vec<f32> = open.iter().flat_map(|&i| goals[i].map(|x| x as f32)).collect();
+            let q = critic.value(&s, &a, &g)?;
+            open.iter().zip(q).for_each(|(&i, q)| valued[i].push((t, q as f64)));
+        }
         let mut step = Vec::with_capacity(open.len());
-        for (&i, plan) in open.iter().zip(&plans) {
-            let planned: Vec<f64> = plan.actions[..3].iter().map(|&a| a as f64).collect();
+        for (&i, plans) in open.iter().zip(plans.chunks(samples)) {
             let expert = &actions[i][..3];
-            let cos = dot(&planned, expert) / (norm(&planned).max(1e-9) * norm(expert));
-            ratios.push(norm(&planned) / norm(expert));
-            per_episode[i].push(cos);
-            step.push(cos);
+            let cosine = |v: &[f64]| dot(v, expert) / (norm(v).max(1e-9) * norm(expert));
+            let mut average = [0.0f64; 3];
+            let ag = envs[i].achieved_goal();
+            let to_goal: Vec<f64> = (0..3).map(|j| goals[i][j] - ag[j]).collect();
+            let grip = envs[i].gripper_pos();
+            let to_object: Vec<f64> = (0..3).map(|j| ag[j] - grip[j]).collect();
+            for plan in plans {
+                let planned: Vec<f64> = plan.actions[..3].iter().map(|&a| a as f64).collect();
+                if t < 10 {
+                    let along = |d: &[f64]| dot(&planned, d) / (norm(&planned).max(1e-9) * norm(d));
+                    toward_goal.push(along(&to_goal));
+                    if norm(&to_object) > 1e-6 {
+                        toward_object.push(along(&to_object));
+                    }
+                }
+                (0..3).for_each(|j| average[j] += planned[j] / samples as f64);
+                ratios.push(norm(&planned) / norm(expert));
+                per_episode[i].push(cosine(&planned));
+                step.push(cosine(&planned));
+            }
+            mean_cosines.push(cosine(&average));
         }
         by_step.push((!step.is_empty()).then(|| step.iter().sum::<f64>() / step.len() as f64));
         for i in 0..n {
             obs[i] = envs[i].step(&actions[i])?.observation;
+            if succeeded[i].is_none() && envs[i].is_success() {
+                succeeded[i] = Some(t);
+            }
         }
     }
     let means: Vec<f64> = per_episode
@@ -134,6 +204,8 @@ pub fn expert_agreement(
     let compared = per_episode.iter().map(Vec::len).sum();
     let all: f64 = per_episode.iter().flatten().sum();
     let (_, cosine_stderr) = mean_and_stderr(&means);
+    let gamma = critic.map_or(0.98, |c| c.config().gamma);
+    let critic_reach = reach_buckets(&valued, &succeeded, gamma);
     let successes: Vec<f64> = envs.iter().map(|e| f64::from(u8::from(e.is_success()))).collect();
     Ok(AgreementReport {
         env: task.name().to_string(),
@@ -144,9 +216,50 @@ pub fn expert_agreement(
         cosine_stderr,
         cosine_by_step: by_step,
         length_ratio: ratios.iter().sum::<f64>() / ratios.len().max(1) as f64,
+        samples,
+        critic_reach,
+        early_toward_goal: toward_goal.iter().sum::<f64>() / toward_goal.len().max(1) as f64,
+        early_toward_object: (!toward_object.is_empty())
+            .then(|| toward_object.iter().sum::<f64>() / toward_object.len() as f64),
+        mean_action_cosine: (samples > 1)
+            .then(|| mean_cosines.iter().sum::<f64>() / mean_cosines.len().max(1) as f64),
         compared,
         expert_success: mean_and_stderr(&successes).0,
     })
+}
+
+/// The critic's values grouped by the steps the expert still needed (`succeeded[i]` the step
+/// whose action reached the goal): `n = success - t + 1` actions, earning `gamma^(n - 1)`.
+fn reach_buckets(
+    valued: &[Vec<(usize, f64)>],
+    succeeded: &[Option<usize>],
+    gamma: f64,
+) -> Vec<ReachBucket> {
+    let bounds = [(1, 5), (6, 10), (11, 15), (16, 20), (21, 30), (31, 50)];
+    bounds
+        .iter()
+        .filter_map(|&(first, last)| {
+            let rows: Vec<(f64, f64)> = valued
+                .iter()
+                .zip(succeeded)
+                .filter_map(|(v, s)| Some((v, (*s)?)))
+                .flat_map(|(v, s)| {
+                    v.iter().filter(move |(t, _)| *t <= s).map(move |(t, q)| (s - t + 1, *q))
+                })
+                .filter(|(steps, _)| (first..=last).contains(steps))
+                .map(|(steps, q)| (q, gamma.powi(steps as i32 - 1)))
+                .collect();
+            let mean =
+                |f: fn(&(f64, f64)) -> f64| rows.iter().map(f).sum::<f64>() / rows.len() as f64;
+            (!rows.is_empty()).then(|| ReachBucket {
+                first,
+                last,
+                steps: rows.len(),
+                critic: mean(|r| r.0),
+                earned: mean(|r| r.1),
+            })
+        })
+        .collect()
 }
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {

@@ -101,11 +101,15 @@ fn the_one_loop_evaluates_any_plan_source() {
 fn expert_agreement_tells_a_source_that_steers_as_the_expert_from_one_that_does_not() {
     let config = FetchEvalConfig { episodes: 4, target_v: 1.0, replan_every: 1, seed: 3 };
     let toward =
-        ssd_plan::expert_agreement(&ReachToward(1.0), 3, FetchTask::Reach, config).unwrap();
+        ssd_plan::expert_agreement(&ReachToward(1.0), None, 3, FetchTask::Reach, (config, 1))
+            .unwrap();
     assert_eq!(toward.expert_success, 1.0, "{}", toward.summary());
     assert!(toward.compared >= 4 && toward.cosine > 0.95, "{}", toward.summary());
-    let away = ssd_plan::expert_agreement(&ReachToward(-1.0), 3, FetchTask::Reach, config).unwrap();
+    let away =
+        ssd_plan::expert_agreement(&ReachToward(-1.0), None, 3, FetchTask::Reach, (config, 2))
+            .unwrap();
     assert!(away.cosine < -0.95, "{}", away.summary());
+    assert!(away.mean_action_cosine.is_some_and(|c| c < -0.95), "{}", away.summary());
     assert_eq!(away.cosine_by_step.len(), 50);
 }
 

@@ -122,6 +122,8 @@ pub struct FetchDiagnosis {
     pub target_values: Vec<f32>,
     /// Expert episodes per target value.
     pub episodes: usize,
+    /// Plans sampled per step and episode (more than 1: their average is compared too).
+    pub samples: usize,
     /// Seed of the episodes and of the sampling noise.
     pub seed: u64,
     /// Where to write (`None`: `<run>/diagnostics`).
@@ -148,22 +150,44 @@ pub fn diagnose_fetch_run(
     let planner = ssd_plan::Planner::new(&model, &diffusion, &normalizers)
         .with_slices(config.eval.data_parallel);
     let obs_dim = model.shape().obs_dim;
+    let device = ssd_model::BackendKind::Flex.device().map_err(TrainError::from)?;
+    let critic = load_critic(&checkpoint, &config, model.shape(), &device)?;
     let values = if args.target_values.is_empty() {
         vec![config.eval.target_v]
     } else {
         args.target_values.clone()
     };
     let mut reports = Vec::new();
-    for target_v in values {
+    for &target_v in &values {
         let eval = ssd_plan::FetchEvalConfig {
             episodes: args.episodes,
             target_v,
             replan_every: 1,
             seed: args.seed,
         };
-        let report =
-            ssd_plan::expert_agreement(&planner, obs_dim, task, eval).map_err(TrainError::from)?;
+        let report = ssd_plan::expert_agreement(
+            &planner,
+            Some(&critic),
+            obs_dim,
+            task,
+            (eval, args.samples),
+        )
+        .map_err(TrainError::from)?;
         out(report.summary());
+        if target_v == values[0] {
+            for b in &report.critic_reach {
+                say!(
+                    out,
+                    "  the critic's value of the expert's actions {}-{} steps before success: {:.3} \
+                     (earned gamma^(n-1): {:.3}; {} steps)",
+                    b.first,
+                    b.last,
+                    b.critic,
+                    b.earned,
+                    b.steps
+                );
+            }
+        }
         reports.push(report);
     }
     let folder = args.out.clone().unwrap_or_else(|| args.run.join("diagnostics"));
@@ -267,7 +291,7 @@ pub fn critic_fit(
         out,
         "updates  td loss   Q mean  rank corr (all goals)  reach (all)  rank corr (G)  reach (G)    s"
     );
-    let (_, profile) = fit_critic(config, &prepared.store, &fit, |p| {
+    let (_, profile) = fit_critic(config, &prepared, &fit, |p| {
         say!(
             out,
             "{:7}  {:7.5}  {:7.4}  {:21.3}  {:11.2}  {:13.3}  {:>4}/{:<4}  {:5.0}",

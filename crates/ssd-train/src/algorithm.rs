@@ -105,7 +105,8 @@ impl Ssd {
             action_dim: shape.action_dim,
             goal_dim: shape.goal_dim,
         };
-        let critic = Critic::new(config.critic.clone(), dims, seed.wrapping_add(1), device)?;
+        let mut critic = Critic::new(config.critic.clone(), dims, seed.wrapping_add(1), device)?;
+        crate::run::scale_critic_inputs(&mut critic, &normalizers)?;
         let ema = Ema::new(config.ema, &model);
         Ok(Ssd {
             model,

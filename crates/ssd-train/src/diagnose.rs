@@ -257,7 +257,7 @@ pub struct CriticFit<'a> {
 /// Returns the critic and the final profile.
 pub fn fit_critic(
     config: &ExperimentConfig,
-    store: &EpisodeStore,
+    prepared: &crate::datasets::PreparedData,
     fit: &CriticFit,
     mut on_point: impl FnMut(&CriticFitPoint),
 ) -> Result<(Critic, ValueProfile), TrainError> {
@@ -268,6 +268,7 @@ pub fn fit_critic(
                 .into(),
         });
     }
+    let store = &prepared.store;
     let device = config.train.backend.device()?;
     let dims = CriticDims {
         state_dim: store.obs_dim(),
@@ -276,6 +277,7 @@ pub fn fit_critic(
     };
     let mut critic =
         Critic::new(config.critic.clone(), dims, config.train.seed.wrapping_add(1), &device)?;
+    crate::run::scale_critic_inputs(&mut critic, &prepared.normalizers())?;
     let sampler = WindowSampler::new(store, config.sampler.clone())
         .map_err(|e| TrainError::Config { path: "sampler".into(), message: e.to_string() })?;
     let sampled = sample_states(store, fit.grid, fit.states, config.sampler.seed);

@@ -43,6 +43,10 @@ pub struct FetchArgs {
     /// Expert episodes per target value.
     #[arg(long, default_value_t = 20)]
     pub episodes: usize,
+    /// Plans sampled per step and episode; with more than 1 the cosine of their average
+    /// movement is printed too (high where single plans scatter around the expert's action).
+    #[arg(long, default_value_t = 1)]
+    pub samples: usize,
     /// Seed of the episodes and of the sampling noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -108,9 +112,10 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
             diagnose_run(&diagnosis, &mut say)?;
         }
         Command::Fetch(a) => {
-            let FetchArgs { run, target_v, episodes, seed, checkpoint, out } = a;
+            let FetchArgs { run, target_v, episodes, samples, seed, checkpoint, out } = a;
+            let target_values = target_v;
             let diagnosis =
-                FetchDiagnosis { run, checkpoint, target_values: target_v, episodes, seed, out };
+                FetchDiagnosis { run, checkpoint, target_values, episodes, samples, seed, out };
             diagnose_fetch_run(&diagnosis, &mut say)?;
         }
         Command::CriticFit(a) => {
