@@ -1,10 +1,8 @@
 //! What the Fetch methods share: a batch as tensors, the actor with its optimiser, and for the
-//! methods with a critic, GoFAR's `Q(s, a, g)` (`models.py`: `[s | g | a]` -> 3 x 256 ReLU -> 1),
-//! its TD target `clip(r + gamma Q'(s', pi'(s', g), g), -1 / (1 - gamma), 0)` from the target
+//! methods with a critic ([`crate::nets::QNet`]), its TD target `clip(r + gamma Q'(s', pi'(s', g), g), -1 / (1 - gamma), 0)` from the target
 //! networks, and their Polyak steps.
 
 use burn::module::Module;
-use burn::nn::Linear;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use ssd_critic::soft_update;
@@ -13,31 +11,8 @@ use ssd_data::{FETCH_ACTION_DIM, FETCH_GOAL_DIM};
 use crate::config::{FetchConfig, FetchMethod};
 use crate::error::BaselineError;
 use crate::her::Transitions;
-use crate::policy::{Actor, relu_mlp, xavier_layers};
-
-/// The critic network `Q(s, a, g)`.
-#[derive(Module, Debug)]
-pub struct QNet {
-    layers: Vec<Linear>,
-}
-
-impl QNet {
-    /// Layers of the given widths (input `obs + goal + act`, output 1), Xavier-uniform weights
-    /// from stream 8 of `seed` (the actor's is 7), zero biases.
-    pub fn new(widths: &[usize], seed: u64, device: &Device) -> Self {
-        QNet { layers: xavier_layers(widths, seed, 8, device) }
-    }
-
-    /// `Q` of `[B, obs + goal]` inputs and `[B, act]` actions: `[B, 1]`, unbounded.
-    pub fn forward(&self, x: Tensor<2>, actions: Tensor<2>) -> Tensor<2> {
-        self.forward_input(Tensor::cat(vec![x, actions], 1))
-    }
-
-    /// The network of its whole input row (GoFAR's value `V(s, g)` is one without actions).
-    pub fn forward_input(&self, x: Tensor<2>) -> Tensor<2> {
-        relu_mlp(&self.layers, x)
-    }
-}
+use crate::nets::{GofarNets, QNet};
+use crate::policy::Actor;
 
 /// One sampled batch as tensors, its observations and goals normalised: on the training
 /// (autodiff) device, but for what only the target networks read, on the plain device.
@@ -114,6 +89,9 @@ pub(crate) struct Critics {
     optim: ModuleOptimizer,
 }
 
+/// A method's update of the learner's networks on a batch.
+pub(crate) type UpdateRule = fn(&mut Learner, &Batch) -> Result<Losses, BaselineError>;
+
 /// The losses of one update.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Losses {
@@ -130,7 +108,7 @@ pub(crate) struct Learner {
     actor_optim: ModuleOptimizer,
     pub critic: Option<Critics>,
     /// GoFAR's value and discriminator.
-    pub gofar: Option<crate::gofar::Nets>,
+    pub gofar: Option<GofarNets>,
     steps: usize,
 }
 
@@ -153,23 +131,17 @@ impl Learner {
             }
         });
         let gofar = (config.method == FetchMethod::Gofar)
-            .then(|| crate::gofar::Nets::new(od, &config.hidden, config.seed, device));
+            .then(|| GofarNets::new(od, &config.hidden, config.seed, device));
         let actor_optim = AdamConfig::new().init();
         let device = device.clone();
         Learner { config: config.clone(), device, actor, actor_optim, critic, gofar, steps: 0 }
     }
 
-    /// One update of the configured method on `batch`; then, every `target_every` updates, the
+    /// One update of `batch` by the method's `rule`; then, every `target_every` updates, the
     /// Polyak step of the target networks.
-    pub fn update(&mut self, batch: &Batch) -> Result<Losses, BaselineError> {
+    pub fn update(&mut self, batch: &Batch, rule: UpdateRule) -> Result<Losses, BaselineError> {
         self.steps += 1;
-        let losses = match self.config.method {
-            FetchMethod::Gcsl => crate::gcsl::update(self, batch)?,
-            FetchMethod::Wgcsl => crate::wgcsl::update(self, batch)?,
-            FetchMethod::Ddpg => crate::ddpg::update(self, batch)?,
-            FetchMethod::Gofar => crate::gofar::update(self, batch)?,
-            FetchMethod::Am => crate::am::update(self, batch)?,
-        };
+        let losses = rule(self, batch)?;
         if let Some(c) = self.critic.as_mut()
             && self.steps.is_multiple_of(self.config.target_every)
         {

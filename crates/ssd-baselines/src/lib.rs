@@ -8,13 +8,13 @@
 //!   data's actions);
 //! - `wgcsl`: WGCSL (the same regression weighted by a TD critic's advantage and the offset);
 //! - `gofar`: GoFAR (no relabelling; a discriminator's reward, a value on the chi-square dual,
-//!   the regression weighted by `max(0, e + 1)`; [`gofar::Discriminator`]);
+//!   the regression weighted by `max(0, e + 1)`; [`nets::Discriminator`]);
 //! - `am`: Actionable Models, offline (a TD critic with goal chaining and a conservative term,
 //!   the actor ascending it);
 //! - `ddpg`: offline DDPG with HER relabelling (the actor ascends a TD critic);
 //! - [`her`]: GoFAR's transition sampler; [`normalizer`]: its running normaliser;
 //! - [`policy`]: its actor and a trained [`policy::GoalPolicy`], a plan source of one-action
-//!   plans; [`learner::QNet`]: its critic.
+//!   plans; [`nets`]: the critic `QNet` and GoFAR's discriminator.
 //!
 //! Not yet: IQL, Diffuser and its guided variants and Decision Diffuser
 //! on Maze2D.
@@ -54,9 +54,10 @@ mod config;
 mod ddpg;
 mod error;
 mod gcsl;
-pub mod gofar;
+mod gofar;
 pub mod her;
 pub mod learner;
+pub mod nets;
 pub mod normalizer;
 pub mod policy;
 pub mod train;

@@ -11,7 +11,7 @@ use ssd_data::FetchDataset;
 use crate::config::{FetchConfig, FetchMethod};
 use crate::error::BaselineError;
 use crate::her::HerSampler;
-use crate::learner::{Batch, Learner};
+use crate::learner::{Batch, Learner, UpdateRule};
 use crate::normalizer::RunningNormalizer;
 use crate::policy::GoalPolicy;
 
@@ -28,6 +28,7 @@ pub fn train_fetch(
     let mut sampler = sampler.keep_obs_dims(od);
     let train_device = device.clone().autodiff();
     let mut learner = Learner::new(config, od, &train_device);
+    let rule = update_rule(config.method);
     let (mut obs_norm, mut goal_norm) = (RunningNormalizer::new(od), RunningNormalizer::new(3));
     // Actionable Models' permutations: stream 12 of the seed.
     let mut chain_rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed);
@@ -56,7 +57,8 @@ pub fn train_fetch(
         obs_norm.normalize(&mut t.first_obs);
         goal_norm.normalize(&mut t.goals);
         goal_norm.normalize(&mut t.achieved);
-        let losses = learner.update(&Batch::new(&t, od, config.gamma, (&train_device, device)))?;
+        let batch = Batch::new(&t, od, config.gamma, (&train_device, device));
+        let losses = learner.update(&batch, rule)?;
         if update % 1000 == 0
             && let Some(critic) = losses.critic
         {
@@ -65,6 +67,17 @@ pub fn train_fetch(
         on_update(update, losses.actor);
     }
     Ok(GoalPolicy { actor: learner.actor.valid(), obs: obs_norm, goal: goal_norm, obs_dim: od })
+}
+
+/// The method's update, one file each.
+fn update_rule(method: FetchMethod) -> UpdateRule {
+    match method {
+        FetchMethod::Gcsl => crate::gcsl::update,
+        FetchMethod::Wgcsl => crate::wgcsl::update,
+        FetchMethod::Gofar => crate::gofar::update,
+        FetchMethod::Am => crate::am::update,
+        FetchMethod::Ddpg => crate::ddpg::update,
+    }
 }
 
 /// A Fetch baseline's run on a dataset file, trained and evaluated.

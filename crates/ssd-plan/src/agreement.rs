@@ -119,8 +119,62 @@ pub fn expert_agreement(
 ) -> Result<AgreementReport, PlanError> {
     let samples = samples.max(1);
     let n = config.episodes;
+    let (mut envs, mut experts, mut obs) = expert_episodes(task, config)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    let mut tally = Tally::new(n, samples);
+    for t in 0..MAX_EPISODE_STEPS {
+        let goals: Vec<[f64; 3]> = envs.iter().map(|e| e.target()).collect();
+        let actions: Vec<[f64; 4]> =
+            (0..n).map(|i| experts[i].action(&obs[i], &goals[i])).collect();
+        let open: Vec<usize> = (0..n)
+            .filter(|&i| goal_distance(&envs[i].achieved_goal(), &goals[i]) > 0.05)
+            .filter(|&i| norm(&actions[i][..3]) > LEAST_MOVEMENT)
+            .collect();
+        let state = |i: usize| obs[i][..obs_dim].iter().map(|&x| x as f32).collect::<Vec<f32>>();
+        let rows: Vec<usize> = open.iter().flat_map(|&i| std::iter::repeat_n(i, samples)).collect();
+        let states: Vec<Vec<f32>> = rows.iter().map(|&i| state(i)).collect();
+        let goal_rows: Vec<Vec<f32>> =
+            rows.iter().map(|&i| goals[i].map(|x| x as f32).to_vec()).collect();
+        let plans = source.plans(&states, &goal_rows, config.target_v, &mut rng)?;
+        if let Some(critic) = critic {
+            let s: Vec<f32> = open.iter().flat_map(|&i| state(i)).collect();
+            let a: Vec<f32> = open.iter().flat_map(|&i| actions[i].map(|x| x as f32)).collect();
+            let g: Vec<f32> = open.iter().flat_map(|&i| goals[i].map(|x| x as f32)).collect();
+            let q = critic.value(&s, &a, &g)?;
+            open.iter().zip(q).for_each(|(&i, q)| tally.valued[i].push((t, q as f64)));
+        }
+        let mut step = Vec::with_capacity(open.len());
+        for (&i, plans) in open.iter().zip(plans.chunks(samples)) {
+            let ag = envs[i].achieved_goal();
+            let to_goal: Vec<f64> = (0..3).map(|j| goals[i][j] - ag[j]).collect();
+            let grip = envs[i].gripper_pos();
+            let to_object: Vec<f64> = (0..3).map(|j| ag[j] - grip[j]).collect();
+            let directions = (&actions[i][..3], &to_goal[..], &to_object[..]);
+            step.extend(tally.record(i, t, plans, directions));
+        }
+        tally
+            .by_step
+            .push((!step.is_empty()).then(|| step.iter().sum::<f64>() / step.len() as f64));
+        for i in 0..n {
+            obs[i] = envs[i].step(&actions[i])?.observation;
+            if tally.succeeded[i].is_none() && envs[i].is_success() {
+                tally.succeeded[i] = Some(t);
+            }
+        }
+    }
+    let gamma = critic.map_or(0.98, |c| c.config().gamma);
+    let successes: Vec<f64> = envs.iter().map(|e| f64::from(u8::from(e.is_success()))).collect();
+    Ok(tally.report(task, config, gamma, mean_and_stderr(&successes).0))
+}
+
+/// Environments, their experts and their current observations.
+type Episodes = (Vec<FetchEnv>, Vec<FetchExpert>, Vec<Vec<f64>>);
+
+/// The episodes of `config` (the evaluation's starts and goals) with their experts, and their
+/// first observations; Slide's expert gets its strike planned first, as for the datasets.
+fn expert_episodes(task: FetchTask, config: FetchEvalConfig) -> Result<Episodes, PlanError> {
     let (mut envs, mut experts, mut obs) = (Vec::new(), Vec::new(), Vec::new());
-    for i in 0..n {
+    for i in 0..config.episodes {
         let mut env = FetchEnv::new(task)?;
         env.reset(episode_seed(config.seed, i));
         let mut expert = FetchExpert::new(task);
@@ -134,98 +188,99 @@ pub fn expert_agreement(
         envs.push(env);
         experts.push(expert);
     }
-    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-    let mut per_episode = vec![Vec::new(); n];
-    let (mut by_step, mut ratios) = (Vec::with_capacity(MAX_EPISODE_STEPS), Vec::new());
-    let mut mean_cosines = Vec::new();
-    let (mut toward_goal, mut toward_object) = (Vec::new(), Vec::new());
-    // Per episode: the critic's value of each compared step, and the step it succeeded at.
-    let (mut valued, mut succeeded) = (vec![Vec::new(); n], vec![None; n]);
-    for t in 0..MAX_EPISODE_STEPS {
-        let goals: Vec<[f64; 3]> = envs.iter().map(|e| e.target()).collect();
-        let actions: Vec<[f64; 4]> =
-            (0..n).map(|i| experts[i].action(&obs[i], &goals[i])).collect();
-        let open: Vec<usize> = (0..n)
-            .filter(|&i| goal_distance(&envs[i].achieved_goal(), &goals[i]) > 0.05)
-            .filter(|&i| norm(&actions[i][..3]) > LEAST_MOVEMENT)
-            .collect();
-        let rows: Vec<usize> = open.iter().flat_map(|&i| std::iter::repeat_n(i, samples)).collect();
-        let states: Vec<Vec<f32>> =
-            rows.iter().map(|&i| obs[i][..obs_dim].iter().map(|&x| x as f32).collect()).collect();
-        let goal_rows: Vec<Vec<f32>> =
-            rows.iter().map(|&i| goals[i].map(|x| x as f32).to_vec()).collect();
-        let plans = source.plans(&states, &goal_rows, config.target_v, &mut rng)?;
-        if let Some(critic) = critic {
-            let s: Vec<f32> =
-                open.iter().flat_map(|&i| obs[i][..obs_dim].iter().map(|&x| x as f32)).collect();
-            let a: Vec<f32> = open.iter().flat_map(|&i| actions[i].map(|x| x as f32)).collect();
-            let g: Vec<f32> = open.iter().flat_map(|&i| goals[i].map(|x| x as f32)).collect();
-            let q = critic.value(&s, &a, &g)?;
-            open.iter().zip(q).for_each(|(&i, q)| valued[i].push((t, q as f64)));
-        }
-        let mut step = Vec::with_capacity(open.len());
-        for (&i, plans) in open.iter().zip(plans.chunks(samples)) {
-            let expert = &actions[i][..3];
-            let cosine = |v: &[f64]| dot(v, expert) / (norm(v).max(1e-9) * norm(expert));
-            let mut average = [0.0f64; 3];
-            let ag = envs[i].achieved_goal();
-            let to_goal: Vec<f64> = (0..3).map(|j| goals[i][j] - ag[j]).collect();
-            let grip = envs[i].gripper_pos();
-            let to_object: Vec<f64> = (0..3).map(|j| ag[j] - grip[j]).collect();
-            for plan in plans {
-                let planned: Vec<f64> = plan.actions[..3].iter().map(|&a| a as f64).collect();
-                if t < 10 {
-                    let along = |d: &[f64]| dot(&planned, d) / (norm(&planned).max(1e-9) * norm(d));
-                    toward_goal.push(along(&to_goal));
-                    if norm(&to_object) > 1e-6 {
-                        toward_object.push(along(&to_object));
-                    }
-                }
-                (0..3).for_each(|j| average[j] += planned[j] / samples as f64);
-                ratios.push(norm(&planned) / norm(expert));
-                per_episode[i].push(cosine(&planned));
-                step.push(cosine(&planned));
-            }
-            mean_cosines.push(cosine(&average));
-        }
-        by_step.push((!step.is_empty()).then(|| step.iter().sum::<f64>() / step.len() as f64));
-        for i in 0..n {
-            obs[i] = envs[i].step(&actions[i])?.observation;
-            if succeeded[i].is_none() && envs[i].is_success() {
-                succeeded[i] = Some(t);
-            }
+    Ok((envs, experts, obs))
+}
+
+/// What [`expert_agreement`] gathers step by step.
+struct Tally {
+    samples: usize,
+    per_episode: Vec<Vec<f64>>,
+    by_step: Vec<Option<f64>>,
+    ratios: Vec<f64>,
+    mean_cosines: Vec<f64>,
+    toward_goal: Vec<f64>,
+    toward_object: Vec<f64>,
+    /// Per episode: the critic's value of each compared step, and the step it succeeded at.
+    valued: Vec<Vec<(usize, f64)>>,
+    succeeded: Vec<Option<usize>>,
+}
+
+impl Tally {
+    fn new(n: usize, samples: usize) -> Self {
+        Tally {
+            samples,
+            per_episode: vec![Vec::new(); n],
+            by_step: Vec::with_capacity(MAX_EPISODE_STEPS),
+            ratios: Vec::new(),
+            mean_cosines: Vec::new(),
+            toward_goal: Vec::new(),
+            toward_object: Vec::new(),
+            valued: vec![Vec::new(); n],
+            succeeded: vec![None; n],
         }
     }
-    let means: Vec<f64> = per_episode
-        .iter()
-        .filter(|c| !c.is_empty())
-        .map(|c| c.iter().sum::<f64>() / c.len() as f64)
-        .collect();
-    let compared = per_episode.iter().map(Vec::len).sum();
-    let all: f64 = per_episode.iter().flatten().sum();
-    let (_, cosine_stderr) = mean_and_stderr(&means);
-    let gamma = critic.map_or(0.98, |c| c.config().gamma);
-    let critic_reach = reach_buckets(&valued, &succeeded, gamma);
-    let successes: Vec<f64> = envs.iter().map(|e| f64::from(u8::from(e.is_success()))).collect();
-    Ok(AgreementReport {
-        env: task.name().to_string(),
-        episodes: n,
-        target_v: config.target_v,
-        seed: config.seed,
-        cosine: all / (compared as f64).max(1.0),
-        cosine_stderr,
-        cosine_by_step: by_step,
-        length_ratio: ratios.iter().sum::<f64>() / ratios.len().max(1) as f64,
-        samples,
-        critic_reach,
-        early_toward_goal: toward_goal.iter().sum::<f64>() / toward_goal.len().max(1) as f64,
-        early_toward_object: (!toward_object.is_empty())
-            .then(|| toward_object.iter().sum::<f64>() / toward_object.len() as f64),
-        mean_action_cosine: (samples > 1)
-            .then(|| mean_cosines.iter().sum::<f64>() / mean_cosines.len().max(1) as f64),
-        compared,
-        expert_success: mean_and_stderr(&successes).0,
-    })
+
+    /// Episode `i`'s plans at step `t` against the expert's movement, the direction from the
+    /// achieved goal to the goal and the one from the gripper to the object; returns the
+    /// plans' cosines with the expert's movement.
+    fn record(
+        &mut self,
+        i: usize,
+        t: usize,
+        plans: &[crate::lockstep::Plan],
+        (expert, to_goal, to_object): (&[f64], &[f64], &[f64]),
+    ) -> Vec<f64> {
+        let cosine = |v: &[f64], d: &[f64]| dot(v, d) / (norm(v).max(1e-9) * norm(d));
+        let mut average = [0.0f64; 3];
+        let mut cosines = Vec::with_capacity(plans.len());
+        for plan in plans {
+            let planned: Vec<f64> = plan.actions[..3].iter().map(|&a| a as f64).collect();
+            if t < 10 {
+                self.toward_goal.push(cosine(&planned, to_goal));
+                if norm(to_object) > 1e-6 {
+                    self.toward_object.push(cosine(&planned, to_object));
+                }
+            }
+            (0..3).for_each(|j| average[j] += planned[j] / self.samples as f64);
+            self.ratios.push(norm(&planned) / norm(expert));
+            cosines.push(cosine(&planned, expert));
+        }
+        self.per_episode[i].extend(&cosines);
+        self.mean_cosines.push(cosine(&average, expert));
+        cosines
+    }
+
+    fn report(
+        self,
+        task: FetchTask,
+        config: FetchEvalConfig,
+        gamma: f64,
+        expert_success: f64,
+    ) -> AgreementReport {
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        let means: Vec<f64> =
+            self.per_episode.iter().filter(|c| !c.is_empty()).map(|c| mean(c)).collect();
+        let compared = self.per_episode.iter().map(Vec::len).sum();
+        let all: f64 = self.per_episode.iter().flatten().sum();
+        AgreementReport {
+            env: task.name().to_string(),
+            episodes: config.episodes,
+            target_v: config.target_v,
+            seed: config.seed,
+            cosine: all / (compared as f64).max(1.0),
+            cosine_stderr: mean_and_stderr(&means).1,
+            length_ratio: mean(&self.ratios),
+            samples: self.samples,
+            critic_reach: reach_buckets(&self.valued, &self.succeeded, gamma),
+            early_toward_goal: mean(&self.toward_goal),
+            early_toward_object: (!self.toward_object.is_empty())
+                .then(|| mean(&self.toward_object)),
+            mean_action_cosine: (self.samples > 1).then(|| mean(&self.mean_cosines)),
+            cosine_by_step: self.by_step,
+            compared,
+            expert_success,
+        }
+    }
 }
 
 /// The critic's values grouped by the steps the expert still needed (`succeeded[i]` the step

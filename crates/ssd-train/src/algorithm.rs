@@ -106,7 +106,7 @@ impl Ssd {
             goal_dim: shape.goal_dim,
         };
         let mut critic = Critic::new(config.critic.clone(), dims, seed.wrapping_add(1), device)?;
-        crate::run::scale_critic_inputs(&mut critic, &normalizers)?;
+        scale_critic_inputs(&mut critic, &normalizers)?;
         let ema = Ema::new(config.ema, &model);
         Ok(Ssd {
             model,
@@ -320,4 +320,20 @@ pub fn diffusion_inputs(
             value: tensor(value.to_vec(), 1),
         },
     ))
+}
+
+/// Hands the critic the dataset's normalisers as its input scaling where its config asks for
+/// it (`critic.normalize_inputs`); a no-op otherwise.
+pub fn scale_critic_inputs(
+    critic: &mut Critic,
+    normalizers: &Normalizers,
+) -> Result<(), TrainError> {
+    if !critic.config().normalize_inputs {
+        return Ok(());
+    }
+    let columns = [&normalizers.obs, &normalizers.act, &normalizers.goal]
+        .iter()
+        .flat_map(|n| n.coefficients())
+        .collect();
+    Ok(critic.set_input_scaling(ssd_critic::InputScaling { columns })?)
 }

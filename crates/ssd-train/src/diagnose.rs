@@ -277,7 +277,7 @@ pub fn fit_critic(
     };
     let mut critic =
         Critic::new(config.critic.clone(), dims, config.train.seed.wrapping_add(1), &device)?;
-    crate::run::scale_critic_inputs(&mut critic, &prepared.normalizers())?;
+    crate::algorithm::scale_critic_inputs(&mut critic, &prepared.normalizers())?;
     let sampler = WindowSampler::new(store, config.sampler.clone())
         .map_err(|e| TrainError::Config { path: "sampler".into(), message: e.to_string() })?;
     let sampled = sample_states(store, fit.grid, fit.states, config.sampler.seed);

@@ -270,25 +270,9 @@ pub fn load_checkpoint(
         Some(optim("critic-optim.bpk")?),
         critic_steps,
     );
-    scale_critic_inputs(&mut ssd.critic, &ssd.normalizers)?;
+    crate::algorithm::scale_critic_inputs(&mut ssd.critic, &ssd.normalizers)?;
     ssd.step = step;
     Ok(ssd)
-}
-
-/// Hands the critic the dataset's normalisers as its input scaling where its config asks for
-/// it (`critic.normalize_inputs`); a no-op otherwise.
-pub fn scale_critic_inputs(
-    critic: &mut Critic,
-    normalizers: &Normalizers,
-) -> Result<(), TrainError> {
-    if !critic.config().normalize_inputs {
-        return Ok(());
-    }
-    let columns = [&normalizers.obs, &normalizers.act, &normalizers.goal]
-        .iter()
-        .flat_map(|n| n.coefficients())
-        .collect();
-    Ok(critic.set_input_scaling(ssd_critic::InputScaling { columns })?)
 }
 
 /// The critic of the checkpoint folder `dir`, its online heads only (no target heads or
@@ -303,7 +287,10 @@ pub fn load_critic(
     let online = load_online_heads(dir, config, dims, device)?;
     let mut critic = Critic::from_parts(config.critic.clone(), dims, device, online, None, None, 0);
     if config.critic.normalize_inputs {
-        scale_critic_inputs(&mut critic, &CheckpointState::read(dir)?.into_normalizers())?;
+        crate::algorithm::scale_critic_inputs(
+            &mut critic,
+            &CheckpointState::read(dir)?.into_normalizers(),
+        )?;
     }
     Ok(critic)
 }
