@@ -94,6 +94,10 @@ pub struct FetchConfig {
     pub target_every: usize,
     /// DDPG's weight of the squared action in the actor's loss (GoFAR: 1).
     pub action_l2: f64,
+    /// WGCSL's `gamma^d` factor in its weights (GoFAR's code: on; the WGCSL authors advise
+    /// dropping it on the random datasets of the harder tasks).
+    #[serde(default = "yes")]
+    pub discount_weights: bool,
     /// Actionable Models' weight of the conservative term in the critic's loss (GoFAR: 1).
     pub conservative_weight: f64,
     /// GoFAR's discriminator: Adam's learning rate (5e-4) ...
@@ -106,6 +110,10 @@ pub struct FetchConfig {
     /// GoFAR; SSD's Fetch configs keep 11, the authors' choice).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub keep_obs_dims: Option<usize>,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl FetchConfig {
@@ -128,6 +136,7 @@ impl FetchConfig {
             polyak: 0.05,
             target_every: 20,
             action_l2: 1.0,
+            discount_weights: true,
             conservative_weight: 1.0,
             discriminator_lr: 5e-4,
             gradient_penalty: 0.01,

@@ -5,7 +5,8 @@
 //! `A = y - clip(Q(s, pi(s, g), g), -50, 0)`, `w = gamma^d * min(exp(A), 10)`,
 //! `L_pi = mean(w * (pi(s, g) - a)^2)`, `L_Q = mean((y - Q(s, a, g))^2)`,
 //!
-//! with `y` the TD target and `d` the relabelling offset; the actor's step, then the critic's.
+//! with `y` the TD target and `d` the relabelling offset (the `gamma^d` factor can be dropped:
+//! `discount_weights`); the actor's step, then the critic's.
 //! No best-advantage filter and no constant `C` (the WGCSL paper's; GoFAR's code has neither).
 
 use crate::error::BaselineError;
@@ -19,7 +20,10 @@ pub(crate) fn update(l: &mut Learner, b: &Batch) -> Result<Losses, BaselineError
     let clip = 1.0 / (1.0 - l.config.gamma);
     let q_pi = l.critics().online.forward(b.x.clone(), l.actor.forward(b.x.clone()).detach());
     let advantage = y.clone() - q_pi.clamp(-clip, 0.0).detach();
-    let weight = (b.discounts.clone() * advantage.clone().exp().clamp_max(MAX_WEIGHT)).detach();
+    let mut weight = advantage.clone().exp().clamp_max(MAX_WEIGHT).detach();
+    if l.config.discount_weights {
+        weight = b.discounts.clone() * weight;
+    }
     if l.steps().is_multiple_of(1000) {
         // `RUST_LOG=ssd_baselines=debug`: the weights' mean and how many hit the cap.
         let w: Vec<f32> = weight.clone().into_data().try_to_vec().expect("f32");

@@ -389,6 +389,8 @@ fn a_baseline_trains_and_evaluates_in_the_evaluation_loop() {
         assert_eq!(m["method"], method);
         assert_eq!(m["config"]["critic_lr"], lr);
     }
+    let wrong = ssd(dir.path(), &["baseline", "gcsl", "fetch-reach", "--no-discount-weights"]);
+    assert_clear_failure(&wrong, &["--no-discount-weights is a WGCSL setting"]);
     let unknown = ssd(dir.path(), &["baseline", "gofar2", "fetch-reach"]);
     assert!(!unknown.status.success() && text(&unknown).contains("gcsl, wgcsl, gofar, am, ddpg"));
     // Data of another task's spaces is a clear error, before any training.

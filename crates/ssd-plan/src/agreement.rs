@@ -5,7 +5,7 @@
 //! where a competent policy's do, step by step through reaching, pushing or lifting; a source
 //! whose episodes fail at random-action level while its cosine is near 0 is not steering.
 
-use rand::SeedableRng;
+use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use ssd_env::fetch::{MAX_EPISODE_STEPS, goal_distance, plan_slide_strike};
@@ -69,6 +69,8 @@ pub struct ReachBucket {
     pub steps: usize,
     /// Mean `min(Q1, Q2)(s, a_expert, g)`.
     pub critic: f64,
+    /// Mean `min(Q1, Q2)(s, a, g)` of a uniform random action `a` at the same states.
+    pub random_action: f64,
     /// Mean `gamma^(n - 1)`, the value the critic is trained toward.
     pub earned: f64,
 }
@@ -121,6 +123,8 @@ pub fn expert_agreement(
     let n = config.episodes;
     let (mut envs, mut experts, mut obs) = expert_episodes(task, config)?;
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    let mut action_rng = ChaCha8Rng::seed_from_u64(config.seed);
+    action_rng.set_stream(5);
     let mut tally = Tally::new(n, samples);
     for t in 0..MAX_EPISODE_STEPS {
         let goals: Vec<[f64; 3]> = envs.iter().map(|e| e.target()).collect();
@@ -141,7 +145,14 @@ pub fn expert_agreement(
             let a: Vec<f32> = open.iter().flat_map(|&i| actions[i].map(|x| x as f32)).collect();
             let g: Vec<f32> = open.iter().flat_map(|&i| goals[i].map(|x| x as f32)).collect();
             let q = critic.value(&s, &a, &g)?;
-            open.iter().zip(q).for_each(|(&i, q)| tally.valued[i].push((t, q as f64)));
+            // The same states and goals with a uniform random action instead: how much the
+            // critic's value (the model's condition) says about the action itself.
+            let random: Vec<f32> =
+                (0..a.len()).map(|_| action_rng.random_range(-1.0..=1.0)).collect();
+            let q_random = critic.value(&s, &random, &g)?;
+            for ((&i, q), r) in open.iter().zip(q).zip(q_random) {
+                tally.valued[i].push((t, q as f64, r as f64));
+            }
         }
         let mut step = Vec::with_capacity(open.len());
         for (&i, plans) in open.iter().zip(plans.chunks(samples)) {
@@ -201,7 +212,7 @@ struct Tally {
     toward_goal: Vec<f64>,
     toward_object: Vec<f64>,
     /// Per episode: the critic's value of each compared step, and the step it succeeded at.
-    valued: Vec<Vec<(usize, f64)>>,
+    valued: Vec<Vec<(usize, f64, f64)>>,
     succeeded: Vec<Option<usize>>,
 }
 
@@ -286,7 +297,7 @@ impl Tally {
 /// The critic's values grouped by the steps the expert still needed (`succeeded[i]` the step
 /// whose action reached the goal): `n = success - t + 1` actions, earning `gamma^(n - 1)`.
 fn reach_buckets(
-    valued: &[Vec<(usize, f64)>],
+    valued: &[Vec<(usize, f64, f64)>],
     succeeded: &[Option<usize>],
     gamma: f64,
 ) -> Vec<ReachBucket> {
@@ -294,24 +305,28 @@ fn reach_buckets(
     bounds
         .iter()
         .filter_map(|&(first, last)| {
-            let rows: Vec<(f64, f64)> = valued
+            let rows: Vec<(f64, f64, f64)> = valued
                 .iter()
                 .zip(succeeded)
                 .filter_map(|(v, s)| Some((v, (*s)?)))
                 .flat_map(|(v, s)| {
-                    v.iter().filter(move |(t, _)| *t <= s).map(move |(t, q)| (s - t + 1, *q))
+                    v.iter()
+                        .filter(move |(t, ..)| *t <= s)
+                        .map(move |(t, q, r)| (s - t + 1, *q, *r))
                 })
-                .filter(|(steps, _)| (first..=last).contains(steps))
-                .map(|(steps, q)| (q, gamma.powi(steps as i32 - 1)))
+                .filter(|(steps, ..)| (first..=last).contains(steps))
+                .map(|(steps, q, r)| (q, r, gamma.powi(steps as i32 - 1)))
                 .collect();
-            let mean =
-                |f: fn(&(f64, f64)) -> f64| rows.iter().map(f).sum::<f64>() / rows.len() as f64;
+            let mean = |f: fn(&(f64, f64, f64)) -> f64| {
+                rows.iter().map(f).sum::<f64>() / rows.len() as f64
+            };
             (!rows.is_empty()).then(|| ReachBucket {
                 first,
                 last,
                 steps: rows.len(),
                 critic: mean(|r| r.0),
-                earned: mean(|r| r.1),
+                random_action: mean(|r| r.1),
+                earned: mean(|r| r.2),
             })
         })
         .collect()

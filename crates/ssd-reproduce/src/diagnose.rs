@@ -179,10 +179,11 @@ pub fn diagnose_fetch_run(
                 say!(
                     out,
                     "  the critic's value of the expert's actions {}-{} steps before success: {:.3} \
-                     (earned gamma^(n-1): {:.3}; {} steps)",
+                     (a random action's: {:.3}; earned gamma^(n-1): {:.3}; {} steps)",
                     b.first,
                     b.last,
                     b.critic,
+                    b.random_action,
                     b.earned,
                     b.steps
                 );

@@ -29,7 +29,7 @@ use ssd_critic::{
 use ssd_data::{Batch, DiffusionGoals, WindowSampler};
 use ssd_model::{ConditionPromptedUnet, Conditions, Diffusion, Ema, TrajectoryShape, reinitialize};
 
-use crate::config::ExperimentConfig;
+use crate::config::{ConditionValue, ExperimentConfig};
 use crate::error::TrainError;
 
 /// Sampler batch numbers of the extra critic batches (`critic.updates_per_step > 1`) start
@@ -153,7 +153,10 @@ impl Ssd {
                 &own
             }
         };
-        let (s_t, a_t) = first_steps(batch);
+        let (s_t, a_t) = match self.config.train.condition_value {
+            ConditionValue::FirstStep => first_steps(batch),
+            ConditionValue::LastStep => last_steps(batch),
+        };
         let value = self.critic.value(&s_t, &a_t, &batch.goals)?;
         let train_device = self.device.clone().autodiff();
         let (x0, conditions) = diffusion_inputs(batch, &value, &self.normalizers, &train_device)?;
@@ -255,6 +258,17 @@ fn first_steps(batch: &Batch) -> (Vec<f32>, Vec<f32>) {
     (s, a)
 }
 
+fn last_steps(batch: &Batch) -> (Vec<f32>, Vec<f32>) {
+    let (obs, act) = dims(batch);
+    let (mut s, mut a) = (Vec::new(), Vec::new());
+    for b in 0..batch.batch_size {
+        let row = b * batch.steps + batch.steps - 1;
+        s.extend_from_slice(&batch.observations[row * obs..(row + 1) * obs]);
+        a.extend_from_slice(&batch.actions[row * act..(row + 1) * act]);
+    }
+    (s, a)
+}
+
 fn dims(batch: &Batch) -> (usize, usize) {
     let rows = (batch.batch_size * batch.steps).max(1);
     (batch.observations.len() / rows, batch.actions.len() / rows)
@@ -336,4 +350,20 @@ pub fn scale_critic_inputs(
         .flat_map(|n| n.coefficients())
         .collect();
     Ok(critic.set_input_scaling(ssd_critic::InputScaling { columns })?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_value_condition_reads_the_first_or_the_last_step_of_each_window() {
+        // Two windows of three steps, observation i * 10 + t (one dim), action -(i * 10 + t).
+        let observations: Vec<f32> =
+            (0..2).flat_map(|i| (0..3).map(move |t| (i * 10 + t) as f32)).collect();
+        let actions = observations.iter().map(|x| -x).collect();
+        let batch = Batch { batch_size: 2, steps: 3, observations, actions, ..Batch::default() };
+        assert_eq!(first_steps(&batch), (vec![0.0, 10.0], vec![-0.0, -10.0]));
+        assert_eq!(last_steps(&batch), (vec![2.0, 12.0], vec![-2.0, -12.0]));
+    }
 }

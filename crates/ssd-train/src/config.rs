@@ -242,6 +242,24 @@ pub struct TrainConfig {
     /// given value but not bit for bit across values.
     #[serde(default = "one")]
     pub data_parallel: usize,
+    /// Which step of a window the diffusion model's value condition is the critic's value of:
+    /// the first (the paper's `Q(s_t, a_t, g')`) or the last (ours).
+    #[serde(default)]
+    pub condition_value: ConditionValue,
+}
+
+/// The state-action pair of a training window whose value `min(Q1, Q2)(s, a, g')` conditions
+/// the diffusion model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ConditionValue {
+    /// `(s_t, a_t)`, the paper's. For a long task it is about `V(s_t, g')`, a function of what
+    /// the model already sees (`ssd diagnose fetch`: the expert's first action and a random one
+    /// are valued alike), so it says little about the window's behaviour.
+    #[default]
+    FirstStep,
+    /// `(s_{t+h}, a_{t+h})`, where the window's behaviour has taken it (ours).
+    LastStep,
 }
 
 fn one() -> usize {
@@ -258,6 +276,7 @@ impl Default for TrainConfig {
             log_every: 100,
             checkpoint_every: 10_000,
             data_parallel: 1,
+            condition_value: ConditionValue::FirstStep,
         }
     }
 }

@@ -35,6 +35,10 @@ pub struct Args {
     /// SSD's Fetch configs keep 11].
     #[arg(long)]
     pub keep_obs_dims: Option<usize>,
+    /// WGCSL: drop the `gamma^d` factor of its weights (the WGCSL authors' advice for random
+    /// datasets of the harder tasks; GoFAR's code keeps it).
+    #[arg(long)]
+    pub no_discount_weights: bool,
     /// Evaluation episodes.
     #[arg(long, default_value_t = 50)]
     pub episodes: usize,
@@ -45,12 +49,19 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let data = args.data.unwrap_or_else(|| crate::default_dataset_path(args.env.name()));
+    if args.no_discount_weights && args.method != FetchMethod::Wgcsl {
+        anyhow::bail!(
+            "--no-discount-weights is a WGCSL setting; {} has no such weights",
+            args.method
+        );
+    }
     let defaults = FetchConfig::of(args.method);
     let config = FetchConfig {
         updates: args.updates.unwrap_or(defaults.updates),
         batch_size: args.batch_size.unwrap_or(defaults.batch_size),
         seed: args.seed,
         keep_obs_dims: args.keep_obs_dims,
+        discount_weights: !args.no_discount_weights,
         ..defaults
     };
     let eval = FetchEvalConfig {
