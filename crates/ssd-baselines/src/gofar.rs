@@ -24,6 +24,8 @@ use crate::learner::{Batch, Learner, Losses};
 /// One discriminator step on `b`: goals `(g, g)` against achieved goals `(ag_t, g)`.
 pub(crate) fn discriminator_step(l: &mut Learner, b: &Batch) -> Result<f32, BaselineError> {
     let (lr, weight) = (l.config.discriminator_lr, l.config.gradient_penalty);
+    // The steps run before the update they precede: that update's number.
+    let step = l.steps() + 1;
     let nets = l.gofar.as_mut().expect("GoFAR's networks");
     let (positives, negatives) = (b.goal_goal.clone(), b.achieved_goal.clone());
     let rows = positives.dims()[0];
@@ -39,7 +41,7 @@ pub(crate) fn discriminator_step(l: &mut Learner, b: &Batch) -> Result<f32, Base
     let loss = bce + norm.sub_scalar(1.0).powi_scalar(2).mean().mul_scalar(weight);
     let value = loss.clone().detach().into_scalar::<f32>();
     if !value.is_finite() {
-        return Err(BaselineError::NonFinite { what: "GoFAR discriminator loss", value, step: 0 });
+        return Err(BaselineError::NonFinite { what: "GoFAR discriminator loss", value, step });
     }
     let grads = GradientsParams::from_grads(loss.backward(), &nets.discriminator);
     nets.discriminator = nets.disc_optim.step(lr, nets.discriminator.clone(), grads);
@@ -61,7 +63,8 @@ pub(crate) fn update(l: &mut Learner, b: &Batch) -> Result<Losses, BaselineError
     let lr = l.config.critic_lr;
     let value = value_loss.clone().detach().into_scalar::<f32>();
     if !value.is_finite() {
-        return Err(BaselineError::NonFinite { what: "GoFAR value loss", value, step: 0 });
+        let step = l.steps();
+        return Err(BaselineError::NonFinite { what: "GoFAR value loss", value, step });
     }
     let nets = l.gofar.as_mut().expect("GoFAR's networks");
     let grads = GradientsParams::from_grads(value_loss.backward(), &nets.value);
