@@ -45,38 +45,31 @@ impl Batch {
         (device, plain): (&Device, &Device),
     ) -> Self {
         let b = t.rewards.len();
-        let join = |obs: &[f32], device: &Device| {
-            let mut rows = Vec::with_capacity(b * (od + FETCH_GOAL_DIM));
+        // Each row of `first` (`width` wide) followed by the row's goal.
+        let with_goal = |first: &[f32], width: usize, device: &Device| {
+            let mut rows = Vec::with_capacity(b * (width + FETCH_GOAL_DIM));
             for i in 0..b {
-                rows.extend_from_slice(&obs[i * od..(i + 1) * od]);
+                rows.extend_from_slice(&first[i * width..(i + 1) * width]);
                 rows.extend_from_slice(&t.goals[i * FETCH_GOAL_DIM..(i + 1) * FETCH_GOAL_DIM]);
             }
-            Tensor::<2>::from_data(TensorData::new(rows, [b, od + FETCH_GOAL_DIM]), device)
+            Tensor::<2>::from_data(TensorData::new(rows, [b, width + FETCH_GOAL_DIM]), device)
         };
         let column = |v: Vec<f32>, device: &Device| {
             Tensor::<2>::from_data(TensorData::new(v, [b, 1]), device)
         };
         let discounts = t.offsets.iter().map(|&d| gamma.powi(d as i32) as f32).collect();
-        let pairs = |first: &[f32]| {
-            let mut rows = Vec::with_capacity(b * 2 * FETCH_GOAL_DIM);
-            for i in 0..b {
-                rows.extend_from_slice(&first[i * FETCH_GOAL_DIM..(i + 1) * FETCH_GOAL_DIM]);
-                rows.extend_from_slice(&t.goals[i * FETCH_GOAL_DIM..(i + 1) * FETCH_GOAL_DIM]);
-            }
-            Tensor::<2>::from_data(TensorData::new(rows, [b, 2 * FETCH_GOAL_DIM]), device)
-        };
         Batch {
-            x: join(&t.obs, device),
-            x_next: join(&t.next_obs, plain),
+            x: with_goal(&t.obs, od, device),
+            x_next: with_goal(&t.next_obs, od, plain),
             actions: Tensor::from_data(
                 TensorData::new(t.actions.clone(), [b, FETCH_ACTION_DIM]),
                 device,
             ),
             rewards: column(t.rewards.clone(), plain),
             discounts: column(discounts, device),
-            x_first: join(&t.first_obs, device),
-            achieved_goal: pairs(&t.achieved),
-            goal_goal: pairs(&t.goals),
+            x_first: with_goal(&t.first_obs, od, device),
+            achieved_goal: with_goal(&t.achieved, FETCH_GOAL_DIM, device),
+            goal_goal: with_goal(&t.goals, FETCH_GOAL_DIM, device),
         }
     }
 }
@@ -142,17 +135,15 @@ impl Learner {
     pub fn update(&mut self, batch: &Batch, rule: UpdateRule) -> Result<Losses, BaselineError> {
         self.steps += 1;
         let losses = rule(self, batch)?;
-        if let Some(c) = self.critic.as_mut()
-            && self.steps.is_multiple_of(self.config.target_every)
-        {
+        if self.steps.is_multiple_of(self.config.target_every) {
             let tau = self.config.polyak;
-            c.target = soft_update(c.target.clone(), &c.online, tau);
-            c.actor_target = soft_update(c.actor_target.clone(), &self.actor, tau);
-        }
-        if let Some(g) = self.gofar.as_mut()
-            && self.steps.is_multiple_of(self.config.target_every)
-        {
-            g.value_target = soft_update(g.value_target.clone(), &g.value, self.config.polyak);
+            if let Some(c) = self.critic.as_mut() {
+                c.target = soft_update(c.target.clone(), &c.online, tau);
+                c.actor_target = soft_update(c.actor_target.clone(), &self.actor, tau);
+            }
+            if let Some(g) = self.gofar.as_mut() {
+                g.value_target = soft_update(g.value_target.clone(), &g.value, tau);
+            }
         }
         Ok(losses)
     }

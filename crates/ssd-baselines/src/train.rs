@@ -35,8 +35,9 @@ pub fn train_fetch(
     chain_rng.set_stream(12);
     for update in 1..=config.updates {
         if config.method == FetchMethod::Gofar && (update - 1) % config.target_every == 0 {
-            // GoFAR: a cycle's discriminator steps first, each on a batch of its own
-            // (normalised, not added to the normalisers).
+            // GoFAR: a cycle's discriminator steps first, each on a batch of its own; the
+            // step reads only its goals and achieved goals, normalised but not added to the
+            // normalisers.
             for _ in 0..config.target_every {
                 let mut t = sampler.sample(config.batch_size);
                 goal_norm.normalize(&mut t.goals);
