@@ -16,8 +16,12 @@
 //! - [`policy`]: its actor and a trained [`policy::GoalPolicy`], a plan source of one-action
 //!   plans; [`nets`]: the critic `QNet` and GoFAR's discriminator.
 //!
-//! Not yet: IQL, Diffuser and its guided variants and Decision Diffuser
-//! on Maze2D.
+//! Maze2D:
+//! - [`diffuser`]: Diffuser, as the `--set` overrides that turn SSD's experiment into it (no
+//!   prompts, no critic, the goal inpainted, one plan per episode); `ssd baseline diffuser
+//!   maze2d-umaze` trains and evaluates it through SSD's own pipeline.
+//!
+//! Not yet: IQL, Diffuser's guided variants and Decision Diffuser on Maze2D.
 //!
 //! # Example
 //!
@@ -52,6 +56,7 @@
 mod am;
 mod config;
 mod ddpg;
+pub mod diffuser;
 mod error;
 mod gcsl;
 mod gofar;

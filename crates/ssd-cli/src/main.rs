@@ -47,9 +47,11 @@ enum Command {
     /// and over the paper's target values, and write tables (Markdown, LaTeX) and figures (PNG,
     /// SVG) under results/<profile>/.
     ReproduceTables(commands::reproduce::Args),
-    /// Train and evaluate one of the paper's baselines on our data, in SSD's evaluation loop
-    /// (for now the Fetch methods GCSL, WGCSL, GoFAR, AM and DDPG: `ssd baseline wgcsl fetch-push`).
-    Baseline(commands::baseline::Args),
+    /// Train and evaluate one of the paper's baselines on our data, in SSD's evaluation loop:
+    /// the Fetch methods GCSL, WGCSL, GoFAR, AM and DDPG (`ssd baseline wgcsl fetch-push`) and
+    /// Diffuser on Maze2D (`ssd baseline diffuser maze2d-umaze`).
+    #[command(subcommand)]
+    Baseline(commands::baseline::Method),
     /// Why a Maze2D run plans as it does: its critic's value toward the goal per maze cell and
     /// against the geodesic distance (figures under <RUN>/diagnostics/), or the same for a
     /// critic trained alone in minutes under any settings (`critic-fit`).

@@ -645,6 +645,10 @@ fn profiles_and_sets_are_checked() {
     assert!(!out.status.success() && text(&out).contains("train.data_parallel"), "{}", text(&out));
     let out = run(&["--set", "eval.replan_every=17"]);
     assert!(!out.status.success() && text(&out).contains("eval.replan_every"), "{}", text(&out));
+    let out = run(&["--set", "critic.updates_per_step=0"]);
+    assert!(!out.status.success() && text(&out).contains("diffusion.prompts"), "{}", text(&out));
+    let out = run(&["--set", "eval.plan_once=true", "--set", "eval.replan_every=8"]);
+    assert!(!out.status.success() && text(&out).contains("eval.plan_once"), "{}", text(&out));
     let out = run(&["--set", "eval.target_v=-1"]);
     assert!(!out.status.success() && text(&out).contains("eval.target_v"), "{}", text(&out));
     // Run names stay inside the runs folder.
@@ -653,6 +657,49 @@ fn profiles_and_sets_are_checked() {
         assert!(!out.status.success() && text(&out).contains("not a run name"), "{}", text(&out));
     }
     assert!(run(&["--profile", "paper"]).status.success());
+}
+
+#[test]
+fn diffuser_trains_without_a_critic_and_plans_once_per_episode() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();
+    let args = ["baseline", "diffuser", "maze2d-umaze", "--config", "tiny.toml"];
+    let out = ssd(dir.path(), &[&args[..], &["--set", "diffusion.n_timesteps=4"]].concat());
+    let t = text(&out);
+    assert!(out.status.success(), "{t}");
+    // Diffuser's episodes and horizon, its open loop and follower.
+    assert!(t.contains("LeaveGoalRegion") && t.contains("windows of 129 steps"), "{t}");
+    assert!(t.contains("waypoint follower, replanning every 300"), "{t}");
+    let run = dir.path().join("runs/maze2d-umaze/diffuser");
+    let config = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    for needle in ["prompts = \"none\"", "updates_per_step = 0", "plan_once = true"] {
+        assert!(config.contains(needle), "{needle}: {config}");
+    }
+    let m = metrics(dir.path(), "diffuser");
+    assert_eq!(m.len(), 4);
+    assert!(m.iter().all(|m| m["critic_loss"] == 0.0 && m["diffusion_loss"].as_f64() > Some(0.0)));
+    // One plan per episode (none for an episode that starts at its goal).
+    let eval = run.join("checkpoints/step-00000004/eval.json");
+    let reports: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&eval).unwrap()).unwrap();
+    for r in reports.as_array().unwrap() {
+        assert!(r["plans"].as_u64().unwrap() <= r["episodes"].as_u64().unwrap(), "{r}");
+    }
+    // Its run is SSD's kind of run: it resumes.
+    let more = ssd(dir.path(), &[&args[..], &["--resume", "--set", "train.steps=6"]].concat());
+    assert!(!more.status.success() && text(&more).contains("another config"), "{}", text(&more));
+    let more = [&args[..], &["--resume", "--set", "diffusion.n_timesteps=4"]].concat();
+    let out = ssd(dir.path(), &more);
+    assert!(out.status.success(), "{}", text(&out));
+    // Fetch is not Diffuser's.
+    let push = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/fetch-push.toml");
+    let push = push.to_str().unwrap();
+    let fetch = ssd(dir.path(), &["baseline", "diffuser", "fetch-push", "--config", push]);
+    assert!(
+        !fetch.status.success() && text(&fetch).contains("Maze2D baseline"),
+        "{}",
+        text(&fetch)
+    );
 }
 
 #[test]

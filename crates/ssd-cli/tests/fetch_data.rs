@@ -392,7 +392,8 @@ fn a_baseline_trains_and_evaluates_in_the_evaluation_loop() {
     let wrong = ssd(dir.path(), &["baseline", "gcsl", "fetch-reach", "--no-discount-weights"]);
     assert_clear_failure(&wrong, &["--no-discount-weights is a WGCSL setting"]);
     let unknown = ssd(dir.path(), &["baseline", "gofar2", "fetch-reach"]);
-    assert!(!unknown.status.success() && text(&unknown).contains("gcsl, wgcsl, gofar, am, ddpg"));
+    let t = text(&unknown);
+    assert!(!unknown.status.success() && t.contains("'gofar2'") && t.contains("'gofar'"), "{t}");
     // Data of another task's spaces is a clear error, before any training.
     let wrong = ssd(dir.path(), &["baseline", "gcsl", "fetch-push", "--data", "reach.hdf5"]);
     let t = text(&wrong);

@@ -88,7 +88,8 @@ pub struct CriticConfig {
     pub conservative: Option<ConservativeConfig>,
     /// Critic updates per iteration of Algorithm 1, each on a batch of its own (ours; the paper
     /// and the authors: 1). Critic updates cost little beside the diffusion model's, and the
-    /// value must propagate far: see `ssd diagnose critic-fit`.
+    /// value must propagate far: see `ssd diagnose critic-fit`. 0: the critic is not trained
+    /// (Diffuser, whose model takes no value).
     #[serde(default = "one")]
     pub updates_per_step: usize,
     /// Feed the heads normalised inputs (ours): each of `[s | a | g]` mapped by the dataset's
@@ -139,9 +140,6 @@ impl CriticConfig {
         }
         if self.target_every == 0 {
             return bad("target_every must be positive".to_string());
-        }
-        if self.updates_per_step == 0 {
-            return bad("updates_per_step must be at least 1".to_string());
         }
         if let Some(c) = &self.conservative
             && (c.n_actions == 0

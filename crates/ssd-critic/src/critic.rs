@@ -64,7 +64,7 @@ impl CriticBatch {
 }
 
 /// What one update measured.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct CriticMetrics {
     /// The TD loss `1/2 (Q1 - y)^2 + 1/2 (Q2 - y)^2`, batch mean (without the penalty).
     pub td_loss: f32,

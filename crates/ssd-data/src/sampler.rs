@@ -77,6 +77,9 @@ pub enum DiffusionGoals {
     /// the goal its controller drove to). The authors feed each of the two halves as a full batch; here
     /// they share one, so an iteration costs the same as with the paper's goals.
     LastAndDesired,
+    /// A batch of its own, every window's goal `psi(s_{t+h})`, its own last step (Diffuser,
+    /// whose plans reach their goal by inpainting it at the last step).
+    Last,
 }
 
 /// Settings of the sampler.
@@ -240,16 +243,17 @@ impl<'a> WindowSampler<'a> {
     }
 
     /// The diffusion model's batch of iteration `index`: [`WindowSampler::sample`]`(index)`
-    /// with the paper's goals, or a batch of its own with [`DiffusionGoals::LastAndDesired`].
+    /// with the paper's goals, or a batch of its own with [`DiffusionGoals::LastAndDesired`] or
+    /// [`DiffusionGoals::Last`].
     pub fn sample_diffusion(&self, index: u64) -> Batch {
-        match self.config.diffusion_goals {
-            DiffusionGoals::Relabelled => self.sample(index),
-            DiffusionGoals::LastAndDesired => {
-                let mut batch = Batch::default();
-                self.fill_batch(DIFFUSION_BATCHES + index, &mut batch, 1, GoalRule::LastAndDesired);
-                batch
-            }
-        }
+        let rule = match self.config.diffusion_goals {
+            DiffusionGoals::Relabelled => return self.sample(index),
+            DiffusionGoals::LastAndDesired => GoalRule::LastAndDesired,
+            DiffusionGoals::Last => GoalRule::Last,
+        };
+        let mut batch = Batch::default();
+        self.fill_batch(DIFFUSION_BATCHES + index, &mut batch, 1, rule);
+        batch
     }
 
     fn fill_batch(&self, index: u64, batch: &mut Batch, threads: usize, rule: GoalRule) {

@@ -274,6 +274,15 @@ fn diffusion_batches_head_for_the_windows_end_and_the_episodes_end() {
         let paper = config(h, windows, true, 5);
         let sampler = WindowSampler::new(&st, paper.clone()).unwrap();
         assert_eq!(sampler.sample_diffusion(3), sampler.sample(3), "the paper: the same batch");
+        let diffuser = SamplerConfig { diffusion_goals: DiffusionGoals::Last, ..paper.clone() };
+        let last = WindowSampler::new(&st, diffuser).unwrap().sample_diffusion(3);
+        for i in 0..last.batch_size {
+            let first = step(&last, i, 0);
+            let (episode, t) = (first[0], first[1] as usize);
+            let end = (t + h).min(lengths[episode as usize] - 1);
+            let goal = (last.goals[2 * i], last.goals[2 * i + 1] as usize);
+            assert_eq!(goal, (episode, end), "Diffuser's row {i}: the window's last step");
+        }
         let authors = SamplerConfig { diffusion_goals: DiffusionGoals::LastAndDesired, ..paper };
         let sampler = WindowSampler::new(&st, authors).unwrap();
         let (a, b) = (sampler.sample_diffusion(3), sampler.sample_diffusion(3));

@@ -53,6 +53,22 @@ pub struct DiffusionConfig {
     /// clean trajectory (`sample`, Diffuser's Maze2D setting).
     #[serde(default)]
     pub prediction: Prediction,
+    /// What the network's prompt tokens carry: the goal and the target value (SSD), or nothing
+    /// (`none`: an unconditional model, the goal reaching the plan only by inpainting; Diffuser).
+    #[serde(default)]
+    pub prompts: Prompts,
+}
+
+/// What the prompt tokens of the Condition-Prompted-Unet carry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Prompts {
+    /// The goal and the target value (the paper).
+    #[default]
+    GoalAndValue,
+    /// Zeros in their place, whatever the conditions say: the model is unconditional and sees
+    /// the goal only where it is inpainted (Diffuser, Janner et al. 2022).
+    None,
 }
 
 /// The network's regression target.
@@ -78,6 +94,7 @@ impl Default for DiffusionConfig {
             step_noise_scale: 1.0,
             clip_denoised: true,
             prediction: Prediction::Epsilon,
+            prompts: Prompts::GoalAndValue,
         }
     }
 }
@@ -391,8 +408,8 @@ impl Diffusion {
         let x_noisy = x0.clone() * signal + noise.clone() * noise_scale; // [B, T, D]
         let x_noisy = self.inpaint(x_noisy, conditions);
         let timesteps = step_tensor(steps, &device); // [B]
-        let predicted =
-            model.forward(x_noisy, timesteps, conditions.goal.clone(), conditions.value.clone());
+        let (goal, value) = self.prompts(conditions);
+        let predicted = model.forward(x_noisy, timesteps, goal, value);
 
         let weights = Tensor::<3>::from_data(
             TensorData::new(self.loss_weights.clone(), [1, tokens, width]),
@@ -476,12 +493,8 @@ impl Diffusion {
         x = self.inpaint(x, conditions);
         for n in (0..s.len()).rev() {
             let timesteps = step_tensor(&vec![n; batch], &device);
-            let out = model.forward(
-                x.clone(),
-                timesteps,
-                conditions.goal.clone(),
-                conditions.value.clone(),
-            );
+            let (goal, value) = self.prompts(conditions);
+            let out = model.forward(x.clone(), timesteps, goal, value);
             let mut x0 = match self.config.prediction {
                 Prediction::Epsilon => {
                     // x0 = sqrt(1 / abar) x - sqrt(1 / abar - 1) eps
@@ -506,6 +519,16 @@ impl Diffusion {
             x = self.inpaint(x, conditions);
         }
         x
+    }
+
+    /// The goal and value prompts the network sees: the conditions', or zeros of their shape
+    /// with [`Prompts::None`].
+    fn prompts(&self, conditions: &Conditions) -> (Tensor<2>, Tensor<2>) {
+        let (goal, value) = (conditions.goal.clone(), conditions.value.clone());
+        match self.config.prompts {
+            Prompts::GoalAndValue => (goal, value),
+            Prompts::None => (goal.zeros_like(), value.zeros_like()),
+        }
     }
 
     fn check_batch(

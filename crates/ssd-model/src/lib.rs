@@ -70,7 +70,7 @@ mod unet;
 
 pub use backend::BackendKind;
 pub use diffusion::{
-    ActionWeightSteps, Conditions, Diffusion, DiffusionConfig, NoiseSchedule, Prediction,
+    ActionWeightSteps, Conditions, Diffusion, DiffusionConfig, NoiseSchedule, Prediction, Prompts,
 };
 pub use ema::{Ema, EmaConfig};
 pub use error::ModelError;

@@ -11,7 +11,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use ssd_model::{
     BackendKind, ConditionPromptedUnet, Conditions, Diffusion, DiffusionConfig, ModelError,
-    Prediction, TrajectoryShape, UnetPreset, checkpoint, reinitialize,
+    Prediction, Prompts, TrajectoryShape, UnetPreset, checkpoint, reinitialize,
 };
 
 const CPU: [BackendKind; 2] = [BackendKind::Flex, BackendKind::Ndarray];
@@ -262,6 +262,23 @@ fn the_value_and_goal_prompts_change_the_prediction() {
         // The diffusion step is wired too.
         let later = values(forward(&model, x, &c, 40.0));
         assert_ne!(base, later, "{backend}: diffusion step");
+    }
+}
+
+#[test]
+fn an_unconditional_model_plans_the_same_whatever_the_prompts_say() {
+    // Prompts::None (Diffuser): the goal reaches the plan only by inpainting.
+    let device = BackendKind::Flex.device().unwrap();
+    let shape = maze_shape(8);
+    let model = reinitialize(UnetPreset::Tiny.config().init(&shape, &device).unwrap(), 5);
+    let (_, c) = batch(&shape, 2, &device);
+    let other = Conditions { value: c.value.clone().add_scalar(0.5), ..c.clone() };
+    for (prompts, same) in [(Prompts::None, true), (Prompts::GoalAndValue, false)] {
+        let config = DiffusionConfig { n_timesteps: 4, prompts, ..Default::default() };
+        let diffusion = Diffusion::new(config, shape).unwrap();
+        let a = values(diffusion.sample(&model, &c, &mut rng(3)).unwrap());
+        let b = values(diffusion.sample(&model, &other, &mut rng(3)).unwrap());
+        assert_eq!(a == b, same, "{prompts:?}");
     }
 }
 

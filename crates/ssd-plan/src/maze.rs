@@ -6,7 +6,9 @@
 //! inpainted, conditioned on the goal and the target value `v`. The particle follows the plan's
 //! waypoints `plan[1..]` with the authors' PD law `(wp_xy - xy) + (wp_vel - vel)`, or (the paper's
 //! text) with the action `F(s, wp)` of an inverse dynamics model fitted on the dataset; once
-//! within 0.5 of the goal it holds it with `10 (goal - xy) - vel` and stops planning.
+//! within 0.5 of the goal it holds it with `10 (goal - xy) - vel` and stops planning. With
+//! `replan_every` beyond the plan's waypoints it heads for the last one at rest until then: one
+//! plan per episode is Diffuser's open loop.
 //!
 //! The score is D4RL's normalised return `100 (R - min) / (max - min)`, `R` the summed sparse
 //! reward over the episode's `max_episode_steps`.
@@ -30,7 +32,9 @@ pub struct EvalConfig {
     /// The target value `v` the plans are conditioned on (paper: umaze 0.2, medium 0.05,
     /// large 0.1).
     pub target_v: f32,
-    /// Waypoints followed before replanning (the authors: h / 2).
+    /// Waypoints followed before replanning (the authors: h / 2). Beyond the plan's `h`
+    /// waypoints the particle keeps heading for the last one at rest; the episode's length or
+    /// more is one plan per episode (Diffuser's open loop).
     pub replan_every: usize,
     /// Single-task (the fixed G goal) or Multi2D (a random goal per episode).
     pub task: MazeTask,
@@ -91,9 +95,11 @@ pub fn evaluate_maze2d(
         envs.push(env);
     }
     let obs_dim = planner.shape().obs_dim;
-    let mut protocol = Maze { follower, obs_dim, returns: vec![0.0; n], first_step: 0.0 };
+    let replan_every = config.replan_every.clamp(1, layout.max_episode_steps());
+    let mut protocol =
+        Maze { follower, obs_dim, returns: vec![0.0; n], first_step: 0.0, replan_every };
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-    let loop_settings = (layout.max_episode_steps(), config.replan_every, config.target_v);
+    let loop_settings = (layout.max_episode_steps(), replan_every, config.target_v);
     let planned = lockstep::run(&mut protocol, planner, &mut envs, loop_settings, &mut rng)?;
     let scores: Vec<f64> = protocol.returns.iter().map(|&r| layout.normalized_score(r)).collect();
     let (mean, stderr) = mean_and_stderr(&scores);
@@ -134,6 +140,8 @@ struct Maze<'f> {
     returns: Vec<f64>,
     /// Summed xy length of the plans' first steps.
     first_step: f64,
+    /// Waypoints per plan: its own, then its last one at rest.
+    replan_every: usize,
 }
 
 impl Protocol for Maze<'_> {
@@ -156,11 +164,15 @@ impl Protocol for Maze<'_> {
         let obs = &plan.observations;
         let (dx, dy) = (obs[obs_dim] - obs[0], obs[obs_dim + 1] - obs[1]);
         self.first_step += (dx as f64).hypot(dy as f64);
-        let waypoints: Vec<Item> = obs
+        let mut waypoints: Vec<Item> = obs
             .chunks_exact(obs_dim)
             .skip(1) // the first token is the inpainted current state
             .map(|o| [o[0] as f64, o[1] as f64, o[2] as f64, o[3] as f64])
             .collect();
+        if let Some(&[x, y, ..]) = waypoints.last() {
+            // Past the plan's end: its last state, at rest (Diffuser's open loop).
+            waypoints.resize(self.replan_every.max(waypoints.len()), [x, y, 0.0, 0.0]);
+        }
         // `RUST_LOG=ssd_plan=trace` shows every 4th waypoint of every plan.
         tracing::trace!(
             episode = i,

@@ -8,7 +8,8 @@
 //!     if g' = psi(s_{t+k}): PAD after t+k   the sub-trajectory stays at the goal
 //!     diffusion step on x, conditioned on (g', Q(s_t, a_t, g'))
 //!                                           (authors: x, g' of a batch of their own,
-//!                                           sampler.diffusion_goals = "last-and-desired")
+//!                                           sampler.diffusion_goals = "last-and-desired";
+//!                                           Diffuser: no critic, no prompts, goal inpainted)
 //!     EMA of the diffusion weights
 //! ```
 //!
@@ -137,18 +138,22 @@ impl Ssd {
 
         // Train the critic on y(x, g'), with a' ~ pi_theta at s_{t+1} where the config asks;
         // with critic.updates_per_step = n, first n - 1 updates on batches of their own.
+        // critic.updates_per_step = 0 trains no critic (Diffuser).
         let n = self.config.critic.updates_per_step;
-        for index in critic_batch_indices(self.step, n).take(n - 1) {
+        for index in critic_batch_indices(self.step, n).take(n.saturating_sub(1)) {
             self.critic_step(&sampler.sample(index), &mut rng, step)?;
         }
-        let critic = self.critic_step(&batch, &mut rng, step)?;
+        let critic = match n {
+            0 => CriticMetrics::default(),
+            _ => self.critic_step(&batch, &mut rng, step)?,
+        };
 
         // Train the diffusion model on x conditioned on (g', Q(s_t, a_t, g')): the critic's
         // batch (the paper), or one of its own with the authors' goals.
         let own;
         let batch = match sampler.config().diffusion_goals {
             DiffusionGoals::Relabelled => &batch,
-            DiffusionGoals::LastAndDesired => {
+            DiffusionGoals::LastAndDesired | DiffusionGoals::Last => {
                 own = sampler.sample_diffusion(self.step as u64);
                 &own
             }
@@ -157,7 +162,11 @@ impl Ssd {
             ConditionValue::FirstStep => first_steps(batch),
             ConditionValue::LastStep => last_steps(batch),
         };
-        let value = self.critic.value(&s_t, &a_t, &batch.goals)?;
+        // Without a critic (diffusion.prompts = "none", checked) the model takes no value.
+        let value = match n {
+            0 => vec![0.0; batch.batch_size],
+            _ => self.critic.value(&s_t, &a_t, &batch.goals)?,
+        };
         let train_device = self.device.clone().autodiff();
         let (x0, conditions) = diffusion_inputs(batch, &value, &self.normalizers, &train_device)?;
         let (diffusion_loss, grads) = self.diffusion.loss_and_grads(

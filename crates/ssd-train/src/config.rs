@@ -154,6 +154,11 @@ pub struct EvalSection {
     /// the cores (data parallelism; 1: one call). The plans are the same up to rounding.
     #[serde(default = "one")]
     pub data_parallel: usize,
+    /// Maze2D: one plan per episode, made at its start; after the plan's last waypoint the
+    /// particle keeps heading for it at rest (Diffuser's open-loop protocol). Off: replan every
+    /// `replan_every` waypoints (SSD).
+    #[serde(default)]
+    pub plan_once: bool,
 }
 
 /// How a plan's waypoints become actions.
@@ -172,9 +177,11 @@ pub enum FollowerKind {
 
 impl EvalSection {
     /// Steps of a plan followed before replanning, with plans of horizon `horizon` in `env`:
-    /// `replan_every`, or when it is unset `horizon / 2` for Maze2D and 1 for Fetch.
+    /// `replan_every`, or when it is unset `horizon / 2` for Maze2D and 1 for Fetch; with
+    /// `plan_once`, the episode's length.
     pub fn replan_every(&self, env: EnvKind, horizon: usize) -> usize {
         let default = match env {
+            EnvKind::Maze2d(layout) if self.plan_once => layout.max_episode_steps(),
             EnvKind::Maze2d(_) => horizon / 2,
             EnvKind::Fetch(_) => 1,
         };
@@ -195,6 +202,7 @@ impl Default for EvalSection {
             plan_candidates: None,
             inverse_dynamics: Default::default(),
             data_parallel: 1,
+            plan_once: false,
         }
     }
 }
@@ -483,6 +491,7 @@ impl ExperimentConfig {
 
     fn check(&self, path: &Path) -> Result<(), TrainError> {
         self.check_learning(path)?;
+        self.check_critic_use(path)?;
         self.check_dataset_keys(path)?;
         match self.env_kind() {
             EnvKind::Maze2d(_) => self.check_maze2d(path),
@@ -538,6 +547,28 @@ impl ExperimentConfig {
                 "eval.replan_every must be in 1..={} (the plan's waypoints), got {r}",
                 config.sampler.horizon
             ));
+        }
+        Ok(())
+    }
+
+    /// An untrained critic (`critic.updates_per_step = 0`) is used nowhere: not as the model's
+    /// value prompt, not to choose among plans.
+    fn check_critic_use(&self, path: &Path) -> Result<(), TrainError> {
+        let bad =
+            |message: &str| Err(TrainError::Config { path: path.into(), message: message.into() });
+        if self.critic.updates_per_step > 0 {
+            return Ok(());
+        }
+        if self.diffusion.prompts != ssd_model::Prompts::None {
+            return bad(
+                "critic.updates_per_step = 0 trains no critic, whose value the model's prompt \
+                 needs: set diffusion.prompts = \"none\" (an unconditional model, Diffuser) or \
+                 train the critic",
+            );
+        }
+        if self.eval.plan_candidates.is_some_and(|k| k > 1) {
+            return bad("eval.plan_candidates > 1 chooses among plans by the critic, which \
+                 critic.updates_per_step = 0 leaves untrained");
         }
         Ok(())
     }
@@ -598,6 +629,11 @@ impl ExperimentConfig {
                  \"waypoint\" or \"inverse-dynamics\""
             ));
         }
+        if config.eval.plan_once && config.eval.replan_every.is_some() {
+            return bad(
+                "eval.replan_every has no use with eval.plan_once (one plan per episode)".into()
+            );
+        }
         Ok(())
     }
 
@@ -605,8 +641,11 @@ impl ExperimentConfig {
     fn check_fetch(&self, task: FetchTask, path: &Path) -> Result<(), TrainError> {
         let (config, env, d) = (self, self.env_kind(), &self.dataset);
         let bad = |message: String| Err(TrainError::Config { path: path.into(), message });
-        if config.eval.plan_candidates.is_some() {
-            return bad(format!("eval.plan_candidates is a Maze2D option; {env} follows one plan"));
+        if config.eval.plan_candidates.is_some() || config.eval.plan_once {
+            return bad(format!(
+                "eval.plan_candidates and eval.plan_once are Maze2D options; {env} follows one \
+                 plan made every step"
+            ));
         }
         let c = config.fetch_collect_config(task, path)?;
         if let Err(e) = c.validate() {

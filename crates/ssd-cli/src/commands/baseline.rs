@@ -8,15 +8,48 @@ use ssd_baselines::train::run_fetch;
 use ssd_baselines::{FetchConfig, FetchMethod};
 use ssd_env::FetchTask;
 use ssd_plan::FetchEvalConfig;
+use ssd_train::config::EnvKind;
 
-/// Flags of `ssd baseline`.
+/// The baselines, one subcommand each.
+#[derive(Debug, clap::Subcommand)]
+pub enum Method {
+    /// Fetch: GCSL (goal-conditioned supervised learning), as GoFAR's framework runs it.
+    Gcsl(FetchArgs),
+    /// Fetch: WGCSL (GCSL weighted by a TD critic's advantage).
+    Wgcsl(FetchArgs),
+    /// Fetch: GoFAR (occupancy matching with a discriminator's reward).
+    Gofar(FetchArgs),
+    /// Fetch: Actionable Models (goal chaining, conservative term).
+    Am(FetchArgs),
+    /// Fetch: offline DDPG + HER.
+    Ddpg(FetchArgs),
+    /// Maze2D: Diffuser (Janner et al. 2022), SSD's experiment with Diffuser's settings (no
+    /// prompts, no critic, the goal inpainted at the plan's end, one plan per episode followed
+    /// open loop; `ssd_baselines::diffuser` lists them) into `<runs>/<env>/<name>/`, then
+    /// evaluated like SSD. `ssd eval` and `--resume` work on its run as on SSD's.
+    Diffuser(MazeArgs),
+}
+
+/// Flags of a Maze2D baseline: those of `ssd train`, its overrides applied after the profile
+/// and before `--set`.
 #[derive(Debug, clap::Args)]
-pub struct Args {
-    /// The method, as GoFAR's framework runs it: `gcsl` (goal-conditioned supervised learning),
-    /// `wgcsl` (GCSL weighted by a TD critic's advantage), `gofar` (occupancy matching with a
-    /// discriminator's reward), `am` (Actionable Models: goal chaining, conservative term) or
-    /// `ddpg` (offline DDPG + HER).
-    pub method: FetchMethod,
+pub struct MazeArgs {
+    #[command(flatten)]
+    pub experiment: super::ExperimentArgs,
+    /// Run name [default: the method's name]: the run folder is `<runs>/<env>/<name>/`.
+    #[arg(long, value_parser = super::train::run_name)]
+    pub name: Option<String>,
+    /// Folder of the run folders.
+    #[arg(long, default_value = "runs")]
+    pub runs: PathBuf,
+    /// Continue the run from its last checkpoint (with the same config).
+    #[arg(long)]
+    pub resume: bool,
+}
+
+/// Flags of a Fetch baseline.
+#[derive(Debug, clap::Args)]
+pub struct FetchArgs {
     /// A Fetch task: fetch-reach, fetch-push, fetch-pick-and-place or fetch-slide.
     pub env: FetchTask,
     /// The dataset [default: data/<env>.hdf5, from `cargo xtask gen-data <env>`].
@@ -47,15 +80,39 @@ pub struct Args {
     pub out: Option<PathBuf>,
 }
 
-pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+pub fn run(method: Method) -> anyhow::Result<ExitCode> {
+    let (fetch, args) = match method {
+        Method::Gcsl(a) => (FetchMethod::Gcsl, a),
+        Method::Wgcsl(a) => (FetchMethod::Wgcsl, a),
+        Method::Gofar(a) => (FetchMethod::Gofar, a),
+        Method::Am(a) => (FetchMethod::Am, a),
+        Method::Ddpg(a) => (FetchMethod::Ddpg, a),
+        Method::Diffuser(a) => return run_diffuser(a),
+    };
+    run_fetch_method(fetch, args)
+}
+
+/// Diffuser: SSD's pipeline (`ssd train`) with Diffuser's overrides.
+fn run_diffuser(args: MazeArgs) -> anyhow::Result<ExitCode> {
+    let (ssd, _) = args.experiment.resolve(std::iter::empty())?;
+    let EnvKind::Maze2d(layout) = ssd.env else {
+        anyhow::bail!("Diffuser is a Maze2D baseline; {} is not a Maze2D experiment", ssd.env);
+    };
+    let profile = args.experiment.profile.as_deref();
+    let diffuser = ssd_baselines::diffuser::overrides(layout, profile);
+    let sets = diffuser.into_iter().chain(args.experiment.sets.iter().cloned()).collect();
+    let experiment = super::ExperimentArgs { sets, ..args.experiment };
+    let (config, config_path) = experiment.resolve(std::iter::empty())?;
+    let name = args.name.unwrap_or_else(|| "diffuser".into());
+    super::train::train_and_evaluate(&config, &config_path, (&args.runs, &name), args.resume)
+}
+
+fn run_fetch_method(method: FetchMethod, args: FetchArgs) -> anyhow::Result<ExitCode> {
     let data = args.data.unwrap_or_else(|| crate::default_dataset_path(args.env.name()));
-    if args.no_discount_weights && args.method != FetchMethod::Wgcsl {
-        anyhow::bail!(
-            "--no-discount-weights is a WGCSL setting; {} has no such weights",
-            args.method
-        );
+    if args.no_discount_weights && method != FetchMethod::Wgcsl {
+        anyhow::bail!("--no-discount-weights is a WGCSL setting; {} has no such weights", method);
     }
-    let defaults = FetchConfig::of(args.method);
+    let defaults = FetchConfig::of(method);
     let config = FetchConfig {
         updates: args.updates.unwrap_or(defaults.updates),
         batch_size: args.batch_size.unwrap_or(defaults.batch_size),
@@ -70,11 +127,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         replan_every: 1,
         seed: args.seed,
     };
-    let bar = super::progress_bar(config.updates as u64, &format!("{} {}", args.method, args.env));
+    let bar = super::progress_bar(config.updates as u64, &format!("{} {}", method, args.env));
     let run = run_fetch(&data, args.env, (&config, eval), |u, loss| {
         bar.set_position(u as u64);
         if u % 500 == 0 {
-            bar.set_message(format!("{} {}: loss {loss:.4}", args.method, args.env));
+            bar.set_message(format!("{} {}: loss {loss:.4}", method, args.env));
         }
     });
     bar.finish_and_clear();

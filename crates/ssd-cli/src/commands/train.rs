@@ -1,8 +1,9 @@
 //! `ssd train`: prepare an experiment (config, dataset) and train SSD on it.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use ssd_train::config::ExperimentConfig;
 use ssd_train::experiment;
 use ssd_train::run::RunDir;
 
@@ -34,9 +35,8 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let backend = args.backend.iter().map(|b| format!("train.backend={b}"));
     let (config, config_path) = args.experiment.resolve(backend)?;
-    let bars = super::Bars::default();
-    let prepared = experiment::prepare_dataset(&config, &config_path, &bars)?;
     if args.prepare_only {
+        experiment::prepare_dataset(&config, &config_path, &super::Bars::default())?;
         println!(
             "{}: the dataset is ready at {}",
             args.experiment.experiment,
@@ -44,15 +44,28 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         );
         return Ok(ExitCode::SUCCESS);
     }
-    let run = RunDir::create(args.runs.join(config.env.name()).join(&args.name))?;
+    train_and_evaluate(&config, &config_path, (&args.runs, &args.name), args.resume)
+}
+
+/// Trains `config` into `<runs>/<env>/<name>/` (continuing it with `resume`), then evaluates it
+/// as its config asks: `ssd train`, and the baselines that are SSD with other settings.
+pub fn train_and_evaluate(
+    config: &ExperimentConfig,
+    config_path: &Path,
+    (runs, name): (&Path, &str),
+    resume: bool,
+) -> anyhow::Result<ExitCode> {
+    let bars = super::Bars::default();
+    let prepared = experiment::prepare_dataset(config, config_path, &bars)?;
+    let run = RunDir::create(runs.join(config.env.name()).join(name))?;
     let _writer = run.lock(&std::env::args().collect::<Vec<_>>().join(" "))?;
     let stop = sigterm::catch();
-    let summary = experiment::train(&config, &prepared, (&run, args.resume), stop, &bars);
+    let summary = experiment::train(config, &prepared, (&run, resume), stop, &bars);
     sigterm::release();
     let summary = summary?;
-    println!("{}: {}", args.experiment.experiment, summary.line(run.root()));
+    println!("{}: {}", config.env.name(), summary.line(run.root()));
     drop(prepared);
-    if let Some(reports) = experiment::evaluate_at_end(&config, &run)? {
+    if let Some(reports) = experiment::evaluate_at_end(config, &run)? {
         for line in reports.summaries() {
             println!("{line}");
         }
@@ -87,7 +100,7 @@ pub(crate) mod sigterm {
 }
 
 /// A run name that stays inside the runs folder: a plain name, not a path.
-fn run_name(s: &str) -> Result<String, String> {
+pub(crate) fn run_name(s: &str) -> Result<String, String> {
     let plain = s.chars().all(|c| c.is_ascii_alphanumeric() || "._-".contains(c));
     if s.is_empty() || !plain || s.starts_with('.') {
         return Err(format!(
