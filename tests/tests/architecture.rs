@@ -18,7 +18,10 @@ const ALLOWED: [(&str, &[&str]); 11] = [
     ("ssd-plan", &["ssd-env", "ssd-data", "ssd-model", "ssd-critic"]),
     ("ssd-train", &["ssd-env", "ssd-data", "ssd-model", "ssd-critic", "ssd-plan"]),
     ("ssd-baselines", &["ssd-env", "ssd-data", "ssd-model", "ssd-critic", "ssd-plan"]),
-    ("ssd-reproduce", &["ssd-env", "ssd-model", "ssd-plan", "ssd-train", "ssd-report"]),
+    (
+        "ssd-reproduce",
+        &["ssd-env", "ssd-model", "ssd-plan", "ssd-train", "ssd-report", "ssd-baselines"],
+    ),
     ("ssd-bench", &["ssd-env", "ssd-data", "ssd-model", "ssd-critic", "ssd-plan", "ssd-train"]),
     ("ssd-cli", &["ssd-env", "ssd-plan", "ssd-train", "ssd-reproduce", "ssd-baselines"]),
 ];

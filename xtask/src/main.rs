@@ -97,7 +97,7 @@ enum Task {
         args: Vec<String>,
     },
     /// Train and evaluate one of the paper's baselines on our data, in SSD's evaluation loop:
-    /// `cargo xtask baseline gcsl fetch-push`.
+    /// `cargo xtask baseline gcsl fetch-push`, `cargo xtask baseline diffuser maze2d-umaze`.
     #[command(disable_help_flag = true)]
     Baseline {
         /// Arguments for `ssd baseline`.

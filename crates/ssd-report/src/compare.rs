@@ -232,6 +232,7 @@ mod tests {
         let obs: Vec<Observation> = crate::paper::MAZE_EXPERIMENTS
             .iter()
             .map(|e| Observation {
+                method: "ssd".into(),
                 experiment: e.to_string(),
                 seed: 0,
                 target_v: 0.1,

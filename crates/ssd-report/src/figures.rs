@@ -356,7 +356,7 @@ pub fn target_value_figure(
     obs: &[Observation],
     out_stem: &Path,
 ) -> Result<Vec<PathBuf>, ReportError> {
-    let sweep: Vec<&Observation> = obs.iter().filter(|o| !o.main).collect();
+    let sweep: Vec<&Observation> = obs.iter().filter(|o| !o.main && o.method == "ssd").collect();
     let panel = |metric, caption| SweepPanel {
         caption,
         y_desc: "normalised score",
@@ -391,7 +391,7 @@ pub fn fetch_target_value_figure(
     obs: &[Observation],
     out_stem: &Path,
 ) -> Result<Vec<PathBuf>, ReportError> {
-    let sweep: Vec<&Observation> = obs.iter().filter(|o| !o.main).collect();
+    let sweep: Vec<&Observation> = obs.iter().filter(|o| !o.main && o.method == "ssd").collect();
     let lines: Vec<SweepLine> = FETCH_EXPERIMENTS
         .iter()
         .zip(TAB10)
@@ -806,6 +806,7 @@ mod tests {
             for seed in 0..2 {
                 for (metric, base) in [(Metric::MazeSingle, 120.0), (Metric::MazeMulti, 140.0)] {
                     obs.push(Observation {
+                        method: "ssd".into(),
                         experiment: "maze2d-umaze".into(),
                         seed,
                         target_v: v,
@@ -840,6 +841,7 @@ mod tests {
         let fetch: Vec<Observation> = FETCH_TARGET_VALUES
             .iter()
             .map(|&v| Observation {
+                method: "ssd".into(),
                 experiment: "fetch-push".into(),
                 seed: 0,
                 target_v: v,

@@ -26,6 +26,7 @@
 //! let obs: Vec<Observation> = [(0, 140.0), (1, 150.0)]
 //!     .into_iter()
 //!     .map(|(seed, value)| Observation {
+//!         method: "ssd".into(),
 //!         experiment: "maze2d-umaze".into(),
 //!         seed,
 //!         target_v: 0.2,
@@ -65,7 +66,8 @@ pub use figures::{
     load_font, maze_plans_figure, target_value_figure,
 };
 pub use paper::{
-    FETCH_TARGET_VALUES, MAZE_TARGET_VALUES, paper_average, paper_target_v, paper_value,
+    FETCH_TARGET_VALUES, MAZE_TARGET_VALUES, METHODS, method_label, paper_average,
+    paper_method_value, paper_target_v, paper_value,
 };
 pub use stats::Stat;
 pub use tables::{AverageOf, Cell, Row, Table, main_tables, target_value_tables};
@@ -129,6 +131,10 @@ impl Metric {
 /// One number from one evaluation of one training run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Observation {
+    /// The method (see [`paper::METHODS`]): `"ssd"`, or a baseline such as `"diffuser"`.
+    /// Observations written before methods existed are SSD's.
+    #[serde(default = "ssd_method")]
+    pub method: String,
     /// The experiment (a config name): `"maze2d-umaze"`, `"maze2d-medium"`, `"maze2d-large"`,
     /// `"fetch-reach"`, `"fetch-push"`, `"fetch-pick-and-place"` or `"fetch-slide"`.
     pub experiment: String,
@@ -149,6 +155,10 @@ pub struct Observation {
     /// Maze: normalised score x100 (mean over episodes); Fetch: success rate in [0, 1],
     /// discounted return, or final distance.
     pub value: f64,
+}
+
+fn ssd_method() -> String {
+    "ssd".into()
 }
 
 /// Reads observations from a JSON file: either one array of [`Observation`]s or one observation

@@ -91,6 +91,138 @@ const PAPER_MAIN: [PaperCell; 18] = [
     ("fetch-slide", Metric::FetchFinalDistance, 0.375, 0.019),
 ];
 
+/// The methods of the paper's main tables as the observations name them, in the tables' column
+/// order: SSD first, then the paper's baselines (Table 1: IQL, Diffuser, its guided variants,
+/// DD; Table 2: the Fetch methods).
+pub const METHODS: [&str; 11] = [
+    "ssd",
+    "iql",
+    "diffuser",
+    "diffuser-her",
+    "diffuser-am",
+    "dd",
+    "gcsl",
+    "wgcsl",
+    "gofar",
+    "am",
+    "ddpg",
+];
+
+/// A method's column heading (`"SSD"`, `"Diffuser"`, ...); `None` for an unknown method.
+pub fn method_label(method: &str) -> Option<&'static str> {
+    Some(match method {
+        "ssd" => "SSD",
+        "iql" => "IQL",
+        "diffuser" => "Diffuser",
+        "diffuser-her" => "Diffuser-HER",
+        "diffuser-am" => "Diffuser-AM",
+        "dd" => "DD",
+        "gcsl" => "GCSL",
+        "wgcsl" => "WGCSL",
+        "gofar" => "GoFAR",
+        "am" => "AM",
+        "ddpg" => "DDPG",
+        _ => return None,
+    })
+}
+
+/// One baseline value of the paper's main tables: (method, experiment, metric, mean, standard
+/// error; IQL's are printed without one).
+type BaselineCell = (&'static str, &'static str, Metric, f64, f64);
+
+/// The paper's Table 1 baseline columns (HDMI has no public code and stays out) and Table 2's.
+const PAPER_BASELINES: [BaselineCell; 50] = [
+    ("iql", "maze2d-umaze", Metric::MazeSingle, 47.4, 0.0),
+    ("iql", "maze2d-medium", Metric::MazeSingle, 34.9, 0.0),
+    ("iql", "maze2d-large", Metric::MazeSingle, 58.6, 0.0),
+    ("iql", "maze2d-umaze", Metric::MazeMulti, 24.8, 0.0),
+    ("iql", "maze2d-medium", Metric::MazeMulti, 12.1, 0.0),
+    ("iql", "maze2d-large", Metric::MazeMulti, 13.9, 0.0),
+    ("diffuser", "maze2d-umaze", Metric::MazeSingle, 113.9, 1.8),
+    ("diffuser", "maze2d-medium", Metric::MazeSingle, 121.5, 2.7),
+    ("diffuser", "maze2d-large", Metric::MazeSingle, 123.0, 6.4),
+    ("diffuser", "maze2d-umaze", Metric::MazeMulti, 128.9, 1.8),
+    ("diffuser", "maze2d-medium", Metric::MazeMulti, 127.2, 3.4),
+    ("diffuser", "maze2d-large", Metric::MazeMulti, 132.1, 5.8),
+    ("diffuser-her", "maze2d-umaze", Metric::MazeSingle, 125.4, 0.4),
+    ("diffuser-her", "maze2d-medium", Metric::MazeSingle, 130.3, 2.3),
+    ("diffuser-her", "maze2d-large", Metric::MazeSingle, 135.8, 8.5),
+    ("diffuser-her", "maze2d-umaze", Metric::MazeMulti, 132.7, 2.4),
+    ("diffuser-her", "maze2d-medium", Metric::MazeMulti, 133.0, 2.4),
+    ("diffuser-her", "maze2d-large", Metric::MazeMulti, 139.2, 6.6),
+    ("diffuser-am", "maze2d-umaze", Metric::MazeSingle, 121.4, 1.8),
+    ("diffuser-am", "maze2d-medium", Metric::MazeSingle, 127.2, 3.1),
+    ("diffuser-am", "maze2d-large", Metric::MazeSingle, 135.0, 3.3),
+    ("diffuser-am", "maze2d-umaze", Metric::MazeMulti, 135.4, 2.0),
+    ("diffuser-am", "maze2d-medium", Metric::MazeMulti, 137.8, 1.0),
+    ("diffuser-am", "maze2d-large", Metric::MazeMulti, 145.7, 7.7),
+    ("dd", "maze2d-umaze", Metric::MazeSingle, 116.2, 2.7),
+    ("dd", "maze2d-medium", Metric::MazeSingle, 122.3, 2.1),
+    ("dd", "maze2d-large", Metric::MazeSingle, 125.9, 1.6),
+    ("dd", "maze2d-umaze", Metric::MazeMulti, 128.2, 2.1),
+    ("dd", "maze2d-medium", Metric::MazeMulti, 129.7, 2.7),
+    ("dd", "maze2d-large", Metric::MazeMulti, 130.5, 4.2),
+    ("gcsl", "fetch-reach", Metric::FetchSuccess, 0.98, 0.05),
+    ("gcsl", "fetch-pick-and-place", Metric::FetchSuccess, 0.54, 0.20),
+    ("gcsl", "fetch-push", Metric::FetchSuccess, 0.72, 0.15),
+    ("gcsl", "fetch-slide", Metric::FetchSuccess, 0.17, 0.13),
+    ("wgcsl", "fetch-reach", Metric::FetchSuccess, 0.99, 0.01),
+    ("wgcsl", "fetch-pick-and-place", Metric::FetchSuccess, 0.54, 0.16),
+    ("wgcsl", "fetch-push", Metric::FetchSuccess, 0.76, 0.12),
+    ("wgcsl", "fetch-slide", Metric::FetchSuccess, 0.18, 0.14),
+    ("gofar", "fetch-reach", Metric::FetchSuccess, 1.0, 0.0),
+    ("gofar", "fetch-pick-and-place", Metric::FetchSuccess, 0.84, 0.12),
+    ("gofar", "fetch-push", Metric::FetchSuccess, 0.88, 0.09),
+    ("gofar", "fetch-slide", Metric::FetchSuccess, 0.18, 0.12),
+    ("am", "fetch-reach", Metric::FetchSuccess, 1.0, 0.0),
+    ("am", "fetch-pick-and-place", Metric::FetchSuccess, 0.78, 0.15),
+    ("am", "fetch-push", Metric::FetchSuccess, 0.67, 0.14),
+    ("am", "fetch-slide", Metric::FetchSuccess, 0.11, 0.09),
+    ("ddpg", "fetch-reach", Metric::FetchSuccess, 0.99, 0.02),
+    ("ddpg", "fetch-pick-and-place", Metric::FetchSuccess, 0.81, 0.13),
+    ("ddpg", "fetch-push", Metric::FetchSuccess, 0.65, 0.18),
+    ("ddpg", "fetch-slide", Metric::FetchSuccess, 0.08, 0.11),
+];
+
+/// The averages the paper prints under its baseline columns: (method, metric, value).
+const PAPER_BASELINE_AVERAGES: [(&str, Metric, f64); 15] = [
+    ("iql", Metric::MazeSingle, 47.0),
+    ("iql", Metric::MazeMulti, 16.9),
+    ("diffuser", Metric::MazeSingle, 119.5),
+    ("diffuser", Metric::MazeMulti, 129.4),
+    ("diffuser-her", Metric::MazeSingle, 130.5),
+    ("diffuser-her", Metric::MazeMulti, 135.0),
+    ("diffuser-am", Metric::MazeSingle, 127.9),
+    ("diffuser-am", Metric::MazeMulti, 139.6),
+    ("dd", Metric::MazeSingle, 121.5),
+    ("dd", Metric::MazeMulti, 129.5),
+    ("gcsl", Metric::FetchSuccess, 0.60),
+    ("wgcsl", Metric::FetchSuccess, 0.62),
+    ("gofar", Metric::FetchSuccess, 0.73),
+    ("am", Metric::FetchSuccess, 0.64),
+    ("ddpg", Metric::FetchSuccess, 0.63),
+];
+
+/// The paper's main-table value of `method` (`"ssd"` or a baseline) for an experiment and
+/// metric; `None` where the paper prints none.
+pub fn paper_method_value(method: &str, experiment: &str, metric: Metric) -> Option<Stat> {
+    if method == "ssd" {
+        return paper_value(experiment, metric, None);
+    }
+    PAPER_BASELINES
+        .iter()
+        .find(|(m, e, k, ..)| *m == method && *e == experiment && *k == metric)
+        .map(|&(.., mean, se)| paper_stat(mean, se))
+}
+
+/// The average the paper prints under `method`'s column of a main table.
+pub fn paper_method_average(method: &str, metric: Metric) -> Option<f64> {
+    if method == "ssd" {
+        return paper_average(metric);
+    }
+    PAPER_BASELINE_AVERAGES.iter().find(|(m, k, _)| *m == method && *k == metric).map(|&(.., v)| v)
+}
+
 /// The averages the paper prints (without an error) under its main tables.
 const PAPER_AVERAGES: [(Metric, f64); 5] = [
     (Metric::MazeSingle, 154.2),
@@ -387,6 +519,12 @@ mod tests {
 
     #[test]
     fn spot_checks_against_the_paper() {
+        let diffuser = paper_method_value("diffuser", "maze2d-umaze", Metric::MazeSingle);
+        assert!(close(diffuser, 113.9, 1.8));
+        assert!(close(paper_method_value("gofar", "fetch-push", Metric::FetchSuccess), 0.88, 0.09));
+        assert!(paper_method_value("gcsl", "fetch-push", Metric::FetchReturn).is_none());
+        assert_eq!(paper_method_average("dd", Metric::MazeMulti), Some(129.5));
+        assert!(METHODS.iter().all(|m| method_label(m).is_some()));
         assert!(close(paper_value("maze2d-large", Metric::MazeMulti, None), 192.9, 8.5));
         assert!(close(paper_value("maze2d-umaze", Metric::MazeSingle, None), 144.6, 3.4));
         assert!(close(paper_value("fetch-push", Metric::FetchSuccess, Some(0.4)), 0.96, 0.02));

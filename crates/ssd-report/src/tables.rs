@@ -7,8 +7,9 @@ use std::fmt::Write as _;
 use serde::{Deserialize, Serialize};
 
 use crate::paper::{
-    FETCH_EXPERIMENTS, FETCH_TARGET_VALUES, MAZE_EXPERIMENTS, MAZE_TARGET_VALUES, PAPER_SEEDS,
-    experiment_label, paper_average, paper_target_v, paper_value, same_target_v,
+    FETCH_EXPERIMENTS, FETCH_TARGET_VALUES, MAZE_EXPERIMENTS, MAZE_TARGET_VALUES, METHODS,
+    PAPER_SEEDS, experiment_label, method_label, paper_method_average, paper_method_value,
+    paper_target_v, paper_value, same_target_v,
 };
 use crate::{Metric, Observation, Stat};
 
@@ -158,7 +159,7 @@ pub fn main_tables(obs: &[Observation]) -> Vec<Table> {
 /// observations are used; their `v` is matched to a column with a relative tolerance of 1e-6.
 pub fn target_value_tables(obs: &[Observation]) -> Vec<Table> {
     warn_unplaced(obs);
-    let sweep: Vec<&Observation> = obs.iter().filter(|o| !o.main).collect();
+    let sweep: Vec<&Observation> = obs.iter().filter(|o| !o.main && o.method == "ssd").collect();
     for o in &sweep {
         let grid: &[f64] =
             if o.metric.is_maze() { &MAZE_TARGET_VALUES } else { &FETCH_TARGET_VALUES };
@@ -223,38 +224,68 @@ fn main_table(
     note: String,
 ) -> Table {
     let metric = groups[0].metric;
+    let methods = methods_of(obs, groups);
     let mut rows = Vec::new();
     for group in groups {
-        let mut cells = Vec::new();
+        let mut columns: Vec<Vec<Cell>> = vec![Vec::new(); methods.len()];
         for &experiment in group.experiments {
-            let (main, vs) = ours(obs, experiment, group.metric, |o| !o.one_plan);
-            let label = row_label(group, experiment, &vs, paper_target_v(experiment));
-            let cell = Cell {
-                ours: main,
-                paper: paper_value(experiment, group.metric, None),
-                average_of: None,
+            let of = |method: &str, one_plan: bool| {
+                ours(obs, experiment, group.metric, |o| {
+                    o.method == method && o.one_plan == one_plan
+                })
             };
-            rows.push(Row { label: label.clone(), cells: vec![cell] });
-            cells.push(cell);
-            let (one_plan, _) = ours(obs, experiment, group.metric, |o| o.one_plan);
-            if one_plan.is_some() {
-                let cell = Cell { ours: one_plan, ..cell };
-                rows.push(Row { label: format!("{label}, one plan"), cells: vec![cell] });
+            let label =
+                row_label(group, experiment, &of("ssd", false).1, paper_target_v(experiment));
+            let cells: Vec<Cell> = methods
+                .iter()
+                .map(|m| Cell {
+                    ours: of(m, false).0,
+                    paper: paper_method_value(m, experiment, group.metric),
+                    average_of: None,
+                })
+                .collect();
+            columns.iter_mut().zip(&cells).for_each(|(column, cell)| column.push(*cell));
+            rows.push(Row { label: label.clone(), cells: cells.clone() });
+            let one_plan: Vec<Option<Stat>> = methods.iter().map(|m| of(m, true).0).collect();
+            if one_plan.iter().any(Option::is_some) {
+                let cells = cells.iter().zip(one_plan).map(|(c, ours)| Cell { ours, ..*c });
+                rows.push(Row { label: format!("{label}, one plan"), cells: cells.collect() });
             }
         }
-        let paper =
-            paper_average(group.metric).map(|mean| Stat { mean, stderr: 0.0, n: PAPER_SEEDS });
-        rows.push(Row { label: group.average.to_string(), cells: vec![average(&cells, paper)] });
+        let averages = methods.iter().zip(&columns).map(|(m, cells)| {
+            let paper = paper_method_average(m, group.metric).map(|mean| Stat {
+                mean,
+                stderr: 0.0,
+                n: PAPER_SEEDS,
+            });
+            average(cells, paper)
+        });
+        rows.push(Row { label: group.average.to_string(), cells: averages.collect() });
     }
     Table {
         id: id.to_string(),
         title: title.to_string(),
-        columns: vec![metric.label().to_string()],
+        columns: match methods[..] {
+            [_] => vec![metric.label().to_string()],
+            _ => methods.iter().map(|m| method_label(m).unwrap_or(m).to_string()).collect(),
+        },
         rows,
         note,
         decimals: metric.decimals(),
         lower_is_better: metric.lower_is_better(),
     }
+}
+
+/// The methods with a column in a table of `groups`: SSD always, then each baseline with an
+/// observation of the tables' experiments and metrics, in [`METHODS`] order.
+fn methods_of(obs: &[&Observation], groups: &[Group]) -> Vec<&'static str> {
+    let placed = |o: &&&Observation, m: &str| {
+        o.method == m
+            && groups
+                .iter()
+                .any(|g| g.metric == o.metric && g.experiments.contains(&&*o.experiment))
+    };
+    METHODS.into_iter().filter(|m| *m == "ssd" || obs.iter().any(|o| placed(&o, m))).collect()
 }
 
 fn sweep_table(
@@ -359,7 +390,9 @@ fn warn_unplaced(obs: &[Observation]) {
     for o in obs {
         let maze = MAZE_EXPERIMENTS.contains(&o.experiment.as_str());
         let fetch = FETCH_EXPERIMENTS.contains(&o.experiment.as_str());
-        if !(maze && o.metric.is_maze() || fetch && !o.metric.is_maze()) {
+        if !METHODS.contains(&o.method.as_str()) {
+            tracing::warn!(method = %o.method, seed = o.seed, "observation of an unknown method; left out");
+        } else if !(maze && o.metric.is_maze() || fetch && !o.metric.is_maze()) {
             tracing::warn!(
                 experiment = %o.experiment,
                 metric = ?o.metric,
@@ -557,6 +590,7 @@ mod tests {
         value: f64,
     ) -> Observation {
         Observation {
+            method: "ssd".into(),
             experiment: experiment.into(),
             seed,
             target_v: v,
@@ -569,6 +603,29 @@ mod tests {
 
     fn table<'a>(tables: &'a [Table], id: &str) -> &'a Table {
         tables.iter().find(|t| t.id == id).unwrap()
+    }
+
+    #[test]
+    fn a_baselines_observations_get_a_column_of_their_own_beside_its_paper_numbers() {
+        let diffuser = |seed, value| Observation {
+            method: "diffuser".into(),
+            ..obs("maze2d-umaze", Metric::MazeSingle, seed, 1.0, true, value)
+        };
+        let o = [
+            obs("maze2d-umaze", Metric::MazeSingle, 0, 1.0, true, 120.0),
+            diffuser(0, 90.0),
+            diffuser(1, 110.0),
+        ];
+        let tables = main_tables(&o);
+        let t = table(&tables, "table1-maze2d");
+        assert_eq!(t.columns, ["SSD", "Diffuser"]);
+        let md = t.to_markdown();
+        let row = "| Maze2D U-Maze (v = 1.0; paper v = 0.2) | 120.0 ± 0.0 (n=1) | 144.6 ± 3.4 | \
+                   100.0 ± 10.0 (n=2) | 113.9 ± 1.8 |";
+        assert!(md.contains(row), "{md}");
+        assert!(md.contains("| 119.5 |"), "Diffuser's printed average: {md}");
+        // Fetch's tables have no Diffuser column; SSD alone keeps the metric's name.
+        assert_eq!(table(&tables, "table2-fetch-success").columns, ["Success rate"]);
     }
 
     #[test]

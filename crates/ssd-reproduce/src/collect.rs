@@ -7,7 +7,7 @@ use ssd_report::{MazeDrawing, Observation, PlanPath};
 use ssd_train::eval::{SampledPlan, write_reports};
 
 use crate::error::{ReproduceError, io};
-use crate::grid::{Grid, RunRecord, RunSpec, learning_curve};
+use crate::grid::{Grid, Method, RunRecord, RunSpec, learning_curve};
 
 /// A sampled plan as the figures draw it.
 pub fn plan_path(p: SampledPlan) -> PlanPath {
@@ -90,16 +90,26 @@ fn gather(runs: &[RunSpec], configs: &Path) -> Result<Gathered, ReproduceError> 
             continue;
         };
         g.observations.extend(record.observations());
-        g.curves.push(learning_curve(&spec.dir, &spec.experiment, spec.seed)?);
+        if spec.method == Method::Ssd {
+            // The learning-curve figure is SSD's (a baseline without a critic has no curve
+            // of its losses).
+            g.curves.push(learning_curve(&spec.dir, &spec.experiment, spec.seed)?);
+        }
         let saved = spec.dir.join("config.toml");
         if saved.exists() {
             let copy = configs.join(format!("{}-{}.toml", spec.experiment, spec.name));
             std::fs::copy(&saved, &copy).map_err(io(&copy))?;
         }
-        if !g.drawings.iter().any(|(e, _)| e == &spec.experiment)
+        // One drawing per experiment and method, from the same starts and goals (Multi2D
+        // episodes of the run's seed).
+        let stem = match spec.method {
+            Method::Ssd => format!("{}-plans", spec.experiment),
+            m => format!("{}-{m}-plans", spec.experiment),
+        };
+        if !g.drawings.iter().any(|(s, _)| s == &stem)
             && let Some(drawing) = plans_drawing(spec, &record)?
         {
-            g.drawings.push((spec.experiment.clone(), drawing));
+            g.drawings.push((stem, drawing));
         }
         g.records.push(record);
     }
@@ -118,7 +128,12 @@ fn plans_drawing(
     let layout: ssd_env::MazeLayout =
         spec.experiment.parse().map_err(ssd_train::TrainError::from)?;
     Ok(Some(MazeDrawing {
-        name: format!("{} (seed {}, v = {})", spec.experiment, spec.seed, record.main.target_v),
+        name: match spec.method {
+            Method::Ssd => {
+                format!("{} (seed {}, v = {})", spec.experiment, spec.seed, record.main.target_v)
+            }
+            m => format!("{} {m} (seed {})", spec.experiment, spec.seed),
+        },
         walls: layout.grid().wall_mask(),
         plans: plans.into_iter().map(plan_path).collect(),
     }))
@@ -148,9 +163,8 @@ fn draw_figures(g: &Gathered, figures: &Path) -> usize {
         "learning curves",
         ssd_report::learning_curves(&g.curves, &figures.join("learning-curves")),
     );
-    for (experiment, d) in &g.drawings {
-        let stem = figures.join(format!("{experiment}-plans"));
-        figure("plans", ssd_report::maze_plans_figure(d, &stem));
+    for (stem, d) in &g.drawings {
+        figure("plans", ssd_report::maze_plans_figure(d, &figures.join(stem)));
     }
     written
 }
@@ -174,9 +188,17 @@ fn provenance(grid: &Grid, records: &[RunRecord], command: &str) -> String {
         .experiments
         .iter()
         .filter_map(|e| {
-            let seeds: Vec<String> =
-                records.iter().filter(|r| &r.experiment == e).map(|r| r.seed.to_string()).collect();
-            (!seeds.is_empty()).then(|| format!("{e} seeds {}", seeds.join(", ")))
+            let methods = grid.methods.iter().filter_map(|m| {
+                let seeds: Vec<String> = records
+                    .iter()
+                    .filter(|r| &r.experiment == e && r.method == m.name())
+                    .map(|r| r.seed.to_string())
+                    .collect();
+                let who = if *m == Method::Ssd { String::new() } else { format!(" {m}") };
+                (!seeds.is_empty()).then(|| format!("{e}{who} seeds {}", seeds.join(", ")))
+            });
+            let methods: Vec<String> = methods.collect();
+            (!methods.is_empty()).then(|| methods.join("; "))
         })
         .collect();
     format!(

@@ -40,14 +40,84 @@ pub fn sweep_values(env: EnvKind) -> Vec<f32> {
     values.iter().map(|&v| v as f32).collect()
 }
 
-/// A grid of runs: the experiments, the training seeds, the profile, and where the configs and
-/// the run folders are.
+/// A method of the grid: SSD, or a baseline that is SSD's experiment with its paper's
+/// settings (`ssd_baselines`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Method {
+    /// SSD, the experiment's config as written.
+    #[default]
+    Ssd,
+    /// Diffuser (Maze2D only): [`ssd_baselines::diffuser::overrides`].
+    Diffuser,
+}
+
+impl Method {
+    /// Every method, in the tables' order.
+    pub const ALL: [Method; 2] = [Method::Ssd, Method::Diffuser];
+
+    /// The name in flags, run names and observations.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Ssd => "ssd",
+            Method::Diffuser => "diffuser",
+        }
+    }
+
+    /// Whether the method runs on `env` (Diffuser: Maze2D only).
+    pub fn runs_on(self, env: EnvKind) -> bool {
+        match self {
+            Method::Ssd => true,
+            Method::Diffuser => matches!(env, EnvKind::Maze2d(_)),
+        }
+    }
+
+    /// The `--set` overrides that make SSD's experiment on `env`, under `profile`, this method's.
+    pub fn overrides(self, env: EnvKind, profile: &str) -> Vec<String> {
+        match (self, env) {
+            (Method::Diffuser, EnvKind::Maze2d(layout)) => {
+                ssd_baselines::diffuser::overrides(layout, Some(profile))
+            }
+            _ => Vec::new(),
+        }
+    }
+
+    /// The run name of `seed` under `profile`: `<profile>-seed<k>` for SSD (as before methods
+    /// existed), `<method>-<profile>-seed<k>` for a baseline.
+    pub fn run_name(self, profile: &str, seed: u64) -> String {
+        match self {
+            Method::Ssd => format!("{profile}-seed{seed}"),
+            other => format!("{}-{profile}-seed{seed}", other.name()),
+        }
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        Method::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| {
+            let known: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
+            format!("no method {s:?} in the grid; it has: {}", known.join(", "))
+        })
+    }
+}
+
+/// A grid of runs: the experiments, the methods, the training seeds, the profile, and where the
+/// configs and the run folders are.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Grid {
     /// The configs' profile: `smoke`, `quick` or `paper`.
     pub profile: String,
     /// Experiment names (`configs/<name>.toml`).
     pub experiments: Vec<String>,
+    /// The methods, each run on the experiments it applies to.
+    pub methods: Vec<Method>,
     /// Training seeds.
     pub seeds: Vec<u64>,
     /// Folder of the config files.
@@ -70,11 +140,13 @@ pub struct RunSpec {
     pub index: usize,
     /// The experiment.
     pub experiment: String,
+    /// The method.
+    pub method: Method,
     /// The training seed.
     pub seed: u64,
     /// Its config file.
     pub config_path: PathBuf,
-    /// Its run name, `<profile>-seed<k>`.
+    /// Its run name ([`Method::run_name`]).
     pub name: String,
     /// The `--set` overrides that make it this seed's run (and leave the evaluations to the
     /// grid's task).
@@ -84,8 +156,8 @@ pub struct RunSpec {
 }
 
 impl Grid {
-    /// The runs, experiments outer and seeds inner. An unknown experiment is an error that
-    /// names the known ones.
+    /// The runs, experiments outer, methods (those that apply to the experiment) in between and
+    /// seeds inner. An unknown experiment is an error that names the known ones.
     pub fn runs(&self) -> Result<Vec<RunSpec>, ReproduceError> {
         let mut runs = Vec::new();
         for experiment in &self.experiments {
@@ -97,27 +169,37 @@ impl Grid {
                     known: EXPERIMENTS.join(", "),
                 });
             }
-            for &seed in &self.seeds {
-                let name = format!("{}-seed{seed}", self.profile);
-                runs.push(RunSpec {
-                    index: runs.len(),
-                    experiment: experiment.clone(),
-                    seed,
-                    dir: self.runs.join(experiment).join(&name),
-                    name,
-                    // The evaluations are the task's own (main, then the sweep).
-                    sets: self
-                        .sets
-                        .iter()
-                        .cloned()
-                        .chain([
-                            format!("train.seed={seed}"),
-                            format!("sampler.seed={seed}"),
-                            "eval.at_end=false".into(),
-                        ])
-                        .collect(),
-                    config_path: config_path.clone(),
-                });
+            for &method in &self.methods {
+                let overrides = match method {
+                    Method::Ssd => Vec::new(),
+                    _ => {
+                        let env = ExperimentConfig::load(&config_path)?.env;
+                        if !method.runs_on(env) {
+                            continue;
+                        }
+                        method.overrides(env, &self.profile)
+                    }
+                };
+                for &seed in &self.seeds {
+                    let name = method.run_name(&self.profile, seed);
+                    // The method's settings, the grid's, then the seed's; the evaluations are
+                    // the task's own (main, then the sweep).
+                    let seeds = [
+                        format!("train.seed={seed}"),
+                        format!("sampler.seed={seed}"),
+                        "eval.at_end=false".into(),
+                    ];
+                    runs.push(RunSpec {
+                        index: runs.len(),
+                        experiment: experiment.clone(),
+                        method,
+                        seed,
+                        dir: self.runs.join(experiment).join(&name),
+                        name,
+                        sets: overrides.iter().chain(&self.sets).cloned().chain(seeds).collect(),
+                        config_path: config_path.clone(),
+                    });
+                }
             }
         }
         Ok(runs)
@@ -129,11 +211,15 @@ impl Grid {
         Ok(config.resolve(Some(&self.profile), &run.sets, &run.config_path)?)
     }
 
-    /// The grid in a line: profile, experiments, seeds.
+    /// The grid in a line: profile, experiments, methods, seeds.
     pub fn describe(&self) -> String {
         let seeds: Vec<String> = self.seeds.iter().map(u64::to_string).collect();
+        let methods = match &self.methods[..] {
+            [Method::Ssd] => String::new(),
+            m => format!(", methods {}", m.iter().map(|m| m.name()).collect::<Vec<_>>().join(",")),
+        };
         format!(
-            "profile {}, {}, seeds {}",
+            "profile {}, {}{methods}, seeds {}",
             self.profile,
             self.experiments.join(" "),
             seeds.join(",")
@@ -231,6 +317,9 @@ pub struct SweepPoint {
 pub struct RunRecord {
     /// The experiment.
     pub experiment: String,
+    /// The method's name (records from before methods existed are SSD's).
+    #[serde(default = "ssd")]
+    pub method: String,
     /// The training seed.
     pub seed: u64,
     /// The profile.
@@ -260,6 +349,7 @@ impl RunRecord {
             p.values
                 .iter()
                 .map(|m| Observation {
+                    method: self.method.clone(),
                     experiment: self.experiment.clone(),
                     seed: self.seed,
                     target_v: decimal(p.target_v),
@@ -279,6 +369,10 @@ impl RunRecord {
         }
         obs
     }
+}
+
+fn ssd() -> String {
+    Method::Ssd.name().into()
 }
 
 /// `v` as the f64 of its shortest decimal form (0.2f32 becomes 0.2, not 0.20000000298...).
@@ -353,6 +447,7 @@ mod tests {
         Grid {
             profile: "smoke".into(),
             experiments: vec!["maze2d-umaze".into(), "fetch-push".into()],
+            methods: vec![Method::Ssd],
             seeds: vec![0, 3],
             configs: dir.to_path_buf(),
             runs: dir.join("runs"),
@@ -394,6 +489,35 @@ mod tests {
     }
 
     #[test]
+    fn a_baseline_runs_on_its_environments_with_its_settings_before_the_grids() {
+        let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+        let g =
+            Grid { methods: vec![Method::Ssd, Method::Diffuser], configs, ..grid(Path::new("/r")) };
+        let runs = g.runs().unwrap();
+        let names: Vec<(&str, Method, u64)> =
+            runs.iter().map(|r| (r.experiment.as_str(), r.method, r.seed)).collect();
+        assert_eq!(
+            names,
+            [
+                ("maze2d-umaze", Method::Ssd, 0),
+                ("maze2d-umaze", Method::Ssd, 3),
+                ("maze2d-umaze", Method::Diffuser, 0),
+                ("maze2d-umaze", Method::Diffuser, 3),
+                ("fetch-push", Method::Ssd, 0),
+                ("fetch-push", Method::Ssd, 3),
+            ],
+            "Diffuser is Maze2D's"
+        );
+        let diffuser = &runs[3];
+        assert_eq!(diffuser.dir, Path::new("/r/runs/maze2d-umaze/diffuser-smoke-seed3"));
+        assert_eq!(diffuser.sets[0], "diffusion.prompts=\"none\"");
+        assert_eq!(diffuser.sets[diffuser.sets.len() - 4], "train.backend=ndarray");
+        let config = g.config(diffuser).unwrap();
+        assert_eq!((config.sampler.horizon, config.train.seed), (128, 3));
+        assert!("dd".parse::<Method>().unwrap_err().contains("ssd, diffuser"));
+    }
+
+    #[test]
     fn the_paper_profiles_plan_with_the_papers_target_values() {
         let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
         for experiment in EXPERIMENTS {
@@ -428,6 +552,7 @@ mod tests {
         };
         let record = RunRecord {
             experiment: "maze2d-umaze".into(),
+            method: "ssd".into(),
             seed: 2,
             profile: "smoke".into(),
             steps: 20,

@@ -21,11 +21,12 @@
 //!
 //! ```
 //! use std::path::Path;
-//! use ssd_reproduce::Grid;
+//! use ssd_reproduce::{Grid, Method};
 //!
 //! let grid = Grid {
 //!     profile: "smoke".into(),
 //!     experiments: vec!["maze2d-umaze".into()],
+//!     methods: vec![Method::Ssd],
 //!     seeds: vec![0, 1],
 //!     configs: Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs"),
 //!     runs: "runs".into(),
@@ -50,7 +51,7 @@ pub mod task;
 
 pub use error::ReproduceError;
 pub use grid::{
-    EXPERIMENTS, Grid, MetricValue, RunRecord, RunSpec, SweepPoint, fetch_point, learning_curve,
-    maze_point, parse_seeds, seeds_flag, sweep_values,
+    EXPERIMENTS, Grid, Method, MetricValue, RunRecord, RunSpec, SweepPoint, fetch_point,
+    learning_curve, maze_point, parse_seeds, seeds_flag, sweep_values,
 };
 pub use reproduce::{Launcher, Outcome, Reproduction, reproduce};

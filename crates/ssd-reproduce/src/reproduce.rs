@@ -7,7 +7,7 @@ use ssd_train::progress::Progress;
 
 use crate::collect::collect;
 use crate::error::ReproduceError;
-use crate::grid::{Grid, seeds_flag};
+use crate::grid::{Grid, Method, seeds_flag};
 use crate::launch::{SlurmOptions, TaskCommand, run_local, submit_slurm, wait_slurm};
 use crate::task::{is_done, prepare_datasets};
 
@@ -127,6 +127,10 @@ fn flags(grid: &Grid, absolute: bool) -> Result<Vec<String>, ReproduceError> {
         "--seeds".into(),
         seeds_flag(&grid.seeds),
     ];
+    if grid.methods != [Method::Ssd] {
+        let methods: Vec<&str> = grid.methods.iter().map(|m| m.name()).collect();
+        flags.extend(["--methods".into(), methods.join(",")]);
+    }
     if absolute {
         flags.extend([
             "--runs".into(),

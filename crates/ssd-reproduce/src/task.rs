@@ -15,7 +15,9 @@ use ssd_train::progress::Progress;
 use ssd_train::run::RunDir;
 
 use crate::error::ReproduceError;
-use crate::grid::{Grid, RunRecord, RunSpec, SweepPoint, fetch_point, maze_point, sweep_values};
+use crate::grid::{
+    Grid, Method, RunRecord, RunSpec, SweepPoint, fetch_point, maze_point, sweep_values,
+};
 
 /// One evaluation's file: its metrics and the full reports.
 #[derive(serde::Serialize, serde::Deserialize)]
@@ -97,6 +99,7 @@ pub fn run_task(
     let (main, sweep) = evaluate(grid, spec, (&config, &run), stop)?;
     let record = RunRecord {
         experiment: spec.experiment.clone(),
+        method: spec.method.name().into(),
         seed: spec.seed,
         profile: grid.profile.clone(),
         steps: config.train.steps,
@@ -114,7 +117,8 @@ pub fn run_task(
 }
 
 /// The run's main evaluation and its sweep over the paper's target values (none without
-/// `grid.sweep`); Maze2D also keeps a few sampled plans for the figure.
+/// `grid.sweep`, nor for a baseline, which has no target value); Maze2D also keeps a few
+/// sampled plans for the figure.
 fn evaluate(
     grid: &Grid,
     spec: &RunSpec,
@@ -125,7 +129,8 @@ fn evaluate(
     let (episodes, seed) = (config.eval.episodes, config.train.seed);
     let sweep_episodes = grid.sweep_episodes.unwrap_or(episodes);
     let env = config.env_kind();
-    let values = if grid.sweep { sweep_values(env) } else { Vec::new() };
+    let swept = grid.sweep && spec.method == Method::Ssd;
+    let values = if swept { sweep_values(env) } else { Vec::new() };
     let planner = match env {
         EnvKind::Maze2d(_) => Some(MazePlanner::load(&checkpoint, config)?),
         EnvKind::Fetch(_) => None,

@@ -13,7 +13,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, bail};
 use ssd_reproduce::launch::SlurmOptions;
-use ssd_reproduce::{EXPERIMENTS, Grid, Outcome, Reproduction, reproduce};
+use ssd_reproduce::{EXPERIMENTS, Grid, Method, Outcome, Reproduction, reproduce};
 
 /// Where the runs execute.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -35,6 +35,10 @@ pub struct Args {
     /// Experiments, comma-separated (default: all seven of the paper's tables).
     #[arg(long, value_delimiter = ',')]
     pub envs: Vec<String>,
+    /// Methods, comma-separated: `ssd` and the baselines that run in the grid (`diffuser`, on
+    /// the Maze2D experiments); each gets its column in the tables beside the paper's.
+    #[arg(long, value_delimiter = ',', default_value = "ssd")]
+    pub methods: Vec<Method>,
     /// Training seeds: a count N (seeds 0 to N-1) or a comma-separated list such as `0,3`, or
     /// `4,` for seed 4 alone (default: 5, as in the paper; 2 with the smoke profile).
     #[arg(long, value_parser = parse_seeds)]
@@ -145,6 +149,7 @@ fn grid(args: &Args) -> anyhow::Result<Grid> {
     Ok(Grid {
         profile: args.profile.clone(),
         experiments,
+        methods: args.methods.clone(),
         seeds: args.seeds.clone().map_or_else(|| (0..default_seeds).collect(), |s| s.0),
         configs: args.configs.clone(),
         runs: args.runs.clone(),
