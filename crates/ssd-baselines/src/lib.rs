@@ -19,9 +19,11 @@
 //! Maze2D:
 //! - [`diffuser`]: Diffuser, as the `--set` overrides that turn SSD's experiment into it (no
 //!   prompts, no critic, the goal inpainted, one plan per episode); `ssd baseline diffuser
-//!   maze2d-umaze` trains and evaluates it through SSD's own pipeline.
+//!   maze2d-umaze` trains and evaluates it through SSD's own pipeline;
+//! - [`dd`]: Decision Diffuser as the SSD authors run it (classifier-free guidance on the goal
+//!   and the window's mean value, one plan per episode), the same way: `ssd baseline dd`.
 //!
-//! Not yet: IQL, Diffuser's guided variants and Decision Diffuser on Maze2D.
+//! Not yet: IQL and Diffuser's guided variants on Maze2D.
 //!
 //! # Example
 //!
@@ -55,6 +57,7 @@
 
 mod am;
 mod config;
+pub mod dd;
 mod ddpg;
 pub mod diffuser;
 mod error;

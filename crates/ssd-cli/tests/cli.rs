@@ -660,7 +660,7 @@ fn profiles_and_sets_are_checked() {
 }
 
 #[test]
-fn diffuser_trains_without_a_critic_and_plans_once_per_episode() {
+fn diffuser_trains_without_a_critic_and_dd_with_one_and_both_plan_once_per_episode() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();
     let args = ["baseline", "diffuser", "maze2d-umaze", "--config", "tiny.toml"];
@@ -691,6 +691,15 @@ fn diffuser_trains_without_a_critic_and_plans_once_per_episode() {
     let more = [&args[..], &["--resume", "--set", "diffusion.n_timesteps=4"]].concat();
     let out = ssd(dir.path(), &more);
     assert!(out.status.success(), "{}", text(&out));
+    // DD: SSD's critic and prompts, guided; one plan per episode too.
+    let dd = ssd(dir.path(), &["baseline", "dd", "maze2d-umaze", "--config", "tiny.toml"]);
+    assert!(dd.status.success(), "{}", text(&dd));
+    let config = std::fs::read_to_string(dir.path().join("runs/maze2d-umaze/dd/config.toml"));
+    let config = config.unwrap();
+    for needle in ["drop_prob = 0.25", "condition_value = \"window-mean\"", "plan_once = true"] {
+        assert!(config.contains(needle), "{needle}: {config}");
+    }
+    assert!(metrics(dir.path(), "dd").iter().all(|m| m["critic_loss"].as_f64() > Some(0.0)));
     // Fetch is not Diffuser's.
     let push = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/fetch-push.toml");
     let push = push.to_str().unwrap();

@@ -57,6 +57,22 @@ pub struct DiffusionConfig {
     /// (`none`: an unconditional model, the goal reaching the plan only by inpainting; Diffuser).
     #[serde(default)]
     pub prompts: Prompts,
+    /// Classifier-free guidance (Ho and Salimans 2022; Decision Diffuser): in training the
+    /// prompts of each row are zeroed with probability `drop_prob`; in sampling the network's
+    /// output is `out_u + weight (out_c - out_u)`, `out_u` with zeroed prompts. `None`: plain
+    /// conditioning (SSD).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub guidance: Option<Guidance>,
+}
+
+/// Classifier-free guidance's two numbers.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Guidance {
+    /// Probability that a training row's prompts are zeroed (DD: 0.25).
+    pub drop_prob: f32,
+    /// Guidance weight `w` of the sampling (DD: 1.2; 1 is the conditional model alone).
+    pub weight: f32,
 }
 
 /// What the prompt tokens of the Condition-Prompted-Unet carry.
@@ -95,6 +111,7 @@ impl Default for DiffusionConfig {
             clip_denoised: true,
             prediction: Prediction::Epsilon,
             prompts: Prompts::GoalAndValue,
+            guidance: None,
         }
     }
 }
@@ -249,6 +266,21 @@ impl Diffusion {
                 )));
             }
         }
+        if let Some(g) = config.guidance {
+            if config.prompts == Prompts::None {
+                return Err(ModelError::InvalidConfig(
+                    "diffusion.guidance needs prompts to guide by (diffusion.prompts = \"none\")"
+                        .into(),
+                ));
+            }
+            if !((0.0..1.0).contains(&g.drop_prob) && g.weight.is_finite() && g.weight >= 0.0) {
+                return Err(ModelError::InvalidConfig(format!(
+                    "diffusion.guidance needs drop_prob in [0, 1) and a finite weight >= 0, got \
+                     {} and {}",
+                    g.drop_prob, g.weight
+                )));
+            }
+        }
         let loss_weights = loss_weights(&config, &shape);
         Ok(Diffusion {
             schedule: NoiseSchedule::cosine(config.n_timesteps),
@@ -311,7 +343,8 @@ impl Diffusion {
         let [batch, tokens, width] = x0.dims();
         self.check_batch(batch, tokens, width, conditions)?;
         let (steps, noise) = self.draw_noise(rng, [batch, tokens, width], &x0.device());
-        Ok(self.loss_given(model, x0, conditions, &steps, noise))
+        let keep = self.draw_keep(rng, batch, &x0.device());
+        Ok(self.loss_given(model, x0, conditions, (&steps, noise), keep))
     }
 
     /// [`Diffusion::loss`] and the gradients of `model`'s parameters, with the batch cut into
@@ -333,9 +366,10 @@ impl Diffusion {
         let [batch, tokens, width] = x0.dims();
         self.check_batch(batch, tokens, width, conditions)?;
         let (steps, noise) = self.draw_noise(rng, [batch, tokens, width], &x0.device());
+        let keep = self.draw_keep(rng, batch, &x0.device());
         let shards = shards.clamp(1, batch.max(1));
         if shards == 1 {
-            let loss = self.loss_given(model, x0, conditions, &steps, noise);
+            let loss = self.loss_given(model, x0, conditions, (&steps, noise), keep);
             let value = loss.clone().detach().into_scalar::<f32>();
             return Ok((value, GradientsParams::from_grads(loss.backward(), model)));
         }
@@ -350,8 +384,8 @@ impl Diffusion {
                     &model,
                     x0.clone().narrow(0, start, len),
                     &conditions,
-                    &steps[start..start + len],
-                    noise.clone().narrow(0, start, len),
+                    (&steps[start..start + len], noise.clone().narrow(0, start, len)),
+                    keep.as_ref().map(|k| k.clone().narrow(0, start, len)),
                 )
                 .mul_scalar(len as f64 / batch as f64);
             let value = loss.clone().detach().into_scalar::<f32>();
@@ -386,14 +420,29 @@ impl Diffusion {
         (steps, noise)
     }
 
-    /// The loss of [`Diffusion::loss`] for given diffusion steps and noise.
+    /// With guidance, each row's prompt mask `[B, 1]` (1 kept, 0 dropped), drawn after the
+    /// noise; `None` without (nothing drawn).
+    fn draw_keep<R: Rng + ?Sized>(
+        &self,
+        rng: &mut R,
+        batch: usize,
+        device: &Device,
+    ) -> Option<Tensor<2>> {
+        let g = self.config.guidance?;
+        let keep: Vec<f32> =
+            (0..batch).map(|_| if rng.random::<f32>() < g.drop_prob { 0.0 } else { 1.0 }).collect();
+        Some(Tensor::<2>::from_data(TensorData::new(keep, [batch, 1]), device))
+    }
+
+    /// The loss of [`Diffusion::loss`] for given diffusion steps and noise, the prompts of the
+    /// rows `keep` zeroes dropped.
     fn loss_given(
         &self,
         model: &ConditionPromptedUnet,
         x0: Tensor<3>,
         conditions: &Conditions,
-        steps: &[usize],
-        noise: Tensor<3>,
+        (steps, noise): (&[usize], Tensor<3>),
+        keep: Option<Tensor<2>>,
     ) -> Tensor<1> {
         let [batch, tokens, width] = x0.dims();
         let device = x0.device();
@@ -408,7 +457,10 @@ impl Diffusion {
         let x_noisy = x0.clone() * signal + noise.clone() * noise_scale; // [B, T, D]
         let x_noisy = self.inpaint(x_noisy, conditions);
         let timesteps = step_tensor(steps, &device); // [B]
-        let (goal, value) = self.prompts(conditions);
+        let (mut goal, mut value) = self.prompts(conditions);
+        if let Some(keep) = keep {
+            (goal, value) = (goal * keep.clone(), value * keep);
+        }
         let predicted = model.forward(x_noisy, timesteps, goal, value);
 
         let weights = Tensor::<3>::from_data(
@@ -494,7 +546,12 @@ impl Diffusion {
         for n in (0..s.len()).rev() {
             let timesteps = step_tensor(&vec![n; batch], &device);
             let (goal, value) = self.prompts(conditions);
-            let out = model.forward(x.clone(), timesteps, goal, value);
+            let mut out = model.forward(x.clone(), timesteps.clone(), goal.clone(), value.clone());
+            if let Some(g) = self.config.guidance {
+                let free =
+                    model.forward(x.clone(), timesteps, goal.zeros_like(), value.zeros_like());
+                out = free.clone() + (out - free).mul_scalar(g.weight);
+            }
             let mut x0 = match self.config.prediction {
                 Prediction::Epsilon => {
                     // x0 = sqrt(1 / abar) x - sqrt(1 / abar - 1) eps

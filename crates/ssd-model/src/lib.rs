@@ -70,7 +70,8 @@ mod unet;
 
 pub use backend::BackendKind;
 pub use diffusion::{
-    ActionWeightSteps, Conditions, Diffusion, DiffusionConfig, NoiseSchedule, Prediction, Prompts,
+    ActionWeightSteps, Conditions, Diffusion, DiffusionConfig, Guidance, NoiseSchedule, Prediction,
+    Prompts,
 };
 pub use ema::{Ema, EmaConfig};
 pub use error::ModelError;

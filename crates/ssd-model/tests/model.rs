@@ -10,8 +10,8 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use ssd_model::{
-    BackendKind, ConditionPromptedUnet, Conditions, Diffusion, DiffusionConfig, ModelError,
-    Prediction, Prompts, TrajectoryShape, UnetPreset, checkpoint, reinitialize,
+    BackendKind, ConditionPromptedUnet, Conditions, Diffusion, DiffusionConfig, Guidance,
+    ModelError, Prediction, Prompts, TrajectoryShape, UnetPreset, checkpoint, reinitialize,
 };
 
 const CPU: [BackendKind; 2] = [BackendKind::Flex, BackendKind::Ndarray];
@@ -280,6 +280,37 @@ fn an_unconditional_model_plans_the_same_whatever_the_prompts_say() {
         let b = values(diffusion.sample(&model, &other, &mut rng(3)).unwrap());
         assert_eq!(a == b, same, "{prompts:?}");
     }
+}
+
+#[test]
+fn guidance_weight_one_is_the_conditional_model_and_zero_the_unconditional_one() {
+    let device = BackendKind::Flex.device().unwrap();
+    let shape = maze_shape(8);
+    let model = reinitialize(UnetPreset::Tiny.config().init(&shape, &device).unwrap(), 5);
+    let (x0, c) = batch(&shape, 3, &device);
+    let plans = |prompts, guidance| {
+        let config = DiffusionConfig { n_timesteps: 4, prompts, guidance, ..Default::default() };
+        values(Diffusion::new(config, shape).unwrap().sample(&model, &c, &mut rng(3)).unwrap())
+    };
+    let close = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-5);
+    let guided = |weight| Some(Guidance { drop_prob: 0.25, weight });
+    let conditional = plans(Prompts::GoalAndValue, None);
+    assert!(close(&plans(Prompts::GoalAndValue, guided(1.0)), &conditional));
+    assert!(close(&plans(Prompts::GoalAndValue, guided(0.0)), &plans(Prompts::None, None)));
+    assert!(!close(&plans(Prompts::GoalAndValue, guided(1.2)), &conditional));
+    // Training drops prompts at random: never with drop_prob 0, so the loss is the plain one.
+    let loss = |guidance| {
+        let config = DiffusionConfig { guidance, ..Default::default() };
+        let diffusion = Diffusion::new(config, shape).unwrap();
+        diffusion.loss(&model, x0.clone(), &c, &mut rng(1)).unwrap().into_scalar::<f32>()
+    };
+    assert_eq!(loss(Some(Guidance { drop_prob: 0.0, weight: 1.2 })), loss(None));
+    assert_ne!(loss(Some(Guidance { drop_prob: 0.9, weight: 1.2 })), loss(None));
+    let bad =
+        DiffusionConfig { prompts: Prompts::None, guidance: guided(1.2), ..Default::default() };
+    assert!(
+        matches!(Diffusion::new(bad, shape), Err(ModelError::InvalidConfig(m)) if m.contains("guidance"))
+    );
 }
 
 #[test]

@@ -49,17 +49,20 @@ pub enum Method {
     Ssd,
     /// Diffuser (Maze2D only): [`ssd_baselines::diffuser::overrides`].
     Diffuser,
+    /// Decision Diffuser as the SSD authors run it (Maze2D only): [`ssd_baselines::dd`].
+    Dd,
 }
 
 impl Method {
     /// Every method, in the tables' order.
-    pub const ALL: [Method; 2] = [Method::Ssd, Method::Diffuser];
+    pub const ALL: [Method; 3] = [Method::Ssd, Method::Diffuser, Method::Dd];
 
     /// The name in flags, run names and observations.
     pub fn name(self) -> &'static str {
         match self {
             Method::Ssd => "ssd",
             Method::Diffuser => "diffuser",
+            Method::Dd => "dd",
         }
     }
 
@@ -67,7 +70,7 @@ impl Method {
     pub fn runs_on(self, env: EnvKind) -> bool {
         match self {
             Method::Ssd => true,
-            Method::Diffuser => matches!(env, EnvKind::Maze2d(_)),
+            Method::Diffuser | Method::Dd => matches!(env, EnvKind::Maze2d(_)),
         }
     }
 
@@ -77,6 +80,7 @@ impl Method {
             (Method::Diffuser, EnvKind::Maze2d(layout)) => {
                 ssd_baselines::diffuser::overrides(layout, Some(profile))
             }
+            (Method::Dd, EnvKind::Maze2d(_)) => ssd_baselines::dd::overrides(),
             _ => Vec::new(),
         }
     }
@@ -514,7 +518,7 @@ mod tests {
         assert_eq!(diffuser.sets[diffuser.sets.len() - 4], "train.backend=ndarray");
         let config = g.config(diffuser).unwrap();
         assert_eq!((config.sampler.horizon, config.train.seed), (128, 3));
-        assert!("dd".parse::<Method>().unwrap_err().contains("ssd, diffuser"));
+        assert!("iql".parse::<Method>().unwrap_err().contains("ssd, diffuser, dd"));
     }
 
     #[test]

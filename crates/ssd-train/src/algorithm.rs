@@ -158,14 +158,10 @@ impl Ssd {
                 &own
             }
         };
-        let (s_t, a_t) = match self.config.train.condition_value {
-            ConditionValue::FirstStep => first_steps(batch),
-            ConditionValue::LastStep => last_steps(batch),
-        };
         // Without a critic (diffusion.prompts = "none", checked) the model takes no value.
         let value = match n {
             0 => vec![0.0; batch.batch_size],
-            _ => self.critic.value(&s_t, &a_t, &batch.goals)?,
+            _ => self.condition_values(batch)?,
         };
         let train_device = self.device.clone().autodiff();
         let (x0, conditions) = diffusion_inputs(batch, &value, &self.normalizers, &train_device)?;
@@ -190,6 +186,30 @@ impl Ssd {
         self.ema.update(step, &self.model);
         self.step = step;
         Ok(step_metrics(step, diffusion_loss, critic, &value))
+    }
+
+    /// The value each window of `batch` conditions the diffusion model on: `min(Q1, Q2)` at its
+    /// goal, of the step(s) `train.condition_value` names.
+    fn condition_values(&self, batch: &Batch) -> Result<Vec<f32>, TrainError> {
+        let (s, a) = match self.config.train.condition_value {
+            ConditionValue::FirstStep => first_steps(batch),
+            ConditionValue::LastStep => last_steps(batch),
+            ConditionValue::WindowMean => {
+                let goal_dim = batch.goals.len() / batch.batch_size.max(1);
+                let goals: Vec<f32> = batch
+                    .goals
+                    .chunks_exact(goal_dim.max(1))
+                    .flat_map(|g| std::iter::repeat_n(g, batch.steps).flatten().copied())
+                    .collect();
+                let q = self.critic.value(&batch.observations, &batch.actions, &goals)?;
+                let steps = batch.steps as f32;
+                return Ok(q
+                    .chunks_exact(batch.steps)
+                    .map(|w| w.iter().sum::<f32>() / steps)
+                    .collect());
+            }
+        };
+        Ok(self.critic.value(&s, &a, &batch.goals)?)
     }
 
     /// One critic update on `batch`, with a' ~ pi_theta at s_{t+1} where the config asks.

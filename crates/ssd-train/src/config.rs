@@ -250,8 +250,8 @@ pub struct TrainConfig {
     /// given value but not bit for bit across values.
     #[serde(default = "one")]
     pub data_parallel: usize,
-    /// Which step of a window the diffusion model's value condition is the critic's value of:
-    /// the first (the paper's `Q(s_t, a_t, g')`) or the last (ours).
+    /// Which steps of a window the diffusion model's value condition is the critic's value of:
+    /// the first (the paper's `Q(s_t, a_t, g')`), the last (ours) or all of them, averaged (DD).
     #[serde(default)]
     pub condition_value: ConditionValue,
 }
@@ -268,6 +268,9 @@ pub enum ConditionValue {
     FirstStep,
     /// `(s_{t+h}, a_{t+h})`, where the window's behaviour has taken it (ours).
     LastStep,
+    /// The mean over the window's steps of the value of each `(s_i, a_i)` (the SSD authors'
+    /// Decision Diffuser baseline).
+    WindowMean,
 }
 
 fn one() -> usize {

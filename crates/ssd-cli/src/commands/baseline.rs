@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use ssd_baselines::train::run_fetch;
 use ssd_baselines::{FetchConfig, FetchMethod};
-use ssd_env::FetchTask;
+use ssd_env::{FetchTask, MazeLayout};
 use ssd_plan::FetchEvalConfig;
 use ssd_train::config::EnvKind;
 
@@ -28,6 +28,10 @@ pub enum Method {
     /// open loop; `ssd_baselines::diffuser` lists them) into `<runs>/<env>/<name>/`, then
     /// evaluated like SSD. `ssd eval` and `--resume` work on its run as on SSD's.
     Diffuser(MazeArgs),
+    /// Maze2D: Decision Diffuser as the SSD authors run it, SSD's experiment with its settings
+    /// (classifier-free guidance on the goal and the window's mean value, one plan per
+    /// episode; `ssd_baselines::dd` lists them), trained and evaluated like Diffuser.
+    Dd(MazeArgs),
 }
 
 /// Flags of a Maze2D baseline: those of `ssd train`, its overrides applied after the profile
@@ -87,23 +91,30 @@ pub fn run(method: Method) -> anyhow::Result<ExitCode> {
         Method::Gofar(a) => (FetchMethod::Gofar, a),
         Method::Am(a) => (FetchMethod::Am, a),
         Method::Ddpg(a) => (FetchMethod::Ddpg, a),
-        Method::Diffuser(a) => return run_diffuser(a),
+        Method::Diffuser(a) => {
+            return run_maze("diffuser", a, ssd_baselines::diffuser::overrides);
+        }
+        Method::Dd(a) => return run_maze("dd", a, |_, _| ssd_baselines::dd::overrides()),
     };
     run_fetch_method(fetch, args)
 }
 
-/// Diffuser: SSD's pipeline (`ssd train`) with Diffuser's overrides.
-fn run_diffuser(args: MazeArgs) -> anyhow::Result<ExitCode> {
+/// A Maze2D baseline: SSD's pipeline (`ssd train`) with the method's overrides for the maze and
+/// profile, after the profile and before `--set`.
+fn run_maze(
+    method: &str,
+    args: MazeArgs,
+    overrides: impl Fn(MazeLayout, Option<&str>) -> Vec<String>,
+) -> anyhow::Result<ExitCode> {
     let (ssd, _) = args.experiment.resolve(std::iter::empty())?;
     let EnvKind::Maze2d(layout) = ssd.env else {
-        anyhow::bail!("Diffuser is a Maze2D baseline; {} is not a Maze2D experiment", ssd.env);
+        anyhow::bail!("{method} is a Maze2D baseline; {} is not a Maze2D experiment", ssd.env);
     };
-    let profile = args.experiment.profile.as_deref();
-    let diffuser = ssd_baselines::diffuser::overrides(layout, profile);
-    let sets = diffuser.into_iter().chain(args.experiment.sets.iter().cloned()).collect();
+    let own = overrides(layout, args.experiment.profile.as_deref());
+    let sets = own.into_iter().chain(args.experiment.sets.iter().cloned()).collect();
     let experiment = super::ExperimentArgs { sets, ..args.experiment };
     let (config, config_path) = experiment.resolve(std::iter::empty())?;
-    let name = args.name.unwrap_or_else(|| "diffuser".into());
+    let name = args.name.unwrap_or_else(|| method.into());
     super::train::train_and_evaluate(&config, &config_path, (&args.runs, &name), args.resume)
 }
 
