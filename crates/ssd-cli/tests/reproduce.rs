@@ -85,6 +85,7 @@ fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
         "maze2d-large-plans",
         "maze2d-umaze-diffuser-plans",
         "maze2d-large-dd-plans",
+        "maze2d-medium-methods-plans",
     ] {
         let png = std::fs::read(results.join("figures").join(format!("{stem}.png"))).unwrap();
         assert!(png.starts_with(b"\x89PNG"), "{stem}.png");

@@ -781,6 +781,53 @@ pub fn maze_plans_figure(
     write_figure("maze-plans", &MazeFigure { drawing, rows, cols }, size, out_stem)
 }
 
+/// Several methods' plans in one maze side by side (the paper's `fig:maze-comparison`: Diffuser,
+/// DD and SSD from the same starts toward the same goals), one panel per drawing as
+/// [`maze_plans_figure`] draws it.
+pub fn maze_plans_comparison(
+    drawings: &[&MazeDrawing],
+    out_stem: &Path,
+) -> Result<Vec<PathBuf>, ReportError> {
+    let rows = drawings.iter().map(|d| d.walls.len()).max().unwrap_or(0);
+    let cols = drawings.iter().flat_map(|d| d.walls.iter().map(Vec::len)).max().unwrap_or(0);
+    if rows == 0 || cols == 0 {
+        return Err(ReportError::NoData {
+            figure: "maze-plans-comparison",
+            reason: "no drawing with a maze".into(),
+        });
+    }
+    let cell = (720 / rows.max(cols) as u32).clamp(20, 90);
+    let panel = (
+        cols as u32 * cell + 2 * MAZE_MARGIN + MAZE_Y_LABELS,
+        rows as u32 * cell + 2 * MAZE_MARGIN + MAZE_X_LABELS + MAZE_TITLE,
+    );
+    let panels: Vec<MazeFigure> = drawings
+        .iter()
+        .map(|&drawing| MazeFigure {
+            drawing,
+            rows: drawing.walls.len(),
+            cols: drawing.walls.iter().map(Vec::len).max().unwrap_or(0),
+        })
+        .collect();
+    let size = (panel.0 * panels.len() as u32, panel.1);
+    write_figure("maze-plans-comparison", &Panels(panels), size, out_stem)
+}
+
+/// Figures side by side, each in its own equal share of the width.
+struct Panels<F>(Vec<F>);
+
+impl<F: Figure> Figure for Panels<F> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult
+    where
+        DB::ErrorType: 'static,
+    {
+        for (figure, area) in self.0.iter().zip(root.split_evenly((1, self.0.len()))) {
+            figure.draw(&area)?;
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

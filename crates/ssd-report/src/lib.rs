@@ -63,7 +63,7 @@ pub use compare::{Comparison, Verdict, compare, summary_markdown};
 pub use error::ReportError;
 pub use figures::{
     Curve, CurvePoint, MazeDrawing, PlanPath, fetch_target_value_figure, learning_curves,
-    load_font, maze_plans_figure, target_value_figure,
+    load_font, maze_plans_comparison, maze_plans_figure, target_value_figure,
 };
 pub use paper::{
     FETCH_TARGET_VALUES, MAZE_TARGET_VALUES, METHODS, method_label, paper_average,

@@ -128,11 +128,13 @@ fn plans_drawing(
     let layout: ssd_env::MazeLayout =
         spec.experiment.parse().map_err(ssd_train::TrainError::from)?;
     Ok(Some(MazeDrawing {
-        name: match spec.method {
-            Method::Ssd => {
-                format!("{} (seed {}, v = {})", spec.experiment, spec.seed, record.main.target_v)
+        name: {
+            let (e, seed) = (&spec.experiment, spec.seed);
+            let method = ssd_report::method_label(spec.method.name()).unwrap_or("?");
+            match spec.method {
+                Method::Ssd => format!("{e} {method} (seed {seed}, v = {})", record.main.target_v),
+                _ => format!("{e} {method} (seed {seed})"),
             }
-            m => format!("{} {m} (seed {})", spec.experiment, spec.seed),
         },
         walls: layout.grid().wall_mask(),
         plans: plans.into_iter().map(plan_path).collect(),
@@ -165,6 +167,20 @@ fn draw_figures(g: &Gathered, figures: &Path) -> usize {
     );
     for (stem, d) in &g.drawings {
         figure("plans", ssd_report::maze_plans_figure(d, &figures.join(stem)));
+    }
+    // Where several methods planned in one maze: their plans side by side.
+    for experiment in ssd_report::paper::MAZE_EXPERIMENTS {
+        let prefix = format!("{experiment}-");
+        let drawings: Vec<&MazeDrawing> = g
+            .drawings
+            .iter()
+            .filter(|(stem, _)| stem.starts_with(&prefix))
+            .map(|(_, d)| d)
+            .collect();
+        if drawings.len() > 1 {
+            let stem = figures.join(format!("{experiment}-methods-plans"));
+            figure("plans by method", ssd_report::maze_plans_comparison(&drawings, &stem));
+        }
     }
     written
 }
