@@ -117,6 +117,18 @@ fn yes() -> bool {
 }
 
 impl FetchConfig {
+    /// `method`'s settings under a profile of the reproduction grid: GoFAR's for `quick` and
+    /// `paper` alike (the paper's Fetch columns are GoFAR's runs, cheap enough for a CPU), and
+    /// for `smoke` 20 updates of batch 16 on one hidden layer of 32, to show that every stage
+    /// runs.
+    pub fn for_profile(method: FetchMethod, profile: &str) -> Self {
+        let gofar = FetchConfig::of(method);
+        match profile {
+            "smoke" => FetchConfig { updates: 20, batch_size: 16, hidden: vec![32], ..gofar },
+            _ => gofar,
+        }
+    }
+
     /// GoFAR's settings for `method` (its `train.py` defaults and per-method table).
     pub fn of(method: FetchMethod) -> Self {
         let (lr, future_p) = match method {

@@ -29,13 +29,13 @@ fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
     let configs = configs.to_str().unwrap();
     let flags = [
         &["reproduce-tables", "--profile", "smoke", "--configs", configs, "--jobs", "2"][..],
-        &["--methods", "ssd,diffuser,dd"],
+        &["--methods", "ssd,diffuser,dd,gcsl,wgcsl,gofar,am,ddpg"],
     ]
     .concat();
     let out = ssd(dir.path(), &flags);
     let t = text(&out);
     assert!(out.status.success(), "{t}");
-    assert!(t.contains("26 runs, 0 complete, 26 to do"), "{t}");
+    assert!(t.contains("66 runs, 0 complete, 66 to do"), "{t}");
 
     let results = dir.path().join("results/smoke");
     let md = std::fs::read_to_string(results.join("tables.md")).unwrap();
@@ -75,7 +75,15 @@ fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
     assert!(md.contains(columns), "{md}");
     assert!(md.contains("| 113.9 ± 1.8 |"), "the paper's Diffuser, U-Maze: {md}");
     assert!(md.contains("U-Maze (v = 1.0; paper v = 0.2), one plan |"), "{md}");
-    assert_eq!(fetch, 4 * 2 * 8 * 3, "4 tasks x 2 seeds x 8 evaluations x 3 metrics");
+    assert_eq!(
+        fetch,
+        4 * 2 * (8 + 5) * 3,
+        "4 tasks x 2 seeds x (SSD's 8 evaluations, one of each Fetch baseline) x 3 metrics"
+    );
+    let columns =
+        "| Environment | SSD: ours | SSD: paper | GCSL: ours | GCSL: paper | WGCSL: ours |";
+    assert!(md.contains(columns), "{md}");
+    assert!(md.contains("| 0.88 ± 0.09 |"), "the paper's GoFAR, Push: {md}");
     for stem in [
         "maze2d-target-value",
         "fetch-target-value",
@@ -97,7 +105,7 @@ fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
     // Again: nothing to do, the same tables.
     let again = ssd(dir.path(), &flags);
     assert!(again.status.success(), "{}", text(&again));
-    assert!(text(&again).contains("26 complete, 0 to do"), "{}", text(&again));
+    assert!(text(&again).contains("66 complete, 0 to do"), "{}", text(&again));
     assert_eq!(std::fs::read_to_string(results.join("tables.tex")).unwrap(), tex);
 
     // A run whose record is gone is done again: its evaluations are reused from disk, so its
@@ -106,9 +114,14 @@ fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
     std::fs::remove_file(run.join("reproduce.json")).unwrap();
     let redo = ssd(dir.path(), &flags);
     assert!(redo.status.success(), "{}", text(&redo));
-    assert!(text(&redo).contains("25 complete, 1 to do"), "{}", text(&redo));
+    assert!(text(&redo).contains("65 complete, 1 to do"), "{}", text(&redo));
     assert!(run.join("reproduce.json").is_file());
     assert_eq!(std::fs::read_to_string(results.join("tables.tex")).unwrap(), tex);
+
+    // A Fetch baseline's run keeps its whole outcome beside its record.
+    let gofar = dir.path().join("runs/fetch-push/gofar-smoke-seed1");
+    let outcome = std::fs::read_to_string(gofar.join("fetch-run.json")).unwrap();
+    assert!(outcome.contains("\"agreement\"") && outcome.contains("\"updates\": 20"), "{outcome}");
 
     // A record from before the one-plan evaluation existed gets it, from its cached file.
     let record = dir.path().join("runs/maze2d-umaze/smoke-seed0/reproduce.json");
@@ -117,7 +130,7 @@ fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
     let one_plan = r.as_object_mut().unwrap().remove("one_plan").expect("a one-plan evaluation");
     std::fs::write(&record, r.to_string()).unwrap();
     let upgrade = ssd(dir.path(), &flags);
-    assert!(text(&upgrade).contains("25 complete, 1 to do"), "{}", text(&upgrade));
+    assert!(text(&upgrade).contains("65 complete, 1 to do"), "{}", text(&upgrade));
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&record).unwrap()).unwrap();
     assert_eq!(r["one_plan"], one_plan);

@@ -130,8 +130,9 @@ pub fn method_label(method: &str) -> Option<&'static str> {
 /// error; IQL's are printed without one).
 type BaselineCell = (&'static str, &'static str, Metric, f64, f64);
 
-/// The paper's Table 1 baseline columns (HDMI has no public code and stays out) and Table 2's.
-const PAPER_BASELINES: [BaselineCell; 50] = [
+/// The paper's Table 1 baseline columns (HDMI has no public code and stays out) and those of
+/// Tables 2 and 3 and of the appendix's final distance.
+const PAPER_BASELINES: [BaselineCell; 90] = [
     ("iql", "maze2d-umaze", Metric::MazeSingle, 47.4, 0.0),
     ("iql", "maze2d-medium", Metric::MazeSingle, 34.9, 0.0),
     ("iql", "maze2d-large", Metric::MazeSingle, 58.6, 0.0),
@@ -182,10 +183,50 @@ const PAPER_BASELINES: [BaselineCell; 50] = [
     ("ddpg", "fetch-pick-and-place", Metric::FetchSuccess, 0.81, 0.13),
     ("ddpg", "fetch-push", Metric::FetchSuccess, 0.65, 0.18),
     ("ddpg", "fetch-slide", Metric::FetchSuccess, 0.08, 0.11),
+    ("gcsl", "fetch-reach", Metric::FetchReturn, 20.91, 2.78),
+    ("gcsl", "fetch-pick-and-place", Metric::FetchReturn, 8.94, 3.09),
+    ("gcsl", "fetch-push", Metric::FetchReturn, 13.4, 3.02),
+    ("gcsl", "fetch-slide", Metric::FetchReturn, 1.75, 1.3),
+    ("wgcsl", "fetch-reach", Metric::FetchReturn, 21.9, 2.13),
+    ("wgcsl", "fetch-pick-and-place", Metric::FetchReturn, 9.84, 2.58),
+    ("wgcsl", "fetch-push", Metric::FetchReturn, 14.7, 2.65),
+    ("wgcsl", "fetch-slide", Metric::FetchReturn, 2.73, 1.64),
+    ("gofar", "fetch-reach", Metric::FetchReturn, 28.2, 0.61),
+    ("gofar", "fetch-pick-and-place", Metric::FetchReturn, 19.7, 2.57),
+    ("gofar", "fetch-push", Metric::FetchReturn, 18.2, 3.0),
+    ("gofar", "fetch-slide", Metric::FetchReturn, 2.47, 1.44),
+    ("am", "fetch-reach", Metric::FetchReturn, 30.1, 0.32),
+    ("am", "fetch-pick-and-place", Metric::FetchReturn, 18.4, 3.51),
+    ("am", "fetch-push", Metric::FetchReturn, 14.0, 2.81),
+    ("am", "fetch-slide", Metric::FetchReturn, 1.46, 1.38),
+    ("ddpg", "fetch-reach", Metric::FetchReturn, 29.8, 0.59),
+    ("ddpg", "fetch-pick-and-place", Metric::FetchReturn, 16.8, 3.1),
+    ("ddpg", "fetch-push", Metric::FetchReturn, 12.5, 4.93),
+    ("ddpg", "fetch-slide", Metric::FetchReturn, 1.08, 1.35),
+    ("gcsl", "fetch-reach", Metric::FetchFinalDistance, 0.008, 0.008),
+    ("gcsl", "fetch-pick-and-place", Metric::FetchFinalDistance, 0.108, 0.06),
+    ("gcsl", "fetch-push", Metric::FetchFinalDistance, 0.042, 0.018),
+    ("gcsl", "fetch-slide", Metric::FetchFinalDistance, 0.204, 0.05),
+    ("wgcsl", "fetch-reach", Metric::FetchFinalDistance, 0.007, 0.004),
+    ("wgcsl", "fetch-pick-and-place", Metric::FetchFinalDistance, 0.094, 0.043),
+    ("wgcsl", "fetch-push", Metric::FetchFinalDistance, 0.041, 0.02),
+    ("wgcsl", "fetch-slide", Metric::FetchFinalDistance, 0.173, 0.04),
+    ("gofar", "fetch-reach", Metric::FetchFinalDistance, 0.018, 0.003),
+    ("gofar", "fetch-pick-and-place", Metric::FetchFinalDistance, 0.036, 0.013),
+    ("gofar", "fetch-push", Metric::FetchFinalDistance, 0.033, 0.008),
+    ("gofar", "fetch-slide", Metric::FetchFinalDistance, 0.12, 0.02),
+    ("am", "fetch-reach", Metric::FetchFinalDistance, 0.007, 0.001),
+    ("am", "fetch-pick-and-place", Metric::FetchFinalDistance, 0.04, 0.02),
+    ("am", "fetch-push", Metric::FetchFinalDistance, 0.07, 0.039),
+    ("am", "fetch-slide", Metric::FetchFinalDistance, 0.198, 0.06),
+    ("ddpg", "fetch-reach", Metric::FetchFinalDistance, 0.041, 0.005),
+    ("ddpg", "fetch-pick-and-place", Metric::FetchFinalDistance, 0.043, 0.021),
+    ("ddpg", "fetch-push", Metric::FetchFinalDistance, 0.06, 0.026),
+    ("ddpg", "fetch-slide", Metric::FetchFinalDistance, 0.353, 0.25),
 ];
 
 /// The averages the paper prints under its baseline columns: (method, metric, value).
-const PAPER_BASELINE_AVERAGES: [(&str, Metric, f64); 15] = [
+const PAPER_BASELINE_AVERAGES: [(&str, Metric, f64); 25] = [
     ("iql", Metric::MazeSingle, 47.0),
     ("iql", Metric::MazeMulti, 16.9),
     ("diffuser", Metric::MazeSingle, 119.5),
@@ -201,6 +242,16 @@ const PAPER_BASELINE_AVERAGES: [(&str, Metric, f64); 15] = [
     ("gofar", Metric::FetchSuccess, 0.73),
     ("am", Metric::FetchSuccess, 0.64),
     ("ddpg", Metric::FetchSuccess, 0.63),
+    ("gcsl", Metric::FetchReturn, 11.25),
+    ("wgcsl", Metric::FetchReturn, 12.29),
+    ("gofar", Metric::FetchReturn, 17.14),
+    ("am", Metric::FetchReturn, 16.00),
+    ("ddpg", Metric::FetchReturn, 15.05),
+    ("gcsl", Metric::FetchFinalDistance, 0.091),
+    ("wgcsl", Metric::FetchFinalDistance, 0.079),
+    ("gofar", Metric::FetchFinalDistance, 0.052),
+    ("am", Metric::FetchFinalDistance, 0.079),
+    ("ddpg", Metric::FetchFinalDistance, 0.124),
 ];
 
 /// The paper's main-table value of `method` (`"ssd"` or a baseline) for an experiment and
@@ -522,7 +573,10 @@ mod tests {
         let diffuser = paper_method_value("diffuser", "maze2d-umaze", Metric::MazeSingle);
         assert!(close(diffuser, 113.9, 1.8));
         assert!(close(paper_method_value("gofar", "fetch-push", Metric::FetchSuccess), 0.88, 0.09));
-        assert!(paper_method_value("gcsl", "fetch-push", Metric::FetchReturn).is_none());
+        assert!(close(paper_method_value("gcsl", "fetch-push", Metric::FetchReturn), 13.4, 3.02));
+        let slide = paper_method_value("ddpg", "fetch-slide", Metric::FetchFinalDistance);
+        assert!(close(slide, 0.353, 0.25));
+        assert!(paper_method_value("gcsl", "maze2d-umaze", Metric::MazeSingle).is_none());
         assert_eq!(paper_method_average("dd", Metric::MazeMulti), Some(129.5));
         assert!(METHODS.iter().all(|m| method_label(m).is_some()));
         assert!(close(paper_value("maze2d-large", Metric::MazeMulti, None), 192.9, 8.5));

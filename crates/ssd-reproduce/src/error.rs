@@ -14,6 +14,15 @@ pub enum ReproduceError {
     /// From drawing a table or a figure.
     #[error(transparent)]
     Report(#[from] ssd_report::ReportError),
+    /// A Fetch baseline's run of the grid (trained and evaluated in one go).
+    #[error("{run}: {source}")]
+    Baseline {
+        /// The run folder.
+        run: PathBuf,
+        /// What went wrong.
+        #[source]
+        source: ssd_baselines::BaselineError,
+    },
     /// The training of one run of the grid.
     #[error("training {run}: {source}")]
     Training {

@@ -12,6 +12,7 @@
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+use ssd_baselines::FetchMethod;
 use ssd_report::{Curve, CurvePoint, Metric, Observation};
 
 use ssd_train::config::{EnvKind, ExperimentConfig};
@@ -51,11 +52,23 @@ pub enum Method {
     Diffuser,
     /// Decision Diffuser as the SSD authors run it (Maze2D only): [`ssd_baselines::dd`].
     Dd,
+    /// A Fetch baseline as GoFAR's framework runs it (Fetch only; its run is trained and
+    /// evaluated in one go, [`ssd_baselines::train::run_fetch`]).
+    Fetch(FetchMethod),
 }
 
 impl Method {
     /// Every method, in the tables' order.
-    pub const ALL: [Method; 3] = [Method::Ssd, Method::Diffuser, Method::Dd];
+    pub const ALL: [Method; 8] = [
+        Method::Ssd,
+        Method::Diffuser,
+        Method::Dd,
+        Method::Fetch(FetchMethod::Gcsl),
+        Method::Fetch(FetchMethod::Wgcsl),
+        Method::Fetch(FetchMethod::Gofar),
+        Method::Fetch(FetchMethod::Am),
+        Method::Fetch(FetchMethod::Ddpg),
+    ];
 
     /// The name in flags, run names and observations.
     pub fn name(self) -> &'static str {
@@ -63,6 +76,7 @@ impl Method {
             Method::Ssd => "ssd",
             Method::Diffuser => "diffuser",
             Method::Dd => "dd",
+            Method::Fetch(m) => m.name(),
         }
     }
 
@@ -71,6 +85,7 @@ impl Method {
         match self {
             Method::Ssd => true,
             Method::Diffuser | Method::Dd => matches!(env, EnvKind::Maze2d(_)),
+            Method::Fetch(_) => matches!(env, EnvKind::Fetch(_)),
         }
     }
 
@@ -518,7 +533,11 @@ mod tests {
         assert_eq!(diffuser.sets[diffuser.sets.len() - 4], "train.backend=ndarray");
         let config = g.config(diffuser).unwrap();
         assert_eq!((config.sampler.horizon, config.train.seed), (128, 3));
-        assert!("iql".parse::<Method>().unwrap_err().contains("ssd, diffuser, dd"));
+        assert!("iql".parse::<Method>().unwrap_err().contains("ssd, diffuser, dd, gcsl"));
+        let fetch = Grid { methods: vec!["gofar".parse().unwrap()], ..g };
+        let runs = fetch.runs().unwrap();
+        assert_eq!(runs.len(), 2, "GoFAR is Fetch's");
+        assert_eq!(runs[0].dir, Path::new("/r/runs/fetch-push/gofar-smoke-seed0"));
     }
 
     #[test]

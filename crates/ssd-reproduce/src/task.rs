@@ -7,7 +7,10 @@ use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
+use ssd_baselines::train::run_fetch;
+use ssd_baselines::{FetchConfig, FetchMethod};
 use ssd_env::MazeTask;
+use ssd_plan::FetchEvalConfig;
 use ssd_train::config::{EnvKind, ExperimentConfig};
 use ssd_train::eval::{MazePlanner, evaluate_fetch_checkpoint, write_reports};
 use ssd_train::experiment;
@@ -85,6 +88,9 @@ pub fn run_task(
         tracing::info!("{} is complete", spec.dir.display());
         return Ok(());
     }
+    if let Method::Fetch(method) = spec.method {
+        return run_fetch_task(grid, spec, (method, &config), holder, progress);
+    }
     let started = Instant::now();
     let training =
         |source| ReproduceError::Training { run: spec.dir.clone(), source: Box::new(source) };
@@ -109,6 +115,61 @@ pub fn run_task(
         one_plan: one_plan_point(spec, &config, stop)?,
         train_seconds,
         eval_seconds: started.elapsed().as_secs_f64(),
+    };
+    write_reports(&spec.record_path(), &record)?;
+    drop(writer);
+    tracing::info!("{} is complete", spec.dir.display());
+    Ok(())
+}
+
+/// A Fetch baseline's run: trained on the experiment's dataset with the profile's settings
+/// ([`FetchConfig::for_profile`]), evaluated on the run's seed with the config's episodes, its
+/// whole outcome written to `fetch-run.json` and its record; redone from the start when it was
+/// interrupted (minutes of work, not resumable).
+fn run_fetch_task(
+    grid: &Grid,
+    spec: &RunSpec,
+    (method, config): (FetchMethod, &ExperimentConfig),
+    holder: &str,
+    progress: &dyn Progress,
+) -> Result<(), ReproduceError> {
+    let EnvKind::Fetch(task) = config.env else {
+        unreachable!("the grid runs Fetch methods on Fetch experiments only")
+    };
+    let baseline = |source| ReproduceError::Baseline { run: spec.dir.clone(), source };
+    let run = RunDir::create(&spec.dir)?;
+    let writer = run.lock(holder)?;
+    let settings =
+        FetchConfig { seed: spec.seed, ..FetchConfig::for_profile(method, &grid.profile) };
+    let episodes = config.eval.episodes;
+    let eval = FetchEvalConfig { episodes, target_v: 1.0, replan_every: 1, seed: spec.seed };
+    let started = Instant::now();
+    progress.begin(
+        &format!("{method} {} seed {}", spec.experiment, spec.seed),
+        settings.updates as u64,
+        0,
+    );
+    let outcome = run_fetch(&config.dataset.path, task, (&settings, eval), |u, _| {
+        if u % 100 == 0 {
+            progress.advance(u as u64, None);
+        }
+    });
+    progress.end();
+    let outcome = outcome.map_err(baseline)?;
+    tracing::info!("{}", outcome.summary());
+    write_reports(&spec.dir.join("fetch-run.json"), &outcome)?;
+    let record = RunRecord {
+        experiment: spec.experiment.clone(),
+        method: method.name().into(),
+        seed: spec.seed,
+        profile: grid.profile.clone(),
+        steps: settings.updates,
+        main: fetch_point(1.0, &outcome.eval),
+        episodes,
+        sweep: Vec::new(),
+        one_plan: None,
+        train_seconds: outcome.train_seconds,
+        eval_seconds: started.elapsed().as_secs_f64() - outcome.train_seconds,
     };
     write_reports(&spec.record_path(), &record)?;
     drop(writer);

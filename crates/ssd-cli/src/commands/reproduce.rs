@@ -35,8 +35,9 @@ pub struct Args {
     /// Experiments, comma-separated (default: all seven of the paper's tables).
     #[arg(long, value_delimiter = ',')]
     pub envs: Vec<String>,
-    /// Methods, comma-separated: `ssd` and the baselines that run in the grid (`diffuser` and
-    /// `dd`, on the Maze2D experiments); each gets its column in the tables beside the paper's.
+    /// Methods, comma-separated: `ssd` and the baselines, `diffuser` and `dd` on the Maze2D
+    /// experiments, `gcsl`, `wgcsl`, `gofar`, `am` and `ddpg` on Fetch (GoFAR's settings; 20
+    /// updates in the smoke profile); each gets its column in the tables beside the paper's.
     #[arg(long, value_delimiter = ',', default_value = "ssd")]
     pub methods: Vec<Method>,
     /// Training seeds: a count N (seeds 0 to N-1) or a comma-separated list such as `0,3`, or
