@@ -23,7 +23,9 @@
 //! - [`dd`]: Decision Diffuser as the SSD authors run it (classifier-free guidance on the goal
 //!   and the window's mean value, one plan per episode), the same way: `ssd baseline dd`.
 //!
-//! Not yet: IQL and Diffuser's guided variants on Maze2D.
+//! - [`iql`]: goal-conditioned IQL, its policy evaluated in the same loop (`ssd baseline iql`).
+//!
+//! Not yet: Diffuser's guided variants (Diffuser-HER, Diffuser-AM) on Maze2D.
 //!
 //! # Example
 //!
@@ -64,6 +66,7 @@ mod error;
 mod gcsl;
 mod gofar;
 pub mod her;
+pub mod iql;
 pub mod learner;
 pub mod nets;
 pub mod normalizer;

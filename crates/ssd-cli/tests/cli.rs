@@ -660,7 +660,7 @@ fn profiles_and_sets_are_checked() {
 }
 
 #[test]
-fn diffuser_trains_without_a_critic_and_dd_with_one_and_both_plan_once_per_episode() {
+fn the_maze_baselines_train_and_evaluate_diffuser_and_dd_planning_once_iql_acting() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("tiny.toml"), CONFIG).unwrap();
     let args = ["baseline", "diffuser", "maze2d-umaze", "--config", "tiny.toml"];
@@ -700,6 +700,16 @@ fn diffuser_trains_without_a_critic_and_dd_with_one_and_both_plan_once_per_episo
         assert!(config.contains(needle), "{needle}: {config}");
     }
     assert!(metrics(dir.path(), "dd").iter().all(|m| m["critic_loss"].as_f64() > Some(0.0)));
+    // IQL: a policy on the same data, acting every step.
+    let iql = ["baseline", "iql", "maze2d-umaze", "--config", "tiny.toml", "--updates", "30"];
+    let out = ssd(dir.path(), &[&iql[..], &["--out", "iql.json"]].concat());
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("plan-actions follower, replanning every 1"), "{}", text(&out));
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("iql.json")).unwrap())
+            .unwrap();
+    assert_eq!(run["config"]["updates"], 30);
+    assert_eq!(run["reports"].as_array().unwrap().len(), 2, "both protocols");
     // Fetch is not Diffuser's.
     let push = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/fetch-push.toml");
     let push = push.to_str().unwrap();

@@ -10,6 +10,8 @@ pub enum Follower {
     Waypoint,
     /// The paper's inverse dynamics model `a = F(s, wp)`.
     InverseDynamics(Box<InverseDynamics>),
+    /// No waypoints: the plan's own actions (a policy's plans of one action, e.g. IQL's).
+    PlanActions,
 }
 
 impl Follower {
@@ -18,6 +20,7 @@ impl Follower {
         match self {
             Follower::Waypoint => "waypoint",
             Follower::InverseDynamics(_) => "inverse-dynamics",
+            Follower::PlanActions => "plan-actions",
         }
     }
 }

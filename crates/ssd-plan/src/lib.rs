@@ -60,7 +60,8 @@ pub use follower::{Follower, goal_hold_action, waypoint_action};
 pub use inverse::{InverseDynamics, InverseDynamicsConfig};
 pub use lockstep::{Plan, PlanSource};
 pub use maze::{
-    EvalConfig, EvalReport, SampledPlan, evaluate_maze2d, protocol_name, sample_first_plans,
+    EvalConfig, EvalReport, SampledPlan, evaluate_maze2d, evaluate_maze2d_with, protocol_name,
+    sample_first_plans,
 };
 pub use planner::{Planner, sample_plans};
 

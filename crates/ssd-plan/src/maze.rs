@@ -20,7 +20,7 @@ use ssd_env::{GoalEnv, Maze2dEnv, MazeLayout, MazeTask, within_goal};
 
 use crate::error::PlanError;
 use crate::follower::{Follower, goal_hold_action, waypoint_action};
-use crate::lockstep::{self, Item, Plan, Protocol};
+use crate::lockstep::{self, Item, Plan, PlanSource, Protocol};
 use crate::planner::{Planner, sample_plans};
 use crate::{episode_seed, mean_and_stderr};
 
@@ -86,6 +86,19 @@ pub fn evaluate_maze2d(
     config: EvalConfig,
     follower: &Follower,
 ) -> Result<EvalReport, PlanError> {
+    let source = (planner as &dyn PlanSource, planner.shape().obs_dim, planner.candidates());
+    evaluate_maze2d_with(source, layout, config, follower)
+}
+
+/// [`evaluate_maze2d`] for any plan source: `(source, obs_dim, candidates)`, its plans'
+/// observation dims and the candidates it chooses among (for the report). A policy's plans of
+/// one action are followed by [`Follower::PlanActions`].
+pub fn evaluate_maze2d_with(
+    (source, obs_dim, candidates): (&dyn PlanSource, usize, usize),
+    layout: MazeLayout,
+    config: EvalConfig,
+    follower: &Follower,
+) -> Result<EvalReport, PlanError> {
     let started = std::time::Instant::now();
     let n = config.episodes;
     let mut envs = Vec::with_capacity(n);
@@ -94,13 +107,12 @@ pub fn evaluate_maze2d(
         env.reset(episode_seed(config.seed, i));
         envs.push(env);
     }
-    let obs_dim = planner.shape().obs_dim;
     let replan_every = config.replan_every.clamp(1, layout.max_episode_steps());
     let mut protocol =
         Maze { follower, obs_dim, returns: vec![0.0; n], first_step: 0.0, replan_every };
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     let loop_settings = (layout.max_episode_steps(), replan_every, config.target_v);
-    let planned = lockstep::run(&mut protocol, planner, &mut envs, loop_settings, &mut rng)?;
+    let planned = lockstep::run(&mut protocol, source, &mut envs, loop_settings, &mut rng)?;
     let scores: Vec<f64> = protocol.returns.iter().map(|&r| layout.normalized_score(r)).collect();
     let (mean, stderr) = mean_and_stderr(&scores);
     let success = envs.iter().filter(|e| protocol.at_goal(e)).count();
@@ -111,7 +123,7 @@ pub fn evaluate_maze2d(
         target_v: config.target_v,
         replan_every: config.replan_every,
         follower: follower.name(),
-        candidates: planner.candidates(),
+        candidates,
         seed: config.seed,
         scores,
         mean,
@@ -160,6 +172,14 @@ impl Protocol for Maze<'_> {
     }
 
     fn items(&mut self, plan: &Plan, env: &Maze2dEnv, i: usize, first: bool) -> Vec<Item> {
+        if let Follower::PlanActions = self.follower {
+            // A policy's plan: its actions, executed as they are.
+            return plan
+                .actions
+                .chunks_exact(2)
+                .map(|a| [a[0] as f64, a[1] as f64, 0.0, 0.0])
+                .collect();
+        }
         let obs_dim = self.obs_dim;
         let obs = &plan.observations;
         let (dx, dy) = (obs[obs_dim] - obs[0], obs[obs_dim + 1] - obs[1]);
@@ -198,6 +218,7 @@ impl Protocol for Maze<'_> {
                 (Some(wp), Follower::Waypoint) => {
                     actions[i] = waypoint_action(xy, vel, *wp).to_vec()
                 }
+                (Some(a), Follower::PlanActions) => actions[i] = a[..2].to_vec(),
                 (Some(wp), Follower::InverseDynamics(_)) => {
                     follow.push(i);
                     states.extend([xy[0], xy[1], vel[0], vel[1]].map(|x| x as f32));

@@ -52,6 +52,9 @@ pub enum Method {
     Diffuser,
     /// Decision Diffuser as the SSD authors run it (Maze2D only): [`ssd_baselines::dd`].
     Dd,
+    /// Goal-conditioned IQL (Maze2D only; trained and evaluated in one go,
+    /// [`ssd_baselines::iql::run_maze_iql`]).
+    Iql,
     /// A Fetch baseline as GoFAR's framework runs it (Fetch only; its run is trained and
     /// evaluated in one go, [`ssd_baselines::train::run_fetch`]).
     Fetch(FetchMethod),
@@ -59,8 +62,9 @@ pub enum Method {
 
 impl Method {
     /// Every method, in the tables' order.
-    pub const ALL: [Method; 8] = [
+    pub const ALL: [Method; 9] = [
         Method::Ssd,
+        Method::Iql,
         Method::Diffuser,
         Method::Dd,
         Method::Fetch(FetchMethod::Gcsl),
@@ -76,6 +80,7 @@ impl Method {
             Method::Ssd => "ssd",
             Method::Diffuser => "diffuser",
             Method::Dd => "dd",
+            Method::Iql => "iql",
             Method::Fetch(m) => m.name(),
         }
     }
@@ -84,7 +89,7 @@ impl Method {
     pub fn runs_on(self, env: EnvKind) -> bool {
         match self {
             Method::Ssd => true,
-            Method::Diffuser | Method::Dd => matches!(env, EnvKind::Maze2d(_)),
+            Method::Diffuser | Method::Dd | Method::Iql => matches!(env, EnvKind::Maze2d(_)),
             Method::Fetch(_) => matches!(env, EnvKind::Fetch(_)),
         }
     }
@@ -533,7 +538,7 @@ mod tests {
         assert_eq!(diffuser.sets[diffuser.sets.len() - 4], "train.backend=ndarray");
         let config = g.config(diffuser).unwrap();
         assert_eq!((config.sampler.horizon, config.train.seed), (128, 3));
-        assert!("iql".parse::<Method>().unwrap_err().contains("ssd, diffuser, dd, gcsl"));
+        assert!("hdmi".parse::<Method>().unwrap_err().contains("ssd, iql, diffuser, dd, gcsl"));
         let fetch = Grid { methods: vec!["gofar".parse().unwrap()], ..g };
         let runs = fetch.runs().unwrap();
         assert_eq!(runs.len(), 2, "GoFAR is Fetch's");

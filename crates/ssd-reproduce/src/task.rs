@@ -7,6 +7,7 @@ use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
+use ssd_baselines::iql::{IqlConfig, run_maze_iql};
 use ssd_baselines::train::run_fetch;
 use ssd_baselines::{FetchConfig, FetchMethod};
 use ssd_env::MazeTask;
@@ -80,6 +81,7 @@ pub fn run_task(
     if let Some(mut record) = spec.record()? {
         // A record from before the one-plan evaluation existed gets it now.
         if record.one_plan.is_none()
+            && spec.method == Method::Ssd
             && let Some(point) = one_plan_point(spec, &config, stop)?
         {
             record.one_plan = Some(point);
@@ -88,8 +90,12 @@ pub fn run_task(
         tracing::info!("{} is complete", spec.dir.display());
         return Ok(());
     }
-    if let Method::Fetch(method) = spec.method {
-        return run_fetch_task(grid, spec, (method, &config), holder, progress);
+    match spec.method {
+        Method::Fetch(method) => {
+            return run_fetch_task(grid, spec, (method, &config), holder, progress);
+        }
+        Method::Iql => return run_iql_task(grid, spec, &config, holder, progress),
+        Method::Ssd | Method::Diffuser | Method::Dd => {}
     }
     let started = Instant::now();
     let training =
@@ -158,21 +164,83 @@ fn run_fetch_task(
     let outcome = outcome.map_err(baseline)?;
     tracing::info!("{}", outcome.summary());
     write_reports(&spec.dir.join("fetch-run.json"), &outcome)?;
+    let seconds = (outcome.train_seconds, started.elapsed().as_secs_f64() - outcome.train_seconds);
+    let main = fetch_point(1.0, &outcome.eval);
+    write_one_shot_record(grid, spec, (settings.updates, main, episodes), seconds)?;
+    drop(writer);
+    Ok(())
+}
+
+/// IQL's run on a Maze2D experiment: trained on the experiment's episodes with the profile's
+/// settings ([`IqlConfig::for_profile`]), evaluated under both protocols on the run's seed with
+/// the config's episodes, its outcome written to `iql-run.json` and its record; like a Fetch
+/// baseline's, redone from the start when it was interrupted.
+fn run_iql_task(
+    grid: &Grid,
+    spec: &RunSpec,
+    config: &ExperimentConfig,
+    holder: &str,
+    progress: &dyn Progress,
+) -> Result<(), ReproduceError> {
+    let EnvKind::Maze2d(layout) = config.env else {
+        unreachable!("the grid runs IQL on Maze2D experiments only")
+    };
+    let baseline = |source| ReproduceError::Baseline { run: spec.dir.clone(), source };
+    let training =
+        |source| ReproduceError::Training { run: spec.dir.clone(), source: Box::new(source) };
+    let prepared =
+        experiment::prepare_dataset(config, &spec.config_path, progress).map_err(training)?;
+    let run = RunDir::create(&spec.dir)?;
+    let writer = run.lock(holder)?;
+    let settings = IqlConfig { seed: spec.seed, ..IqlConfig::for_profile(&grid.profile) };
+    let episodes = config.eval.episodes;
+    let started = Instant::now();
+    progress.begin(
+        &format!("iql {} seed {}", spec.experiment, spec.seed),
+        settings.updates as u64,
+        0,
+    );
+    let outcome =
+        run_maze_iql(&prepared.store, layout, (&settings, episodes, spec.seed), |u, _| {
+            if u % 100 == 0 {
+                progress.advance(u as u64, None);
+            }
+        });
+    progress.end();
+    let outcome = outcome.map_err(baseline)?;
+    for r in &outcome.reports {
+        tracing::info!("iql: {}", r.summary());
+    }
+    write_reports(&spec.dir.join("iql-run.json"), &outcome)?;
+    let seconds = (outcome.train_seconds, started.elapsed().as_secs_f64() - outcome.train_seconds);
+    let main = maze_point(1.0, &outcome.reports);
+    write_one_shot_record(grid, spec, (settings.updates, main, episodes), seconds)?;
+    drop(writer);
+    Ok(())
+}
+
+/// The record of a baseline run trained and evaluated in one go: `(steps, main, episodes)` and
+/// its `(training, evaluation)` seconds; no target-value sweep.
+fn write_one_shot_record(
+    grid: &Grid,
+    spec: &RunSpec,
+    (steps, main, episodes): (usize, SweepPoint, usize),
+    (train_seconds, eval_seconds): (f64, f64),
+) -> Result<(), ReproduceError> {
     let record = RunRecord {
         experiment: spec.experiment.clone(),
-        method: method.name().into(),
+        method: spec.method.name().into(),
         seed: spec.seed,
         profile: grid.profile.clone(),
-        steps: settings.updates,
-        main: fetch_point(1.0, &outcome.eval),
+        steps,
+        main,
         episodes,
         sweep: Vec::new(),
         one_plan: None,
-        train_seconds: outcome.train_seconds,
-        eval_seconds: started.elapsed().as_secs_f64() - outcome.train_seconds,
+        train_seconds,
+        eval_seconds,
     };
     write_reports(&spec.record_path(), &record)?;
-    drop(writer);
     tracing::info!("{} is complete", spec.dir.display());
     Ok(())
 }
@@ -248,13 +316,15 @@ fn latest_checkpoint(run: &RunDir) -> Result<std::path::PathBuf, ReproduceError>
 }
 
 /// Whether a run is complete: its record written, with the one-plan evaluation where its
-/// config needs one (records from before that evaluation existed get it as a task).
+/// config needs one (SSD's, planning with several candidates; records from before that
+/// evaluation existed get it as a task).
 pub fn is_done(grid: &Grid, spec: &RunSpec) -> Result<bool, ReproduceError> {
     let Some(record) = spec.record()? else { return Ok(false) };
     let config = grid.config(spec)?;
     let several = config.eval.plan_candidates.unwrap_or(1) > 1;
     let maze = matches!(config.env_kind(), EnvKind::Maze2d(_));
-    Ok(record.one_plan.is_some() || !(maze && several))
+    let planner = spec.method == Method::Ssd;
+    Ok(record.one_plan.is_some() || !(maze && several && planner))
 }
 
 /// Maze2D where `config` plans with several candidates: its main evaluation with one plan per

@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use ssd_baselines::iql::{IqlConfig, run_maze_iql};
 use ssd_baselines::train::run_fetch;
 use ssd_baselines::{FetchConfig, FetchMethod};
 use ssd_env::{FetchTask, MazeLayout};
@@ -32,6 +33,29 @@ pub enum Method {
     /// (classifier-free guidance on the goal and the window's mean value, one plan per
     /// episode; `ssd_baselines::dd` lists them), trained and evaluated like Diffuser.
     Dd(MazeArgs),
+    /// Maze2D: goal-conditioned IQL (expectile value, twin critics, advantage-weighted policy;
+    /// the IQL repository's settings, hindsight goals), on the experiment's dataset, evaluated
+    /// under both protocols in SSD's loop, the policy acting every step.
+    Iql(IqlArgs),
+}
+
+/// Flags of IQL: the experiment (its dataset and episodes) and IQL's own.
+#[derive(Debug, clap::Args)]
+pub struct IqlArgs {
+    #[command(flatten)]
+    pub experiment: super::ExperimentArgs,
+    /// Gradient updates [default: the profile's: quick 50,000, paper 1M, smoke 20].
+    #[arg(long)]
+    pub updates: Option<usize>,
+    /// Seed of the weights and batches (the training seed), and of the evaluation's episodes.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Evaluation episodes per protocol [default: the config's `eval.episodes`].
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Where to write the run's settings and evaluation as JSON.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 /// Flags of a Maze2D baseline: those of `ssd train`, its overrides applied after the profile
@@ -95,6 +119,7 @@ pub fn run(method: Method) -> anyhow::Result<ExitCode> {
             return run_maze("diffuser", a, ssd_baselines::diffuser::overrides);
         }
         Method::Dd(a) => return run_maze("dd", a, |_, _| ssd_baselines::dd::overrides()),
+        Method::Iql(a) => return run_iql(a),
     };
     run_fetch_method(fetch, args)
 }
@@ -116,6 +141,40 @@ fn run_maze(
     let (config, config_path) = experiment.resolve(std::iter::empty())?;
     let name = args.name.unwrap_or_else(|| method.into());
     super::train::train_and_evaluate(&config, &config_path, (&args.runs, &name), args.resume)
+}
+
+fn run_iql(args: IqlArgs) -> anyhow::Result<ExitCode> {
+    let (config, path) = args.experiment.resolve(std::iter::empty())?;
+    let EnvKind::Maze2d(layout) = config.env else {
+        anyhow::bail!("iql is a Maze2D baseline; {} is not a Maze2D experiment", config.env);
+    };
+    let profile = args.experiment.profile.as_deref().unwrap_or("quick");
+    let defaults = IqlConfig::for_profile(profile);
+    let settings = IqlConfig {
+        updates: args.updates.unwrap_or(defaults.updates),
+        seed: args.seed,
+        ..defaults
+    };
+    let prepared = ssd_train::experiment::prepare_dataset(&config, &path, &super::Bars::default())?;
+    let episodes = args.episodes.unwrap_or(config.eval.episodes);
+    let bar = super::progress_bar(settings.updates as u64, &format!("iql {}", config.env));
+    let run = run_maze_iql(&prepared.store, layout, (&settings, episodes, args.seed), |u, loss| {
+        if u % 100 == 0 {
+            bar.set_position(u as u64);
+            bar.set_message(format!("iql {}: loss {loss:.4}", config.env));
+        }
+    });
+    bar.finish_and_clear();
+    let run = run?;
+    println!("iql {}: {} updates in {:.0} s", config.env, settings.updates, run.train_seconds);
+    for r in &run.reports {
+        println!("{}", r.summary());
+    }
+    if let Some(out) = &args.out {
+        std::fs::write(out, serde_json::to_string_pretty(&run)?)?;
+        tracing::info!("wrote {}", out.display());
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn run_fetch_method(method: FetchMethod, args: FetchArgs) -> anyhow::Result<ExitCode> {
