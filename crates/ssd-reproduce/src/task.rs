@@ -150,16 +150,13 @@ fn run_fetch_task(
     let episodes = config.eval.episodes;
     let eval = FetchEvalConfig { episodes, target_v: 1.0, replan_every: 1, seed: spec.seed };
     let started = Instant::now();
-    progress.begin(
-        &format!("{method} {} seed {}", spec.experiment, spec.seed),
-        settings.updates as u64,
-        0,
+    let what = format!("{method} {} seed {}", spec.experiment, spec.seed);
+    let outcome = run_fetch(
+        &config.dataset.path,
+        task,
+        (&settings, eval),
+        on_updates(progress, &what, settings.updates),
     );
-    let outcome = run_fetch(&config.dataset.path, task, (&settings, eval), |u, _| {
-        if u % 100 == 0 {
-            progress.advance(u as u64, None);
-        }
-    });
     progress.end();
     let outcome = outcome.map_err(baseline)?;
     tracing::info!("{}", outcome.summary());
@@ -195,17 +192,9 @@ fn run_iql_task(
     let settings = IqlConfig { seed: spec.seed, ..IqlConfig::for_profile(&grid.profile) };
     let episodes = config.eval.episodes;
     let started = Instant::now();
-    progress.begin(
-        &format!("iql {} seed {}", spec.experiment, spec.seed),
-        settings.updates as u64,
-        0,
-    );
-    let outcome =
-        run_maze_iql(&prepared.store, layout, (&settings, episodes, spec.seed), |u, _| {
-            if u % 100 == 0 {
-                progress.advance(u as u64, None);
-            }
-        });
+    let what = format!("iql {} seed {}", spec.experiment, spec.seed);
+    let updates = on_updates(progress, &what, settings.updates);
+    let outcome = run_maze_iql(&prepared.store, layout, (&settings, episodes, spec.seed), updates);
     progress.end();
     let outcome = outcome.map_err(baseline)?;
     for r in &outcome.reports {
@@ -217,6 +206,16 @@ fn run_iql_task(
     write_one_shot_record(grid, spec, (settings.updates, main, episodes), seconds)?;
     drop(writer);
     Ok(())
+}
+
+/// Begins `progress` over `n` updates of `what`; the callback that advances it every 100.
+fn on_updates<'p>(progress: &'p dyn Progress, what: &str, n: usize) -> impl FnMut(usize, f32) + 'p {
+    progress.begin(what, n as u64, 0);
+    move |u, _| {
+        if u % 100 == 0 {
+            progress.advance(u as u64, None);
+        }
+    }
 }
 
 /// The record of a baseline run trained and evaluated in one go: `(steps, main, episodes)` and
