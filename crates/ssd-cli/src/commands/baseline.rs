@@ -131,7 +131,11 @@ fn run_maze(
     args: MazeArgs,
     overrides: impl Fn(MazeLayout, Option<&str>) -> Vec<String>,
 ) -> anyhow::Result<ExitCode> {
-    let (ssd, _) = args.experiment.resolve(std::iter::empty())?;
+    // The environment of SSD's experiment, resolved without the user's `--set`, which may only
+    // hold under the method's settings (e.g. a replanning interval beyond SSD's horizon).
+    let e = &args.experiment;
+    let plain = super::ExperimentArgs { sets: Vec::new(), ..e.clone() };
+    let (ssd, _) = plain.resolve(std::iter::empty())?;
     let EnvKind::Maze2d(layout) = ssd.env else {
         anyhow::bail!("{method} is a Maze2D baseline; {} is not a Maze2D experiment", ssd.env);
     };

@@ -15,7 +15,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use ssd_train::progress::Progress;
 
 /// The flags that name an experiment and its config (`ssd train`, `ssd diagnose critic-fit`).
-#[derive(Debug, clap::Args)]
+#[derive(Debug, Clone, clap::Args)]
 pub struct ExperimentArgs {
     /// Experiment name: a file `configs/<name>.toml` (maze2d-umaze, maze2d-medium,
     /// maze2d-large, fetch-reach, fetch-push, fetch-pick-and-place, fetch-slide).
