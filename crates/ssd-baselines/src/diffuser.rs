@@ -77,6 +77,37 @@ pub fn overrides(layout: MazeLayout, profile: Option<&str>) -> Vec<String> {
     sets
 }
 
+/// The Q that guides Diffuser's sampling in the SSD paper's Diffuser-HER and Diffuser-AM.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GuideCritic {
+    /// Hindsight relabelling alone: a goal beyond the window has target 0
+    /// (`critic.target = "in-window-only"`).
+    Her,
+    /// Actionable Models' goal chaining (`critic.target = "goal-chaining"`, SSD's critic).
+    Am,
+}
+
+/// Diffuser-HER and Diffuser-AM: Diffuser's overrides ([`overrides`]) with a critic trained
+/// beside the unconditional model (SSD's critic settings, its target as `critic` says) that
+/// guides the sampling by classifier guidance, Diffuser's `scale = 0.1`, 2 gradient steps per
+/// reverse step, none below step 2 (the SSD paper's appendix: "the same hyperparameters as the
+/// official code"). The guide function is the plan's summed `min(Q1, Q2)` toward the goal
+/// ([`ssd_plan::Planner::with_guide`]); the paper does not say how it builds `J` from `Q`.
+pub fn guided_overrides(
+    layout: MazeLayout,
+    profile: Option<&str>,
+    critic: GuideCritic,
+) -> Vec<String> {
+    let mut sets = overrides(layout, profile);
+    sets.retain(|s| s != "critic.updates_per_step=0");
+    sets.push("eval.guide={scale=0.1,steps=2,stop_below=2}".into());
+    sets.push(match critic {
+        GuideCritic::Her => "critic.target=\"in-window-only\"".into(),
+        GuideCritic::Am => "critic.target=\"goal-chaining\"".into(),
+    });
+    sets
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -94,5 +125,16 @@ mod tests {
         );
         let cut = "dataset.segmentation={rule=\"leave-goal-region\",goal=[7.0,9.0],radius=0.5,max_len=40000}";
         assert!(quick.contains(&cut.to_string()), "{quick:?}");
+    }
+
+    #[test]
+    fn the_guided_variants_train_a_critic_and_guide_by_it() {
+        let her = guided_overrides(MazeLayout::Umaze, None, GuideCritic::Her);
+        assert!(!her.iter().any(|s| s.starts_with("critic.updates_per_step")), "{her:?}");
+        assert!(her.contains(&"critic.target=\"in-window-only\"".to_string()));
+        assert!(her.iter().any(|s| s.starts_with("eval.guide=")));
+        let am = guided_overrides(MazeLayout::Umaze, None, GuideCritic::Am);
+        assert!(am.contains(&"critic.target=\"goal-chaining\"".to_string()));
+        assert!(am.contains(&"sampler.horizon=128".to_string()));
     }
 }

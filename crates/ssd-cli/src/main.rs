@@ -48,8 +48,9 @@ enum Command {
     /// SVG) under results/<profile>/.
     ReproduceTables(commands::reproduce::Args),
     /// Train and evaluate one of the paper's baselines on our data, in SSD's evaluation loop:
-    /// the Fetch methods GCSL, WGCSL, GoFAR, AM and DDPG (`ssd baseline wgcsl fetch-push`) and
-    /// Diffuser on Maze2D (`ssd baseline diffuser maze2d-umaze`).
+    /// the Fetch methods GCSL, WGCSL, GoFAR, AM and DDPG (`ssd baseline wgcsl fetch-push`), and
+    /// on Maze2D IQL, Diffuser, Diffuser-HER, Diffuser-AM and DD (`ssd baseline diffuser
+    /// maze2d-umaze`).
     #[command(subcommand)]
     Baseline(commands::baseline::Method),
     /// Why a Maze2D run plans as it does: its critic's value toward the goal per maze cell and

@@ -700,6 +700,25 @@ fn the_maze_baselines_train_and_evaluate_diffuser_and_dd_planning_once_iql_actin
         assert!(config.contains(needle), "{needle}: {config}");
     }
     assert!(metrics(dir.path(), "dd").iter().all(|m| m["critic_loss"].as_f64() > Some(0.0)));
+    // Guidance needs the critic that plain Diffuser does not train: refused before any work.
+    let out =
+        ssd(dir.path(), &[&args[..], &["--name", "g", "--set", "eval.guide={scale=0.1}"]].concat());
+    assert!(!out.status.success() && text(&out).contains("eval.guide guides"), "{}", text(&out));
+    assert!(!dir.path().join("runs/maze2d-umaze/g").exists());
+    // Diffuser-HER: Diffuser's model beside a critic trained with hindsight goals alone, which
+    // guides its sampling.
+    let her = ["baseline", "diffuser-her", "maze2d-umaze", "--config", "tiny.toml"];
+    let out = ssd(dir.path(), &[&her[..], &["--set", "diffusion.n_timesteps=4"]].concat());
+    assert!(out.status.success(), "{}", text(&out));
+    let run = dir.path().join("runs/maze2d-umaze/diffuser-her");
+    let config = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    for needle in ["prompts = \"none\"", "target = \"in-window-only\"", "[eval.guide]"] {
+        assert!(config.contains(needle), "{needle}: {config}");
+    }
+    assert!(
+        metrics(dir.path(), "diffuser-her").iter().all(|m| m["critic_loss"].as_f64() > Some(0.0))
+    );
+    assert!(run.join("checkpoints/step-00000004/eval.json").is_file());
     // IQL: a policy on the same data, acting every step.
     let iql = ["baseline", "iql", "maze2d-umaze", "--config", "tiny.toml", "--updates", "30"];
     let out = ssd(dir.path(), &[&iql[..], &["--out", "iql.json"]].concat());

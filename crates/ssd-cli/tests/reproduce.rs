@@ -29,13 +29,13 @@ fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
     let configs = configs.to_str().unwrap();
     let flags = [
         &["reproduce-tables", "--profile", "smoke", "--configs", configs, "--jobs", "2"][..],
-        &["--methods", "ssd,iql,diffuser,dd,gcsl,wgcsl,gofar,am,ddpg"],
+        &["--methods", "ssd,iql,diffuser,diffuser-her,diffuser-am,dd,gcsl,wgcsl,gofar,am,ddpg"],
     ]
     .concat();
     let out = ssd(dir.path(), &flags);
     let t = text(&out);
     assert!(out.status.success(), "{t}");
-    assert!(t.contains("72 runs, 0 complete, 72 to do"), "{t}");
+    assert!(t.contains("84 runs, 0 complete, 84 to do"), "{t}");
 
     let results = dir.path().join("results/smoke");
     let md = std::fs::read_to_string(results.join("tables.md")).unwrap();
@@ -66,12 +66,14 @@ fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
     // per replanning (the paper's protocol), in a row of its own.
     assert_eq!(
         maze,
-        3 * 2 * (8 + 1 + 3) * 2,
-        "3 mazes x 2 seeds x (SSD's 8 + 1 evaluations, one of IQL, Diffuser, DD) x 2 protocols"
+        3 * 2 * (8 + 1 + 5) * 2,
+        "3 mazes x 2 seeds x (SSD's 8 + 1 evaluations, one of IQL, Diffuser, -HER, -AM, DD) x 2 \
+         protocols"
     );
-    // Diffuser's and DD's columns beside SSD's, each with the paper's numbers.
+    // The Maze2D baselines' columns beside SSD's, each with the paper's numbers.
     let columns = "| Environment | SSD: ours | SSD: paper | IQL: ours | IQL: paper | Diffuser: ours \
-                   | Diffuser: paper | DD: ours | DD: paper |";
+                   | Diffuser: paper | Diffuser-HER: ours | Diffuser-HER: paper | Diffuser-AM: ours \
+                   | Diffuser-AM: paper | DD: ours | DD: paper |";
     assert!(md.contains(columns), "{md}");
     assert!(md.contains("| 113.9 ± 1.8 |"), "the paper's Diffuser, U-Maze: {md}");
     assert!(md.contains("U-Maze (v = 1.0; paper v = 0.2), one plan |"), "{md}");
@@ -105,7 +107,7 @@ fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
     // Again: nothing to do, the same tables.
     let again = ssd(dir.path(), &flags);
     assert!(again.status.success(), "{}", text(&again));
-    assert!(text(&again).contains("72 complete, 0 to do"), "{}", text(&again));
+    assert!(text(&again).contains("84 complete, 0 to do"), "{}", text(&again));
     assert_eq!(std::fs::read_to_string(results.join("tables.tex")).unwrap(), tex);
 
     // A run whose record is gone is done again: its evaluations are reused from disk, so its
@@ -114,7 +116,7 @@ fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
     std::fs::remove_file(run.join("reproduce.json")).unwrap();
     let redo = ssd(dir.path(), &flags);
     assert!(redo.status.success(), "{}", text(&redo));
-    assert!(text(&redo).contains("71 complete, 1 to do"), "{}", text(&redo));
+    assert!(text(&redo).contains("83 complete, 1 to do"), "{}", text(&redo));
     assert!(run.join("reproduce.json").is_file());
     assert_eq!(std::fs::read_to_string(results.join("tables.tex")).unwrap(), tex);
 
@@ -130,7 +132,7 @@ fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
     let one_plan = r.as_object_mut().unwrap().remove("one_plan").expect("a one-plan evaluation");
     std::fs::write(&record, r.to_string()).unwrap();
     let upgrade = ssd(dir.path(), &flags);
-    assert!(text(&upgrade).contains("71 complete, 1 to do"), "{}", text(&upgrade));
+    assert!(text(&upgrade).contains("83 complete, 1 to do"), "{}", text(&upgrade));
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&record).unwrap()).unwrap();
     assert_eq!(r["one_plan"], one_plan);

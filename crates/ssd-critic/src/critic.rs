@@ -90,6 +90,17 @@ pub struct Critic {
     scaling: Option<InputScaling>,
 }
 
+/// The conditioning value of each row and its gradient ([`Critic::value_gradient`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValueGradient {
+    /// `min(Q1, Q2)(s, a, g)`, `[B]`.
+    pub values: Vec<f32>,
+    /// Its gradient with respect to the raw state, `[B, S]`.
+    pub states: Vec<f32>,
+    /// Its gradient with respect to the raw action, `[B, A]`.
+    pub actions: Vec<f32>,
+}
+
 /// A per-column affine map of the heads' input rows `[s | a | g]`:
 /// `x' = (x - shift) * scale - offset` (the form of a fitted normaliser).
 #[derive(Debug, Clone, PartialEq)]
@@ -201,6 +212,32 @@ impl Critic {
     ) -> Result<Vec<f32>, CriticError> {
         let x = self.inputs(states, actions, goals, &self.device)?;
         Ok(to_vec(self.online.valid().min(x)))
+    }
+
+    /// The conditioning value of [`Critic::value`] and its gradient with respect to each row's
+    /// raw state and action (classifier guidance: Diffuser-HER and Diffuser-AM).
+    pub fn value_gradient(
+        &self,
+        states: &[f32],
+        actions: &[f32],
+        goals: &[f32],
+    ) -> Result<ValueGradient, CriticError> {
+        let train_device = self.device.clone().autodiff();
+        let x = self.inputs(states, actions, goals, &train_device)?.require_grad();
+        let q = self.online.min(x.clone()); // [B, 1]
+        let values = to_vec(q.clone().detach());
+        let grads = q.sum().backward();
+        let dx = x.grad(&grads).expect("the inputs require a gradient");
+        let dx = dx.into_data().try_to_vec::<f32>().expect("f32 tensor");
+        let d = self.dims;
+        let (mut ds, mut da) = (Vec::new(), Vec::new());
+        for row in dx.chunks_exact(d.input()) {
+            // The heads saw (x - shift) * scale - offset: the chain rule multiplies by scale.
+            let scale = |j: usize| self.scaling.as_ref().map_or(1.0, |s| s.columns[j].1);
+            ds.extend((0..d.state_dim).map(|j| row[j] * scale(j)));
+            da.extend((d.state_dim..d.state_dim + d.action_dim).map(|j| row[j] * scale(j)));
+        }
+        Ok(ValueGradient { values, states: ds, actions: da })
     }
 
     /// `(Q1, Q2)(s, a, g)` of the online heads, without gradient.
@@ -520,6 +557,34 @@ mod tests {
 
     fn target_min(c: &Critic, s: &[f32], a: &[f32], g: &[f32]) -> f32 {
         c.target_q(s, a, g).unwrap()[0]
+    }
+
+    #[test]
+    fn the_value_gradient_matches_finite_differences_of_the_value() {
+        let mut c = critic(TargetKind::GoalChaining);
+        let columns = vec![(0.5, 2.0, 1.0), (0.0, 0.5, 0.0), (0.0, 3.0, 0.0), (0.0, 1.0, 0.0)];
+        c.set_input_scaling(InputScaling { columns }).unwrap();
+        let (s, a, g) = (vec![0.2, -0.4, 0.7, 0.1], vec![0.3, -0.6], vec![0.5, 0.9]);
+        let ValueGradient { values, states: ds, actions: da } =
+            c.value_gradient(&s, &a, &g).unwrap();
+        assert_eq!(values, c.value(&s, &a, &g).unwrap());
+        let eps = 1e-2;
+        let slope = |s2: &[f32], a2: &[f32], row: usize| {
+            (c.value(s2, a2, &g).unwrap()[row] - values[row]) / eps
+        };
+        for j in 0..4 {
+            let mut s2 = s.clone();
+            s2[j] += eps;
+            let fd = slope(&s2, &a, j / 2);
+            assert!((fd - ds[j]).abs() < 2e-2 + 0.1 * fd.abs(), "state {j}: {fd} vs {}", ds[j]);
+        }
+        for j in 0..2 {
+            let mut a2 = a.clone();
+            a2[j] += eps;
+            let fd = slope(&s, &a2, j);
+            assert!((fd - da[j]).abs() < 2e-2 + 0.1 * fd.abs(), "action {j}: {fd} vs {}", da[j]);
+        }
+        assert!(ds.iter().chain(&da).any(|v| v.abs() > 1e-4), "{ds:?} {da:?}");
     }
 
     #[test]

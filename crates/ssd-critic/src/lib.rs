@@ -53,7 +53,9 @@ mod network;
 mod target;
 
 pub use config::{ConservativeConfig, CriticConfig, NextActionSource, TargetHeads, TargetKind};
-pub use critic::{Critic, CriticBatch, CriticDims, CriticMetrics, InputScaling, soft_update};
+pub use critic::{
+    Critic, CriticBatch, CriticDims, CriticMetrics, InputScaling, ValueGradient, soft_update,
+};
 pub use error::CriticError;
 pub use network::{Mlp, QNetwork, TwinQ};
 pub use target::{Bootstrap, RelabelledGoal, target_value};

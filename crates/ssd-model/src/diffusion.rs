@@ -75,6 +75,30 @@ pub struct Guidance {
     pub weight: f32,
 }
 
+/// Classifier guidance (Diffuser's guided reverse step, the SSD paper's guidance equation;
+/// Diffuser-HER and Diffuser-AM): before each reverse step `n >= stop_below`, `steps` times
+/// `x_n += scale * Sigma_n * grad J(x_n)`, the plan re-inpainted after each, `Sigma_n` the
+/// posterior variance (or 1 without `scale_by_variance`) and `J` the caller's guide function.
+/// The defaults are Diffuser's (`config/locomotion.py`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ClassifierGuide {
+    /// Step size of each gradient step (Diffuser: 0.1).
+    pub scale: f64,
+    /// Gradient steps per reverse step (Diffuser: 2).
+    pub steps: usize,
+    /// No guidance at the diffusion steps below this (Diffuser's `t_stopgrad`: 2).
+    pub stop_below: usize,
+    /// Multiply the gradient by the posterior variance (Diffuser: true).
+    pub scale_by_variance: bool,
+}
+
+impl Default for ClassifierGuide {
+    fn default() -> Self {
+        ClassifierGuide { scale: 0.1, steps: 2, stop_below: 2, scale_by_variance: true }
+    }
+}
+
 /// What the prompt tokens of the Condition-Prompted-Unet carry.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -483,14 +507,50 @@ impl Diffusion {
         conditions: &Conditions,
         rng: &mut R,
     ) -> Result<Tensor<3>, ModelError> {
+        self.sample_shifted(model, conditions, rng, |x, _| Ok(x))
+    }
+
+    /// [`Diffusion::sample`] with classifier guidance: `gradient(x_n)` is `grad J` at the
+    /// normalised plans `x_n` `[B, T, D]`, the same shape. The noise is drawn as by
+    /// [`Diffusion::sample`], so without a gradient (`scale = 0`) the plans are its plans.
+    pub fn sample_guided<R: Rng + ?Sized, E: From<ModelError>>(
+        &self,
+        model: &ConditionPromptedUnet,
+        conditions: &Conditions,
+        rng: &mut R,
+        guide: &ClassifierGuide,
+        mut gradient: impl FnMut(Tensor<3>) -> Result<Tensor<3>, E>,
+    ) -> Result<Tensor<3>, E> {
+        let shift = |mut x: Tensor<3>, n: usize| {
+            if n < guide.stop_below {
+                return Ok(x);
+            }
+            let variance =
+                if guide.scale_by_variance { self.schedule.posterior_variance[n] } else { 1.0 };
+            for _ in 0..guide.steps {
+                let grad = gradient(x.clone())?;
+                x = self.inpaint(x + grad.mul_scalar(guide.scale * variance), conditions);
+            }
+            Ok(x)
+        };
+        self.sample_shifted(model, conditions, rng, shift)
+    }
+
+    /// The reverse chain from fresh noise with `shift` before each step.
+    fn sample_shifted<R: Rng + ?Sized, E: From<ModelError>>(
+        &self,
+        model: &ConditionPromptedUnet,
+        conditions: &Conditions,
+        rng: &mut R,
+        shift: impl FnMut(Tensor<3>, usize) -> Result<Tensor<3>, E>,
+    ) -> Result<Tensor<3>, E> {
         let batch = conditions.batch();
         let (tokens, width) = (self.shape.tokens(), self.shape.token_dim());
         self.check_batch(batch, tokens, width, conditions)?;
         let device = conditions.state.device();
         let init = normal_tensor(rng, [batch, tokens, width], &device);
-        Ok(self.sample_from(model, conditions, init, |_| {
-            normal_tensor(rng, [batch, tokens, width], &device)
-        }))
+        let noise = |_| normal_tensor(rng, [batch, tokens, width], &device);
+        self.sample_from(model, conditions, init, noise, shift)
     }
 
     /// [`Diffusion::sample`] with the batch cut into `slices` slices that are sampled at once,
@@ -519,31 +579,35 @@ impl Diffusion {
             (1..self.schedule.len()).map(|_| normal_tensor(rng, shape, &device)).collect();
         let parts = in_slices(batch, slices, |start, len| {
             let mut noise = noises.iter();
-            self.sample_from(
+            unguided(self.sample_from(
                 model,
                 &conditions.rows(start, len),
                 init.clone().narrow(0, start, len),
                 |_| noise.next().expect("one noise per reverse step").clone().narrow(0, start, len),
-            )
+                |x, _| Ok(x),
+            ))
         })?;
         Ok(Tensor::cat(parts, 0))
     }
 
     /// The reverse chain from `init` (unscaled standard noise), calling `noise(n)` for the
-    /// standard noise of each reverse step `n > 0`.
-    fn sample_from(
+    /// standard noise of each reverse step `n > 0` and `shift(x_n, n)` before each (classifier
+    /// guidance; the identity without).
+    fn sample_from<E>(
         &self,
         model: &ConditionPromptedUnet,
         conditions: &Conditions,
         init: Tensor<3>,
         mut noise: impl FnMut(usize) -> Tensor<3>,
-    ) -> Tensor<3> {
+        mut shift: impl FnMut(Tensor<3>, usize) -> Result<Tensor<3>, E>,
+    ) -> Result<Tensor<3>, E> {
         let batch = conditions.batch();
         let device = conditions.state.device();
         let s = &self.schedule;
         let mut x = init.mul_scalar(self.config.init_noise_scale);
         x = self.inpaint(x, conditions);
         for n in (0..s.len()).rev() {
+            x = shift(x, n)?;
             let timesteps = step_tensor(&vec![n; batch], &device);
             let (goal, value) = self.prompts(conditions);
             let mut out = model.forward(x.clone(), timesteps.clone(), goal.clone(), value.clone());
@@ -575,7 +639,7 @@ impl Diffusion {
             };
             x = self.inpaint(x, conditions);
         }
-        x
+        Ok(x)
     }
 
     /// The goal and value prompts the network sees: the conditions', or zeros of their shape
@@ -610,6 +674,14 @@ impl Diffusion {
             }
         }
         Ok(())
+    }
+}
+
+/// The plans of a reverse chain whose `shift` cannot fail.
+fn unguided(x: Result<Tensor<3>, std::convert::Infallible>) -> Tensor<3> {
+    match x {
+        Ok(x) => x,
+        Err(never) => match never {},
     }
 }
 

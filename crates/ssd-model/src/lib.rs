@@ -70,8 +70,8 @@ mod unet;
 
 pub use backend::BackendKind;
 pub use diffusion::{
-    ActionWeightSteps, Conditions, Diffusion, DiffusionConfig, Guidance, NoiseSchedule, Prediction,
-    Prompts,
+    ActionWeightSteps, ClassifierGuide, Conditions, Diffusion, DiffusionConfig, Guidance,
+    NoiseSchedule, Prediction, Prompts,
 };
 pub use ema::{Ema, EmaConfig};
 pub use error::ModelError;

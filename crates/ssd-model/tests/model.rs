@@ -10,8 +10,9 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use ssd_model::{
-    BackendKind, ConditionPromptedUnet, Conditions, Diffusion, DiffusionConfig, Guidance,
-    ModelError, Prediction, Prompts, TrajectoryShape, UnetPreset, checkpoint, reinitialize,
+    BackendKind, ClassifierGuide, ConditionPromptedUnet, Conditions, Diffusion, DiffusionConfig,
+    Guidance, ModelError, Prediction, Prompts, TrajectoryShape, UnetPreset, checkpoint,
+    reinitialize,
 };
 
 const CPU: [BackendKind; 2] = [BackendKind::Flex, BackendKind::Ndarray];
@@ -225,6 +226,41 @@ fn sampled_plans_hold_the_conditions_exactly() {
         // The free entries are clipped samples, not copies of anything.
         let all = values(plans);
         assert!(all.iter().all(|v| v.is_finite() && v.abs() <= 1.0 + 1e-5), "{backend}");
+    }
+}
+
+#[test]
+fn classifier_guidance_moves_the_plans_up_its_gradient_and_keeps_the_conditions() {
+    let device = BackendKind::Flex.device().unwrap();
+    let shape = maze_shape(8);
+    let model = UnetPreset::Tiny.config().init(&shape, &device).unwrap();
+    let config = DiffusionConfig { n_timesteps: 10, clip_denoised: false, ..Default::default() };
+    let diffusion = Diffusion::new(config, shape).unwrap();
+    let (_, c) = batch(&shape, 3, &device);
+    let plain = values(diffusion.sample(&model, &c, &mut rng(5)).unwrap());
+    // J = the sum of the first action dimension over the plan: its gradient is 1 there.
+    let calls = std::cell::Cell::new(0);
+    let sample = |guide: ClassifierGuide| {
+        let mut up = vec![0.0f32; 3 * 9 * 6];
+        up.iter_mut().skip(4).step_by(6).for_each(|v| *v = 1.0);
+        let up = Tensor::<3>::from_data(TensorData::new(up, [3, 9, 6]), &device);
+        let x = diffusion
+            .sample_guided(&model, &c, &mut rng(5), &guide, |x: Tensor<3>| {
+                calls.set(calls.get() + 1);
+                Ok::<_, ModelError>(up.clone().reshape(x.dims()))
+            })
+            .unwrap();
+        values(x)
+    };
+    let zero = sample(ClassifierGuide { scale: 0.0, ..Default::default() });
+    assert_eq!(zero, plain, "no step size is the unguided sampler");
+    assert_eq!(calls.get(), 2 * 8, "two gradient steps at each of the steps 9 ..= 2");
+    let guide = ClassifierGuide { scale: 50.0, scale_by_variance: false, ..Default::default() };
+    let guided = sample(guide);
+    let first_action = |x: &[f32]| x.iter().skip(4).step_by(6).sum::<f32>();
+    assert!(first_action(&guided) > first_action(&plain) + 1.0, "{guided:?}");
+    for (row, (g, p)) in guided.chunks(9 * 6).zip(plain.chunks(9 * 6)).enumerate() {
+        assert_eq!(g[..4], p[..4], "row {row}: the current state stays inpainted");
     }
 }
 

@@ -4,14 +4,15 @@
 
 use rand_chacha::ChaCha8Rng;
 use ssd_critic::Critic;
-use ssd_data::Normalizers;
-use ssd_model::{ConditionPromptedUnet, Conditions, Diffusion, TrajectoryShape};
+use ssd_data::{Normalizer, Normalizers};
+use ssd_model::{ClassifierGuide, ConditionPromptedUnet, Conditions, Diffusion, TrajectoryShape};
 
 use crate::error::PlanError;
 
 /// What plans: a planning network (on a device without autodiff, usually the EMA weights), its
 /// diffusion process and normalisers, and optionally a critic that picks the best of several
-/// candidate plans. Borrowed, so that a trainer evaluates its own networks without copies.
+/// candidate plans or guides the sampling. Borrowed, so that a trainer evaluates its own networks
+/// without copies.
 #[derive(Clone, Copy)]
 pub struct Planner<'a> {
     model: &'a ConditionPromptedUnet,
@@ -20,6 +21,7 @@ pub struct Planner<'a> {
     critic: Option<&'a Critic>,
     candidates: usize,
     slices: usize,
+    guide: Option<(ClassifierGuide, &'a Critic)>,
 }
 
 impl<'a> Planner<'a> {
@@ -29,7 +31,8 @@ impl<'a> Planner<'a> {
         diffusion: &'a Diffusion,
         normalizers: &'a Normalizers,
     ) -> Self {
-        Planner { model, diffusion, normalizers, critic: None, candidates: 1, slices: 1 }
+        let (critic, guide) = (None, None);
+        Planner { model, diffusion, normalizers, critic, candidates: 1, slices: 1, guide }
     }
 
     /// `candidates` plans per replanning, the episode following the one whose last step
@@ -50,6 +53,14 @@ impl<'a> Planner<'a> {
     /// Each batched sampling call cut into `slices` data-parallel slices (1: none).
     pub fn with_slices(self, slices: usize) -> Self {
         Planner { slices: slices.max(1), ..self }
+    }
+
+    /// Plans sampled with classifier guidance by `critic` (Diffuser-HER, Diffuser-AM): the guide
+    /// function `J` of a plan is the sum over its tokens of `min(Q1, Q2)(s_t, a_t, g)` toward the
+    /// episode's goal (ours: the SSD paper does not say how `J` is built from `Q`). A guided
+    /// sampling call is not cut into slices.
+    pub fn with_guide(self, guide: ClassifierGuide, critic: &'a Critic) -> Self {
+        Planner { guide: Some((guide, critic)), ..self }
     }
 
     /// Plans sampled per replanning.
@@ -74,6 +85,9 @@ impl<'a> Planner<'a> {
         (states, goals, values): (&mut [f32], &mut [f32], &[f32]),
         rng: &mut ChaCha8Rng,
     ) -> Result<Vec<f32>, PlanError> {
+        if let Some(guide) = self.guide {
+            return self.sample_guided((states, goals, values), rng, guide);
+        }
         sample_plans(
             self.model,
             self.diffusion,
@@ -81,6 +95,24 @@ impl<'a> Planner<'a> {
             (states, goals, values),
             (rng, self.slices),
         )
+    }
+
+    /// [`Planner::sample`] guided by `critic`.
+    fn sample_guided(
+        &self,
+        (states, goals, values): (&mut [f32], &mut [f32], &[f32]),
+        rng: &mut ChaCha8Rng,
+        (guide, critic): (ClassifierGuide, &Critic),
+    ) -> Result<Vec<f32>, PlanError> {
+        let raw_goals = goals.to_vec();
+        self.normalizers.obs.normalize(states);
+        self.normalizers.goal.normalize(goals);
+        let device = model_device(self.model);
+        let shape = self.shape();
+        let conditions = Conditions::from_rows(states, goals, values, &shape, &device)?;
+        let gradient = |x| guide_gradient(x, &raw_goals, (self.normalizers, &shape), critic);
+        let x = self.diffusion.sample_guided(self.model, &conditions, rng, &guide, gradient)?;
+        x.into_data().try_to_vec::<f32>().map_err(|e| PlanError::Tensor(format!("{e:?}")))
     }
 
     /// For each of `goals.len()` episodes whose `candidates` plans are consecutive rows of the
@@ -140,6 +172,44 @@ pub fn sample_plans(
     x.into_data().try_to_vec::<f32>().map_err(|e| PlanError::Tensor(format!("{e:?}")))
 }
 
+/// The gradient of the guide function `J(x) = sum_t min(Q1, Q2)(s_t, a_t, g)` at the normalised
+/// plans `x` `[B, T, D]`, each plan toward its raw goal in `goals` (`[B, G]`), with respect to
+/// the normalised entries.
+fn guide_gradient(
+    x: burn::tensor::Tensor<3>,
+    goals: &[f32],
+    (normalizers, shape): (&Normalizers, &TrajectoryShape),
+    critic: &Critic,
+) -> Result<burn::tensor::Tensor<3>, PlanError> {
+    let (device, dims) = (x.device(), x.dims());
+    let data =
+        x.into_data().try_to_vec::<f32>().map_err(|e| PlanError::Tensor(format!("{e:?}")))?;
+    let (tokens, width, obs_dim) = (shape.tokens(), shape.token_dim(), shape.obs_dim);
+    let (mut s, mut a, mut g) = (Vec::new(), Vec::new(), Vec::new());
+    for (row, token) in data.chunks_exact(width).enumerate() {
+        s.extend_from_slice(&token[..obs_dim]);
+        a.extend_from_slice(&token[obs_dim..]);
+        g.extend_from_slice(&goals[row / tokens * shape.goal_dim..][..shape.goal_dim]);
+    }
+    normalizers.obs.unnormalize(&mut s);
+    normalizers.act.unnormalize(&mut a);
+    let ssd_critic::ValueGradient { states: ds, actions: da, .. } =
+        critic.value_gradient(&s, &a, &g)?;
+    // The raw entries are affine in the normalised ones: d raw / d normalised = 1 / scale.
+    let slopes = |n: &Normalizer| -> Vec<f32> {
+        n.coefficients().iter().map(|&(_, k, _)| if k > 0.0 { 1.0 / k } else { 0.0 }).collect()
+    };
+    let (obs_slope, act_slope) = (slopes(&normalizers.obs), slopes(&normalizers.act));
+    let act_dim = width - obs_dim;
+    let mut grad = Vec::with_capacity(data.len());
+    for (ds, da) in ds.chunks_exact(obs_dim).zip(da.chunks_exact(act_dim)) {
+        grad.extend(ds.iter().zip(&obs_slope).map(|(d, k)| d * k));
+        grad.extend(da.iter().zip(&act_slope).map(|(d, k)| d * k));
+    }
+    let data = burn::tensor::TensorData::new(grad, dims);
+    Ok(burn::tensor::Tensor::<3>::from_data(data, &device))
+}
+
 /// For each episode (whose `k` candidate plans are consecutive rows of the sampled, normalised
 /// `x`, its raw goal in `goals`), the row of the candidate whose last step `(s_h, a_h)` has the
 /// highest critic value toward the goal.
@@ -179,15 +249,20 @@ mod tests {
     use ssd_critic::{CriticConfig, CriticDims};
     use ssd_data::Normalizer;
 
-    #[test]
-    fn the_critic_picks_the_best_last_step_of_each_episode() {
+    /// A small random critic, Maze2D's plan shape with `horizon`, min-max normalisers on [-2, 2].
+    fn fixture(horizon: usize) -> (Critic, TrajectoryShape, Normalizers) {
         let device = ssd_model::BackendKind::Flex.device().unwrap();
         let dims = CriticDims { state_dim: 4, action_dim: 2, goal_dim: 2 };
         let config = CriticConfig { hidden: vec![16], ..CriticConfig::default() };
         let critic = Critic::new(config, dims, 7, &device).unwrap();
-        let shape = TrajectoryShape { obs_dim: 4, action_dim: 2, goal_dim: 2, horizon: 3 };
+        let shape = TrajectoryShape { obs_dim: 4, action_dim: 2, goal_dim: 2, horizon };
         let minmax = |dim: usize| Normalizer::MinMax { min: vec![-2.0; dim], max: vec![2.0; dim] };
-        let n = Normalizers { obs: minmax(4), act: minmax(2), goal: minmax(2) };
+        (critic, shape, Normalizers { obs: minmax(4), act: minmax(2), goal: minmax(2) })
+    }
+
+    #[test]
+    fn the_critic_picks_the_best_last_step_of_each_episode() {
+        let (critic, shape, n) = fixture(3);
         // Two episodes with three candidates each, in normalised units.
         let (k, tokens, width) = (3, shape.tokens(), shape.token_dim());
         let goals = vec![vec![1.0, 0.5], vec![-1.0, 1.5]];
@@ -213,5 +288,40 @@ mod tests {
             .map(|e| (e * k..(e + 1) * k).max_by(|&p, &r| q[p].total_cmp(&q[r])).unwrap())
             .collect();
         assert_eq!(chosen, best);
+    }
+
+    #[test]
+    fn the_guide_gradient_is_the_critics_in_normalised_units() {
+        let (critic, shape, n) = fixture(2);
+        let device = ssd_model::BackendKind::Flex.device().unwrap();
+        let (tokens, width) = (shape.tokens(), shape.token_dim());
+        let goals = vec![1.0, 0.5, -1.0, 1.5];
+        let x: Vec<f32> =
+            (0..2 * tokens * width).map(|i| ((i * 37 % 19) as f32 / 9.5) - 1.0).collect();
+        let j = |x: &[f32]| -> f32 {
+            (0..2 * tokens)
+                .map(|row| {
+                    let token = &x[row * width..][..width];
+                    let (mut s, mut a) = (token[..4].to_vec(), token[4..].to_vec());
+                    n.obs.unnormalize(&mut s);
+                    n.act.unnormalize(&mut a);
+                    let g = &goals[row / tokens * 2..][..2];
+                    critic.value(&s, &a, g).unwrap()[0]
+                })
+                .sum()
+        };
+        let tensor = |x: &[f32]| {
+            let data = burn::tensor::TensorData::new(x.to_vec(), [2, tokens, width]);
+            burn::tensor::Tensor::<3>::from_data(data, &device)
+        };
+        let grad = guide_gradient(tensor(&x), &goals, (&n, &shape), &critic).unwrap();
+        let grad = grad.into_data().try_to_vec::<f32>().unwrap();
+        let eps = 1e-2;
+        for i in [0, 5, 9, 17, 30, 35] {
+            let mut moved = x.clone();
+            moved[i] += eps;
+            let fd = (j(&moved) - j(&x)) / eps;
+            assert!((fd - grad[i]).abs() < 2e-2 + 0.1 * fd.abs(), "entry {i}: {fd} vs {}", grad[i]);
+        }
     }
 }

@@ -24,7 +24,8 @@ impl Verdict {
     /// `Within`.
     pub fn of(ours: &Stat, paper: &Stat) -> Verdict {
         let diff = ours.mean - paper.mean;
-        if diff.abs() <= ours.stderr + paper.stderr {
+        // A paper value printed without an error (a NaN standard error) counts as exact.
+        if diff.abs() <= ours.stderr + paper.stderr.max(0.0) {
             Verdict::Within
         } else if diff > 0.0 {
             Verdict::Above

@@ -130,15 +130,18 @@ pub fn method_label(method: &str) -> Option<&'static str> {
 /// error; IQL's are printed without one).
 type BaselineCell = (&'static str, &'static str, Metric, f64, f64);
 
+/// The standard error of a paper value printed without one (IQL's Maze2D cells).
+const NO_ERROR: f64 = f64::NAN;
+
 /// The paper's Table 1 baseline columns (HDMI has no public code and stays out) and those of
 /// Tables 2 and 3 and of the appendix's final distance.
 const PAPER_BASELINES: [BaselineCell; 90] = [
-    ("iql", "maze2d-umaze", Metric::MazeSingle, 47.4, 0.0),
-    ("iql", "maze2d-medium", Metric::MazeSingle, 34.9, 0.0),
-    ("iql", "maze2d-large", Metric::MazeSingle, 58.6, 0.0),
-    ("iql", "maze2d-umaze", Metric::MazeMulti, 24.8, 0.0),
-    ("iql", "maze2d-medium", Metric::MazeMulti, 12.1, 0.0),
-    ("iql", "maze2d-large", Metric::MazeMulti, 13.9, 0.0),
+    ("iql", "maze2d-umaze", Metric::MazeSingle, 47.4, NO_ERROR),
+    ("iql", "maze2d-medium", Metric::MazeSingle, 34.9, NO_ERROR),
+    ("iql", "maze2d-large", Metric::MazeSingle, 58.6, NO_ERROR),
+    ("iql", "maze2d-umaze", Metric::MazeMulti, 24.8, NO_ERROR),
+    ("iql", "maze2d-medium", Metric::MazeMulti, 12.1, NO_ERROR),
+    ("iql", "maze2d-large", Metric::MazeMulti, 13.9, NO_ERROR),
     ("diffuser", "maze2d-umaze", Metric::MazeSingle, 113.9, 1.8),
     ("diffuser", "maze2d-medium", Metric::MazeSingle, 121.5, 2.7),
     ("diffuser", "maze2d-large", Metric::MazeSingle, 123.0, 6.4),
@@ -255,7 +258,8 @@ const PAPER_BASELINE_AVERAGES: [(&str, Metric, f64); 25] = [
 ];
 
 /// The paper's main-table value of `method` (`"ssd"` or a baseline) for an experiment and
-/// metric; `None` where the paper prints none.
+/// metric; `None` where the paper prints none, a NaN standard error where it prints the value
+/// alone (IQL's Maze2D cells).
 pub fn paper_method_value(method: &str, experiment: &str, metric: Metric) -> Option<Stat> {
     if method == "ssd" {
         return paper_value(experiment, metric, None);

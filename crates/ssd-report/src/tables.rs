@@ -455,7 +455,9 @@ impl Cell {
     }
 
     fn paper_text(&self, decimals: usize) -> Option<String> {
-        self.paper.map(|p| fmt_stat(&p, decimals, self.average_of.is_none()))
+        // The paper prints averages, and a few baselines (IQL), without an error.
+        self.paper
+            .map(|p| fmt_stat(&p, decimals, self.average_of.is_none() && p.stderr.is_finite()))
     }
 }
 
@@ -535,7 +537,7 @@ impl Table {
                     None => "--".into(),
                 };
                 let paper = match cell.paper {
-                    Some(p) if cell.average_of.is_none() => {
+                    Some(p) if cell.average_of.is_none() && p.stderr.is_finite() => {
                         format!("${:.d$} \\pm {:.d$}$", p.mean, p.stderr)
                     }
                     Some(p) => format!("${:.d$}$", p.mean),
@@ -611,18 +613,26 @@ mod tests {
             method: "diffuser".into(),
             ..obs("maze2d-umaze", Metric::MazeSingle, seed, 1.0, true, value)
         };
+        let iql = Observation {
+            method: "iql".into(),
+            ..obs("maze2d-umaze", Metric::MazeSingle, 0, 1.0, true, 50.0)
+        };
         let o = [
             obs("maze2d-umaze", Metric::MazeSingle, 0, 1.0, true, 120.0),
             diffuser(0, 90.0),
             diffuser(1, 110.0),
+            iql,
         ];
         let tables = main_tables(&o);
         let t = table(&tables, "table1-maze2d");
-        assert_eq!(t.columns, ["SSD", "Diffuser"]);
+        assert_eq!(t.columns, ["SSD", "IQL", "Diffuser"]);
         let md = t.to_markdown();
+        // The paper prints IQL's values without an error.
         let row = "| Maze2D U-Maze (v = 1.0; paper v = 0.2) | 120.0 ± 0.0 (n=1) | 144.6 ± 3.4 | \
-                   100.0 ± 10.0 (n=2) | 113.9 ± 1.8 |";
+                   50.0 ± 0.0 (n=1) | 47.4 | 100.0 ± 10.0 (n=2) | 113.9 ± 1.8 |";
         assert!(md.contains(row), "{md}");
+        let tex = t.to_latex();
+        assert!(tex.contains("& $47.4$ &") && !tex.contains("NaN"), "{tex}");
         assert!(md.contains("| 119.5 |"), "Diffuser's printed average: {md}");
         // Fetch's tables have no Diffuser column; SSD alone keeps the metric's name.
         assert_eq!(table(&tables, "table2-fetch-success").columns, ["Success rate"]);

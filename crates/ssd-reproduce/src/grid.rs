@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 use ssd_baselines::FetchMethod;
+use ssd_baselines::diffuser::{GuideCritic, guided_overrides};
 use ssd_report::{Curve, CurvePoint, Metric, Observation};
 
 use ssd_train::config::{EnvKind, ExperimentConfig};
@@ -50,6 +51,11 @@ pub enum Method {
     Ssd,
     /// Diffuser (Maze2D only): [`ssd_baselines::diffuser::overrides`].
     Diffuser,
+    /// Diffuser guided by a HER-relabelled Q (Maze2D only):
+    /// [`ssd_baselines::diffuser::guided_overrides`].
+    DiffuserHer,
+    /// Diffuser guided by a goal-chaining (Actionable Models) Q (Maze2D only).
+    DiffuserAm,
     /// Decision Diffuser as the SSD authors run it (Maze2D only): [`ssd_baselines::dd`].
     Dd,
     /// Goal-conditioned IQL (Maze2D only; trained and evaluated in one go,
@@ -62,10 +68,12 @@ pub enum Method {
 
 impl Method {
     /// Every method, in the tables' order.
-    pub const ALL: [Method; 9] = [
+    pub const ALL: [Method; 11] = [
         Method::Ssd,
         Method::Iql,
         Method::Diffuser,
+        Method::DiffuserHer,
+        Method::DiffuserAm,
         Method::Dd,
         Method::Fetch(FetchMethod::Gcsl),
         Method::Fetch(FetchMethod::Wgcsl),
@@ -79,6 +87,8 @@ impl Method {
         match self {
             Method::Ssd => "ssd",
             Method::Diffuser => "diffuser",
+            Method::DiffuserHer => "diffuser-her",
+            Method::DiffuserAm => "diffuser-am",
             Method::Dd => "dd",
             Method::Iql => "iql",
             Method::Fetch(m) => m.name(),
@@ -89,7 +99,11 @@ impl Method {
     pub fn runs_on(self, env: EnvKind) -> bool {
         match self {
             Method::Ssd => true,
-            Method::Diffuser | Method::Dd | Method::Iql => matches!(env, EnvKind::Maze2d(_)),
+            Method::Diffuser
+            | Method::DiffuserHer
+            | Method::DiffuserAm
+            | Method::Dd
+            | Method::Iql => matches!(env, EnvKind::Maze2d(_)),
             Method::Fetch(_) => matches!(env, EnvKind::Fetch(_)),
         }
     }
@@ -99,6 +113,12 @@ impl Method {
         match (self, env) {
             (Method::Diffuser, EnvKind::Maze2d(layout)) => {
                 ssd_baselines::diffuser::overrides(layout, Some(profile))
+            }
+            (Method::DiffuserHer, EnvKind::Maze2d(layout)) => {
+                guided_overrides(layout, Some(profile), GuideCritic::Her)
+            }
+            (Method::DiffuserAm, EnvKind::Maze2d(layout)) => {
+                guided_overrides(layout, Some(profile), GuideCritic::Am)
             }
             (Method::Dd, EnvKind::Maze2d(_)) => ssd_baselines::dd::overrides(),
             _ => Vec::new(),

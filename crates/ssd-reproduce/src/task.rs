@@ -95,7 +95,7 @@ pub fn run_task(
             return run_fetch_task(grid, spec, (method, &config), holder, progress);
         }
         Method::Iql => return run_iql_task(grid, spec, &config, holder, progress),
-        Method::Ssd | Method::Diffuser | Method::Dd => {}
+        Method::Ssd | Method::Diffuser | Method::DiffuserHer | Method::DiffuserAm | Method::Dd => {}
     }
     let started = Instant::now();
     let training =

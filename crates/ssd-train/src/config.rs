@@ -147,6 +147,10 @@ pub struct EvalSection {
     /// paper).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plan_candidates: Option<usize>,
+    /// Maze2D: classifier guidance of the sampling by the critic (Diffuser-HER, Diffuser-AM:
+    /// `{ scale = 0.1, steps = 2, stop_below = 2 }`, Diffuser's); unset: none (SSD, Diffuser).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub guide: Option<ssd_model::ClassifierGuide>,
     /// How the inverse dynamics model is fitted (used by `follower = "inverse-dynamics"`).
     #[serde(default)]
     pub inverse_dynamics: ssd_plan::InverseDynamicsConfig,
@@ -200,6 +204,7 @@ impl Default for EvalSection {
             every_episodes: None,
             follower: FollowerKind::Waypoint,
             plan_candidates: None,
+            guide: None,
             inverse_dynamics: Default::default(),
             data_parallel: 1,
             plan_once: false,
@@ -573,6 +578,10 @@ impl ExperimentConfig {
             return bad("eval.plan_candidates > 1 chooses among plans by the critic, which \
                  critic.updates_per_step = 0 leaves untrained");
         }
+        if self.eval.guide.is_some() {
+            return bad("eval.guide guides the sampling by the critic, which \
+                 critic.updates_per_step = 0 leaves untrained");
+        }
         Ok(())
     }
 
@@ -626,6 +635,14 @@ impl ExperimentConfig {
         if config.eval.plan_candidates == Some(0) {
             return bad("eval.plan_candidates must be at least 1".into());
         }
+        if let Some(g) = config.eval.guide
+            && !(g.scale.is_finite() && g.scale >= 0.0 && g.steps >= 1)
+        {
+            return bad(format!(
+                "eval.guide needs a finite scale >= 0 and steps >= 1, got scale {} and steps {}",
+                g.scale, g.steps
+            ));
+        }
         if config.eval.follower == FollowerKind::PlanActions {
             return bad(format!(
                 "eval.follower = \"plan-actions\" is for Fetch; {env} plans are followed by \
@@ -644,10 +661,13 @@ impl ExperimentConfig {
     fn check_fetch(&self, task: FetchTask, path: &Path) -> Result<(), TrainError> {
         let (config, env, d) = (self, self.env_kind(), &self.dataset);
         let bad = |message: String| Err(TrainError::Config { path: path.into(), message });
-        if config.eval.plan_candidates.is_some() || config.eval.plan_once {
+        if config.eval.plan_candidates.is_some()
+            || config.eval.plan_once
+            || config.eval.guide.is_some()
+        {
             return bad(format!(
-                "eval.plan_candidates and eval.plan_once are Maze2D options; {env} follows one \
-                 plan made every step"
+                "eval.plan_candidates, eval.plan_once and eval.guide are Maze2D options; {env} \
+                 follows one plan made every step"
             ));
         }
         let c = config.fetch_collect_config(task, path)?;

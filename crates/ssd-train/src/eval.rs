@@ -70,6 +70,7 @@ pub struct MazePlanner {
     layout: MazeLayout,
     candidates: usize,
     slices: usize,
+    guide: Option<ssd_model::ClassifierGuide>,
     /// The config's waypoints per plan (`eval.replan_every`, by default h / 2).
     pub replan_every: usize,
 }
@@ -86,7 +87,8 @@ impl MazePlanner {
         let shape = model.shape();
         let follower = follower_from_config(config, None, &device)?;
         let candidates = config.eval.plan_candidates.unwrap_or(1).max(1);
-        let critic = if candidates > 1 {
+        let guide = config.eval.guide;
+        let critic = if candidates > 1 || guide.is_some() {
             Some(crate::run::load_critic(checkpoint, config, shape, &device)?)
         } else {
             None
@@ -101,15 +103,25 @@ impl MazePlanner {
             layout,
             candidates,
             slices: config.eval.data_parallel,
+            guide,
             replan_every,
         })
     }
 
-    /// The checkpoint's planner, with its candidates and data-parallel slices.
+    /// The checkpoint's planner, with its candidates, data-parallel slices and guide.
     pub fn planner(&self) -> Result<Planner<'_>, TrainError> {
-        Ok(Planner::new(&self.model, &self.diffusion, &self.normalizers)
+        let planner = Planner::new(&self.model, &self.diffusion, &self.normalizers)
             .with_candidates(self.candidates, self.critic.as_ref())?
-            .with_slices(self.slices))
+            .with_slices(self.slices);
+        Ok(self.guided(planner))
+    }
+
+    /// `planner` with the config's guide, if it has one.
+    fn guided<'p>(&'p self, planner: Planner<'p>) -> Planner<'p> {
+        match (self.guide, &self.critic) {
+            (Some(guide), Some(critic)) => planner.with_guide(guide, critic),
+            _ => planner,
+        }
     }
 
     /// Evaluates under each of `tasks` with `episodes` episodes at target value `target_v`,
@@ -141,7 +153,7 @@ impl MazePlanner {
         target_v: f32,
         seed: u64,
     ) -> Result<Vec<SampledPlan>, TrainError> {
-        let planner = Planner::new(&self.model, &self.diffusion, &self.normalizers);
+        let planner = self.guided(Planner::new(&self.model, &self.diffusion, &self.normalizers));
         Ok(sample_first_plans(&planner, (self.layout, task), episodes, target_v, seed)?)
     }
 }

@@ -218,6 +218,10 @@ fn evaluate_during_training(
             let follower = follower.expect("a follower is fitted for Maze2D");
             let candidates = config.eval.plan_candidates.unwrap_or(1);
             let planner = planner.with_candidates(candidates, Some(&ssd.critic))?;
+            let planner = match config.eval.guide {
+                Some(guide) => planner.with_guide(guide, &ssd.critic),
+                None => planner,
+            };
             [ssd_env::MazeTask::SingleGoal, ssd_env::MazeTask::MultiGoal]
                 .into_iter()
                 .map(|task| {

@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use ssd_baselines::diffuser::{self, GuideCritic, guided_overrides as guided};
 use ssd_baselines::iql::{IqlConfig, run_maze_iql};
 use ssd_baselines::train::run_fetch;
 use ssd_baselines::{FetchConfig, FetchMethod};
@@ -29,6 +30,11 @@ pub enum Method {
     /// open loop; `ssd_baselines::diffuser` lists them) into `<runs>/<env>/<name>/`, then
     /// evaluated like SSD. `ssd eval` and `--resume` work on its run as on SSD's.
     Diffuser(MazeArgs),
+    /// Maze2D: Diffuser guided by a Q trained beside it with hindsight relabelling (classifier
+    /// guidance, Diffuser's scale 0.1 and 2 steps; `ssd_baselines::diffuser::guided_overrides`).
+    DiffuserHer(MazeArgs),
+    /// Maze2D: Diffuser guided by a Q trained with goal chaining (Actionable Models').
+    DiffuserAm(MazeArgs),
     /// Maze2D: Decision Diffuser as the SSD authors run it, SSD's experiment with its settings
     /// (classifier-free guidance on the goal and the window's mean value, one plan per
     /// episode; `ssd_baselines::dd` lists them), trained and evaluated like Diffuser.
@@ -115,8 +121,12 @@ pub fn run(method: Method) -> anyhow::Result<ExitCode> {
         Method::Gofar(a) => (FetchMethod::Gofar, a),
         Method::Am(a) => (FetchMethod::Am, a),
         Method::Ddpg(a) => (FetchMethod::Ddpg, a),
-        Method::Diffuser(a) => {
-            return run_maze("diffuser", a, ssd_baselines::diffuser::overrides);
+        Method::Diffuser(a) => return run_maze("diffuser", a, diffuser::overrides),
+        Method::DiffuserHer(a) => {
+            return run_maze("diffuser-her", a, |l, p| guided(l, p, GuideCritic::Her));
+        }
+        Method::DiffuserAm(a) => {
+            return run_maze("diffuser-am", a, |l, p| guided(l, p, GuideCritic::Am));
         }
         Method::Dd(a) => return run_maze("dd", a, |_, _| ssd_baselines::dd::overrides()),
         Method::Iql(a) => return run_iql(a),

@@ -35,8 +35,8 @@ pub struct Args {
     /// Experiments, comma-separated (default: all seven of the paper's tables).
     #[arg(long, value_delimiter = ',')]
     pub envs: Vec<String>,
-    /// Methods, comma-separated: `ssd` and the baselines, `iql`, `diffuser` and `dd` on the
-    /// Maze2D experiments, `gcsl`, `wgcsl`, `gofar`, `am` and `ddpg` on Fetch (GoFAR's settings; 20
+    /// Methods, comma-separated: `ssd` and the baselines, `iql`, `diffuser`, `diffuser-her`,
+    /// `diffuser-am` and `dd` on the Maze2D experiments, `gcsl`, `wgcsl`, `gofar`, `am` and `ddpg` on Fetch (GoFAR's settings; 20
     /// updates in the smoke profile); each gets its column in the tables beside the paper's.
     #[arg(long, value_delimiter = ',', default_value = "ssd")]
     pub methods: Vec<Method>,
