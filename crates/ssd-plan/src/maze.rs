@@ -69,6 +69,13 @@ pub struct EvalReport {
     pub stderr: f64,
     /// Share of episodes that were within 0.5 of the goal at their last step.
     pub success: f64,
+    /// Each episode's start xy (after its reset).
+    pub starts: Vec<[f64; 2]>,
+    /// Each episode's goal xy.
+    pub goals: Vec<[f64; 2]>,
+    /// The first step at which each episode earned a reward (was within 0.5 of its goal),
+    /// `None` where it never did: a score of D4RL's minimum means `None`.
+    pub arrivals: Vec<Option<usize>>,
     /// Plans sampled (rows over all batched calls).
     pub plans: usize,
     /// Mean xy distance from the inpainted current state to the plan's next state, over all
@@ -108,8 +115,16 @@ pub fn evaluate_maze2d_with(
         envs.push(env);
     }
     let replan_every = config.replan_every.clamp(1, layout.max_episode_steps());
-    let mut protocol =
-        Maze { follower, obs_dim, returns: vec![0.0; n], first_step: 0.0, replan_every };
+    let starts: Vec<[f64; 2]> = envs.iter().map(|e| e.xy()).collect();
+    let goals: Vec<[f64; 2]> = envs.iter().map(|e| e.target()).collect();
+    let mut protocol = Maze {
+        follower,
+        obs_dim,
+        returns: vec![0.0; n],
+        arrivals: vec![None; n],
+        first_step: 0.0,
+        replan_every,
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     let loop_settings = (layout.max_episode_steps(), replan_every, config.target_v);
     let planned = lockstep::run(&mut protocol, source, &mut envs, loop_settings, &mut rng)?;
@@ -129,6 +144,9 @@ pub fn evaluate_maze2d_with(
         mean,
         stderr,
         success: success as f64 / n as f64,
+        starts,
+        goals,
+        arrivals: protocol.arrivals,
         plans: planned,
         first_step: protocol.first_step / planned.max(1) as f64,
         seconds: started.elapsed().as_secs_f64(),
@@ -150,6 +168,8 @@ struct Maze<'f> {
     /// The plans' observation dims.
     obs_dim: usize,
     returns: Vec<f64>,
+    /// The first rewarded step of each episode.
+    arrivals: Vec<Option<usize>>,
     /// Summed xy length of the plans' first steps.
     first_step: f64,
     /// Waypoints per plan: its own, then its last one at rest.
@@ -237,8 +257,11 @@ impl Protocol for Maze<'_> {
         actions
     }
 
-    fn record(&mut self, i: usize, _t: usize, reward: f64) {
+    fn record(&mut self, i: usize, t: usize, reward: f64) {
         self.returns[i] += reward;
+        if reward > 0.0 && self.arrivals[i].is_none() {
+            self.arrivals[i] = Some(t);
+        }
     }
 }
 
@@ -308,7 +331,8 @@ impl EvalReport {
         };
         format!(
             "{} {} ({} episodes, v = {}, {} follower, replanning every {}{chosen}): normalised \
-             score {:.1} ± {:.1} (s.e.), success {:.0}%, {} plans in {:.1} s (first step {:.3})",
+             score {:.1} ± {:.1} (s.e.), success {:.0}%, {} plans in {:.1} s (first step {:.3}); \
+             {}",
             self.env,
             self.protocol,
             self.episodes,
@@ -320,7 +344,20 @@ impl EvalReport {
             100.0 * self.success,
             self.plans,
             self.seconds,
-            self.first_step
+            self.first_step,
+            self.arrival_summary()
         )
+    }
+
+    /// How many episodes ever reached their goal, and the median step of their first arrival.
+    pub fn arrival_summary(&self) -> String {
+        let mut steps: Vec<usize> = self.arrivals.iter().flatten().copied().collect();
+        steps.sort_unstable();
+        match steps.get(steps.len() / 2) {
+            Some(median) => {
+                format!("{} of {} arrived, the median at step {median}", steps.len(), self.episodes)
+            }
+            None => format!("none of {} arrived", self.episodes),
+        }
     }
 }

@@ -123,3 +123,74 @@ fn a_planner_given_no_episodes_plans_nothing() {
     let plans = ssd_plan::PlanSource::plans(&planner, &[], &[], 1.0, &mut rng).unwrap();
     assert!(plans.is_empty());
 }
+
+/// A scripted Maze2D "policy": each plan is one action straight at the goal (away from it with
+/// `MazeToward(-1.0)`), walls or not.
+struct MazeToward(f32);
+
+impl ssd_plan::PlanSource for MazeToward {
+    fn plans(
+        &self,
+        states: &[Vec<f32>],
+        goals: &[Vec<f32>],
+        _target_v: f32,
+        _rng: &mut rand_chacha::ChaCha8Rng,
+    ) -> Result<Vec<ssd_plan::Plan>, PlanError> {
+        let step = |s: &[f32], g: &[f32], k: usize| {
+            (5.0 * self.0 * (g[k] - s[k]) - s[k + 2]).clamp(-1.0, 1.0)
+        };
+        Ok(states
+            .iter()
+            .zip(goals)
+            .map(|(s, g)| ssd_plan::Plan {
+                observations: Vec::new(),
+                actions: vec![step(s, g, 0), step(s, g, 1)],
+            })
+            .collect())
+    }
+}
+
+#[test]
+fn a_maze_report_says_where_each_episode_started_and_when_it_first_arrived() {
+    let layout = MazeLayout::Umaze;
+    let config = EvalConfig {
+        episodes: 12,
+        target_v: 1.0,
+        replan_every: 1,
+        task: MazeTask::MultiGoal,
+        seed: 3,
+    };
+    let run = |gain| {
+        let source = (&MazeToward(gain) as &dyn ssd_plan::PlanSource, 4, 1);
+        ssd_plan::evaluate_maze2d_with(source, layout, config, &Follower::PlanActions).unwrap()
+    };
+    let (toward, away) = (run(1.0), run(-1.0));
+    let steps = layout.max_episode_steps();
+    for report in [&toward, &away] {
+        assert_eq!((report.starts.len(), report.goals.len(), report.arrivals.len()), (12, 12, 12));
+        for (i, (&score, arrival)) in report.scores.iter().zip(&report.arrivals).enumerate() {
+            match arrival {
+                // No reward at all: D4RL's minimum.
+                None => assert_eq!(score, layout.normalized_score(0.0), "episode {i}"),
+                // Rewards come only from the arrival on: at most one per remaining step.
+                Some(t) => {
+                    assert!(score > layout.normalized_score(0.0), "episode {i}");
+                    let most = layout.normalized_score((steps - t) as f64);
+                    assert!(score <= most + 1e-9, "episode {i}: {score} after step {t}");
+                }
+            }
+        }
+        for (s, g) in report.starts.iter().zip(&report.goals) {
+            assert!(s.iter().chain(g).all(|x| (0.0..5.0).contains(x)), "{s:?} {g:?} in the maze");
+        }
+    }
+    // The same starts and goals; straight at the goal (sliding along walls) arrives everywhere
+    // in the U, away from it only where the episode starts at its goal.
+    assert_eq!((&toward.starts, &toward.goals), (&away.starts, &away.goals));
+    let arrived = |r: &ssd_plan::EvalReport| r.arrivals.iter().flatten().count();
+    assert_eq!(arrived(&toward), 12, "{:?}", toward.arrivals);
+    assert!(arrived(&away) < 12, "{:?}", away.arrivals);
+    assert!(away.arrivals.iter().flatten().all(|&t| t == 0), "{:?}", away.arrivals);
+    let line = toward.summary();
+    assert!(line.contains("12 of 12 arrived, the median at step"), "{line}");
+}

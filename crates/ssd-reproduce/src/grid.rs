@@ -558,7 +558,12 @@ mod tests {
         assert_eq!(diffuser.sets[diffuser.sets.len() - 4], "train.backend=ndarray");
         let config = g.config(diffuser).unwrap();
         assert_eq!((config.sampler.horizon, config.train.seed), (128, 3));
-        assert!("hdmi".parse::<Method>().unwrap_err().contains("ssd, iql, diffuser, dd, gcsl"));
+        assert!(
+            "hdmi"
+                .parse::<Method>()
+                .unwrap_err()
+                .contains("ssd, iql, diffuser, diffuser-her, diffuser-am, dd, gcsl")
+        );
         let fetch = Grid { methods: vec!["gofar".parse().unwrap()], ..g };
         let runs = fetch.runs().unwrap();
         assert_eq!(runs.len(), 2, "GoFAR is Fetch's");
