@@ -61,11 +61,10 @@ fn candidates_without_a_critic_and_a_model_of_the_wrong_size_are_errors() {
     assert!(err.to_string().contains("fetch-reach"), "{err}");
 }
 
-/// A scripted FetchReach "policy" as a plan source: each plan is one action toward the goal
-/// (away from it with `ReachToward(-1.0)`).
-struct ReachToward(f32);
+/// A scripted "policy" as a plan source: each plan is the one action `law(state, goal)`.
+struct Scripted<F>(F);
 
-impl ssd_plan::PlanSource for ReachToward {
+impl<F: Fn(&[f32], &[f32]) -> Vec<f32>> ssd_plan::PlanSource for Scripted<F> {
     fn plans(
         &self,
         states: &[Vec<f32>],
@@ -76,15 +75,26 @@ impl ssd_plan::PlanSource for ReachToward {
         Ok(states
             .iter()
             .zip(goals)
-            .map(|(s, g)| {
-                let step = |k: usize| (10.0 * self.0 * (g[k] - s[k])).clamp(-1.0, 1.0);
-                ssd_plan::Plan {
-                    observations: Vec::new(),
-                    actions: vec![step(0), step(1), step(2), 0.0],
-                }
-            })
+            .map(|(s, g)| ssd_plan::Plan { observations: Vec::new(), actions: (self.0)(s, g) })
             .collect())
     }
+}
+
+/// FetchReach: the gripper toward the goal (away from it with a negative `gain`).
+fn reach_toward(gain: f32) -> Scripted<impl Fn(&[f32], &[f32]) -> Vec<f32>> {
+    Scripted(move |s: &[f32], g: &[f32]| {
+        let step = |k: usize| (10.0 * gain * (g[k] - s[k])).clamp(-1.0, 1.0);
+        vec![step(0), step(1), step(2), 0.0]
+    })
+}
+
+/// Maze2D: the particle straight at the goal, walls or not (away from it with a negative
+/// `gain`), damped by its velocity.
+fn maze_toward(gain: f32) -> Scripted<impl Fn(&[f32], &[f32]) -> Vec<f32>> {
+    Scripted(move |s: &[f32], g: &[f32]| {
+        let step = |k: usize| (5.0 * gain * (g[k] - s[k]) - s[k + 2]).clamp(-1.0, 1.0);
+        vec![step(0), step(1)]
+    })
 }
 
 #[test]
@@ -92,7 +102,7 @@ fn the_one_loop_evaluates_any_plan_source() {
     // The gripper position is the first 3 observation dims of FetchReach.
     let config = FetchEvalConfig { episodes: 6, target_v: 1.0, replan_every: 1, seed: 3 };
     let report =
-        ssd_plan::evaluate_fetch_with(&ReachToward(1.0), 3, FetchTask::Reach, config).unwrap();
+        ssd_plan::evaluate_fetch_with(&reach_toward(1.0), 3, FetchTask::Reach, config).unwrap();
     assert_eq!(report.success, 1.0, "{}", report.summary());
     assert!(report.plans >= 6 && report.final_distance < 0.05, "{}", report.summary());
 }
@@ -101,12 +111,12 @@ fn the_one_loop_evaluates_any_plan_source() {
 fn expert_agreement_tells_a_source_that_steers_as_the_expert_from_one_that_does_not() {
     let config = FetchEvalConfig { episodes: 4, target_v: 1.0, replan_every: 1, seed: 3 };
     let toward =
-        ssd_plan::expert_agreement(&ReachToward(1.0), None, 3, FetchTask::Reach, (config, 1))
+        ssd_plan::expert_agreement(&reach_toward(1.0), None, 3, FetchTask::Reach, (config, 1))
             .unwrap();
     assert_eq!(toward.expert_success, 1.0, "{}", toward.summary());
     assert!(toward.compared >= 4 && toward.cosine > 0.95, "{}", toward.summary());
     let away =
-        ssd_plan::expert_agreement(&ReachToward(-1.0), None, 3, FetchTask::Reach, (config, 2))
+        ssd_plan::expert_agreement(&reach_toward(-1.0), None, 3, FetchTask::Reach, (config, 2))
             .unwrap();
     assert!(away.cosine < -0.95, "{}", away.summary());
     assert!(away.mean_action_cosine.is_some_and(|c| c < -0.95), "{}", away.summary());
@@ -124,32 +134,6 @@ fn a_planner_given_no_episodes_plans_nothing() {
     assert!(plans.is_empty());
 }
 
-/// A scripted Maze2D "policy": each plan is one action straight at the goal (away from it with
-/// `MazeToward(-1.0)`), walls or not.
-struct MazeToward(f32);
-
-impl ssd_plan::PlanSource for MazeToward {
-    fn plans(
-        &self,
-        states: &[Vec<f32>],
-        goals: &[Vec<f32>],
-        _target_v: f32,
-        _rng: &mut rand_chacha::ChaCha8Rng,
-    ) -> Result<Vec<ssd_plan::Plan>, PlanError> {
-        let step = |s: &[f32], g: &[f32], k: usize| {
-            (5.0 * self.0 * (g[k] - s[k]) - s[k + 2]).clamp(-1.0, 1.0)
-        };
-        Ok(states
-            .iter()
-            .zip(goals)
-            .map(|(s, g)| ssd_plan::Plan {
-                observations: Vec::new(),
-                actions: vec![step(s, g, 0), step(s, g, 1)],
-            })
-            .collect())
-    }
-}
-
 #[test]
 fn a_maze_report_says_where_each_episode_started_and_when_it_first_arrived() {
     let layout = MazeLayout::Umaze;
@@ -161,7 +145,7 @@ fn a_maze_report_says_where_each_episode_started_and_when_it_first_arrived() {
         seed: 3,
     };
     let run = |gain| {
-        let source = (&MazeToward(gain) as &dyn ssd_plan::PlanSource, 4, 1);
+        let source = (&maze_toward(gain) as &dyn ssd_plan::PlanSource, 4, 1);
         ssd_plan::evaluate_maze2d_with(source, layout, config, &Follower::PlanActions).unwrap()
     };
     let (toward, away) = (run(1.0), run(-1.0));
