@@ -836,4 +836,10 @@ fn diagnose_profiles_a_runs_critic_and_the_same_critic_fitted_alone() {
         read(&dir.path().join("fit/value-profile.json")),
         read(&diagnostics.join("value-profile.json"))
     );
+    // The fit writes its heads in the layout of a checkpoint's critic.bpk (the same weights, as
+    // the profiles show; the files differ only in their parameters' random ids).
+    let size = |p: &Path| std::fs::metadata(p).unwrap().len();
+    let last = dir.path().join("runs/maze2d-umaze/default/checkpoints/step-00000004");
+    assert_eq!(size(&dir.path().join("fit/critic.bpk")), size(&last.join("critic.bpk")));
+    assert!(t.contains("fit/critic.bpk (the online heads"), "{t}");
 }

@@ -98,6 +98,13 @@ pub struct CriticConfig {
     /// by centimetres around offsets of a metre, raw inputs leave the critic near its mean.
     #[serde(default)]
     pub normalize_inputs: bool,
+    /// Steps `n` of goal chaining: an outside goal's target bootstraps `n` steps along the
+    /// window, `gamma^n * Q'(s_{t+n}, a_{t+n}, g')` (ours; the paper's equation 5 and the
+    /// authors: 1). Each sweep of the target heads then shrinks a wrong value by `gamma^n`
+    /// instead of `gamma`; `n` must not exceed the window's `h`, and `a_{t+n}` is the
+    /// dataset's, so `n > 1` needs `next_action = "dataset"`.
+    #[serde(default = "one")]
+    pub chain_steps: usize,
 }
 
 fn one() -> usize {
@@ -118,6 +125,7 @@ impl Default for CriticConfig {
             conservative: None,
             updates_per_step: 1,
             normalize_inputs: false,
+            chain_steps: 1,
         }
     }
 }
@@ -140,6 +148,16 @@ impl CriticConfig {
         }
         if self.target_every == 0 {
             return bad("target_every must be positive".to_string());
+        }
+        if self.chain_steps == 0 {
+            return bad("chain_steps must be at least 1 (1: the paper's goal chaining)".into());
+        }
+        if self.chain_steps > 1 && self.next_action == NextActionSource::Policy {
+            return bad(format!(
+                "chain_steps = {} bootstraps with the dataset's a_(t+n); next_action = \"policy\" \
+                 samples a' at s_(t+1) only: use chain_steps = 1 or next_action = \"dataset\"",
+                self.chain_steps
+            ));
         }
         if let Some(c) = &self.conservative
             && (c.n_actions == 0

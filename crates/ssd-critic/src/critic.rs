@@ -258,9 +258,14 @@ impl Critic {
         let gamma = self.config.gamma;
         let kind = self.config.target;
         let outside = batch.relabelled.contains(&RelabelledGoal::Outside);
+        let steps = self.config.chain_steps;
         let bootstrap: Vec<f32> = match kind {
-            TargetKind::GoalChaining if outside => {
+            TargetKind::GoalChaining if outside && steps == 1 => {
                 self.target_q(&batch.next_states, &batch.next_actions, &batch.goals)?
+            }
+            TargetKind::GoalChaining if outside => {
+                let (s, a) = self.later_step(batch, steps);
+                self.target_q(&s, &a, &batch.goals)?
             }
             TargetKind::MaxOverK if outside => {
                 let h = batch.later_states.len() / (n * self.dims.state_dim).max(1);
@@ -281,7 +286,9 @@ impl Critic {
                     (_, RelabelledGoal::InWindow { .. }) | (TargetKind::InWindowOnly, _) => {
                         Bootstrap::None
                     }
-                    (TargetKind::GoalChaining, _) => Bootstrap::Next(bootstrap[row]),
+                    (TargetKind::GoalChaining, _) => {
+                        Bootstrap::Chained { steps, q: bootstrap[row] }
+                    }
                     (TargetKind::MaxOverK, _) => {
                         Bootstrap::Later(&bootstrap[row * h..(row + 1) * h])
                     }
@@ -455,6 +462,16 @@ impl Critic {
         Ok(Tensor::from_data(TensorData::new(rows, [n, d.input()]), device))
     }
 
+    /// `(s_{t+n}, a_{t+n})` of every row, from the batch's later steps `s_{t+1..=t+h}`.
+    fn later_step(&self, batch: &CriticBatch, n: usize) -> (Vec<f32>, Vec<f32>) {
+        let (ds, da) = (self.dims.state_dim, self.dims.action_dim);
+        let h = batch.later_states.len() / (batch.len() * ds);
+        let pick = |v: &[f32], d: usize| -> Vec<f32> {
+            v.chunks(h * d).flat_map(|row| row[(n - 1) * d..n * d].iter().copied()).collect()
+        };
+        (pick(&batch.later_states, ds), pick(&batch.later_actions, da))
+    }
+
     /// Checks that every array of `batch` has its rows; returns `B`.
     fn check(&self, batch: &CriticBatch) -> Result<usize, CriticError> {
         let n = batch.len();
@@ -468,7 +485,19 @@ impl Critic {
             ("goals", batch.goals.len(), n * d.goal_dim),
         ];
         let outside = batch.relabelled.contains(&RelabelledGoal::Outside);
+        let steps = self.config.chain_steps;
         match self.config.target {
+            TargetKind::GoalChaining if outside && steps > 1 => {
+                let h = batch.later_states.len() / (n * d.state_dim);
+                if h < steps {
+                    return Err(CriticError::Shape(format!(
+                        "chain_steps = {steps} needs later_states of at least {steps} steps per \
+                         row, got {h}"
+                    )));
+                }
+                need.push(("later_states", batch.later_states.len(), n * h * d.state_dim));
+                need.push(("later_actions", batch.later_actions.len(), n * h * d.action_dim));
+            }
             TargetKind::GoalChaining if outside => {
                 need.push(("next_states", batch.next_states.len(), n * d.state_dim));
                 need.push(("next_actions", batch.next_actions.len(), n * d.action_dim));
@@ -623,6 +652,18 @@ mod tests {
 
         let y = critic(TargetKind::InWindowOnly).targets(&b).unwrap();
         assert_eq!(y[1], 0.0);
+
+        // Two-step chaining bootstraps at the row's second later step with gamma^2, and leaves
+        // the in-window row alone.
+        let config = CriticConfig { hidden: vec![16], chain_steps: 2, ..CriticConfig::default() };
+        let c = Critic::new(config, DIMS, 3, &Device::flex()).unwrap();
+        let y = c.targets(&b).unwrap();
+        assert!((y[0] - gamma * gamma).abs() < 1e-6);
+        let two = gamma * gamma * target_min(&c, &[0.7, 0.3], &[0.1], &[0.9]);
+        assert!((y[1] - two).abs() < 1e-6, "{} vs {two}", y[1]);
+        let config = CriticConfig { hidden: vec![16], chain_steps: 3, ..CriticConfig::default() };
+        let err = Critic::new(config, DIMS, 3, &Device::flex()).unwrap().targets(&b).unwrap_err();
+        assert!(err.to_string().contains("chain_steps = 3 needs later_states of at least 3"));
     }
 
     #[test]

@@ -3,7 +3,8 @@
 //! For a window `s_{t:t+h}` and relabelled goal `g'`:
 //!
 //! - if `g' = psi(s_{t+k})` for a `k` in the window: `y = gamma^(k-1)` (reached in `k` steps);
-//! - otherwise, by [`TargetKind`]: `gamma * Q'(s_{t+1}, a', g')` (goal chaining),
+//! - otherwise, by [`TargetKind`]: `gamma^n * Q'(s_{t+n}, a', g')` (goal chaining, `n` =
+//!   [`crate::CriticConfig::chain_steps`], the paper's 1),
 //!   `max_{k'} gamma^k' Q'(s_{t+k'}, a'_{k'}, g')` (the naive target), or `0` (no chaining).
 //!
 //! `Q'` is the target network, its two heads combined by [`crate::TargetHeads`].
@@ -38,8 +39,13 @@ impl RelabelledGoal {
 pub enum Bootstrap<'a> {
     /// Not needed (in-window rows, or [`TargetKind::InWindowOnly`]).
     None,
-    /// `Q'(s_{t+1}, a', g')` for goal chaining.
-    Next(f32),
+    /// `Q'(s_{t+n}, a', g')` for goal chaining `n` steps ahead (the paper: `n = 1`).
+    Chained {
+        /// `n`, the steps from `s_t` to the bootstrapped state.
+        steps: usize,
+        /// The target heads' estimate there.
+        q: f32,
+    },
     /// `Q'(s_{t+k'}, a'_{k'}, g')` for `k' = 1, 2, ...` for the naive max-over-k target.
     Later(&'a [f32]),
 }
@@ -55,7 +61,9 @@ pub fn target_value(
         RelabelledGoal::InWindow { k } => gamma.powi(k.saturating_sub(1) as i32) as f32,
         RelabelledGoal::Outside => match (kind, bootstrap) {
             (TargetKind::InWindowOnly, _) => 0.0,
-            (TargetKind::GoalChaining, Bootstrap::Next(q)) => (gamma * q as f64) as f32,
+            (TargetKind::GoalChaining, Bootstrap::Chained { steps, q }) => {
+                (gamma.powi(steps as i32) * q as f64) as f32
+            }
             (TargetKind::MaxOverK, Bootstrap::Later(qs)) => qs
                 .iter()
                 .enumerate()
@@ -90,21 +98,28 @@ mod tests {
         assert!((y(64) - 0.98f64.powi(63) as f32).abs() < 1e-6);
         // The in-window target ignores any bootstrap and the target kind.
         for kind in [TargetKind::MaxOverK, TargetKind::InWindowOnly] {
-            let v =
-                target_value(RelabelledGoal::InWindow { k: 3 }, kind, GAMMA, Bootstrap::Next(0.1));
+            let v = target_value(
+                RelabelledGoal::InWindow { k: 3 },
+                kind,
+                GAMMA,
+                Bootstrap::Chained { steps: 1, q: 0.1 },
+            );
             assert!((v - 0.9604).abs() < 1e-6);
         }
     }
 
     #[test]
-    fn an_outside_goal_chains_at_the_next_state() {
-        let v = target_value(
-            RelabelledGoal::Outside,
-            TargetKind::GoalChaining,
-            GAMMA,
-            Bootstrap::Next(0.5),
-        );
-        assert!((v - 0.49).abs() < 1e-7);
+    fn an_outside_goal_chains_at_the_next_state_or_n_steps_on() {
+        let chain = |steps| {
+            target_value(
+                RelabelledGoal::Outside,
+                TargetKind::GoalChaining,
+                GAMMA,
+                Bootstrap::Chained { steps, q: 0.5 },
+            )
+        };
+        assert!((chain(1) - 0.49).abs() < 1e-7);
+        assert!((chain(16) - 0.98f32.powi(16) * 0.5).abs() < 1e-6);
         let v =
             target_value(RelabelledGoal::Outside, TargetKind::InWindowOnly, GAMMA, Bootstrap::None);
         assert_eq!(v, 0.0);
@@ -126,7 +141,7 @@ mod tests {
             RelabelledGoal::Outside,
             TargetKind::GoalChaining,
             GAMMA,
-            Bootstrap::Next(0.5),
+            Bootstrap::Chained { steps: 1, q: 0.5 },
         );
         assert!(v >= chained);
     }

@@ -292,7 +292,7 @@ pub fn critic_fit(
         out,
         "updates  td loss   Q mean  rank corr (all goals)  reach (all)  rank corr (G)  reach (G)    s"
     );
-    let (_, profile) = fit_critic(config, &prepared, &fit, |p| {
+    let (critic, profile) = fit_critic(config, &prepared, &fit, |p| {
         say!(
             out,
             "{:7}  {:7.5}  {:7.4}  {:21.3}  {:11.2}  {:13.3}  {:>4}/{:<4}  {:5.0}",
@@ -312,7 +312,16 @@ pub fn critic_fit(
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(config.env.name()).join("critic-fit"));
     let title = format!("{}, critic alone, {updates} updates", config.env);
-    report(config, (&grid, &profile), (&title, &folder), out)
+    report(config, (&grid, &profile), (&title, &folder), out)?;
+    let heads = folder.join("critic.bpk");
+    ssd_train::run::save_critic_heads(&critic, &heads)?;
+    say!(
+        out,
+        "wrote {} (the online heads, as a checkpoint's critic.bpk: a run's checkpoint planned \
+         with it by `ssd eval` chooses candidates by this critic)",
+        heads.display()
+    );
+    Ok(())
 }
 
 /// The maze of a Maze2D config (the diagnostics are Maze2D's for now).

@@ -163,6 +163,11 @@ pub struct EvalSection {
     /// `replan_every` waypoints (SSD).
     #[serde(default)]
     pub plan_once: bool,
+    /// Maze2D: choose candidates (and guide) by the critic heads in this file instead of the
+    /// checkpoint's `critic.bpk`, e.g. a critic fitted alone under other settings by `ssd
+    /// diagnose critic-fit` (its `critic.bpk`; the same `critic.hidden`). Unset: the run's own.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub critic_heads: Option<std::path::PathBuf>,
 }
 
 /// How a plan's waypoints become actions.
@@ -208,6 +213,7 @@ impl Default for EvalSection {
             inverse_dynamics: Default::default(),
             data_parallel: 1,
             plan_once: false,
+            critic_heads: None,
         }
     }
 }
@@ -526,6 +532,13 @@ impl ExperimentConfig {
         if let Err(e) = config.critic.validate() {
             return bad(format!("critic: {e}"));
         }
+        if config.critic.chain_steps > config.sampler.horizon {
+            return bad(format!(
+                "critic.chain_steps = {} reaches past the window's last step: it must be at most \
+                 sampler.horizon = {}",
+                config.critic.chain_steps, config.sampler.horizon
+            ));
+        }
         if config.train.steps == 0
             || config.train.log_every == 0
             || config.train.checkpoint_every == 0
@@ -547,6 +560,15 @@ impl ExperimentConfig {
         }
         if config.eval.episodes == 0 || config.eval.every_episodes == Some(0) {
             return bad("eval.episodes and eval.every_episodes must be at least 1".into());
+        }
+        if let Some(heads) = &config.eval.critic_heads
+            && !heads.is_file()
+        {
+            return bad(format!(
+                "eval.critic_heads = {} is not a file (a critic.bpk, e.g. from `ssd diagnose \
+                 critic-fit`)",
+                heads.display()
+            ));
         }
         if let Some(r) = config.eval.replan_every
             && !(1..=config.sampler.horizon).contains(&r)
@@ -664,10 +686,11 @@ impl ExperimentConfig {
         if config.eval.plan_candidates.is_some()
             || config.eval.plan_once
             || config.eval.guide.is_some()
+            || config.eval.critic_heads.is_some()
         {
             return bad(format!(
-                "eval.plan_candidates, eval.plan_once and eval.guide are Maze2D options; {env} \
-                 follows one plan made every step"
+                "eval.plan_candidates, eval.plan_once, eval.guide and eval.critic_heads are \
+                 Maze2D options; {env} follows one plan made every step"
             ));
         }
         let c = config.fetch_collect_config(task, path)?;
@@ -889,6 +912,12 @@ follower = "plan-actions"
             ("eval.target_v=nan", "eval.target_v must be in (0, 1]"),
             ("eval.episodes=0", "eval.episodes and eval.every_episodes"),
             ("eval.every_episodes=0", "eval.episodes and eval.every_episodes"),
+            ("critic.chain_steps=0", "chain_steps must be at least 1"),
+            ("critic.chain_steps=999", "it must be at most sampler.horizon"),
+            (
+                "eval.critic_heads=no/such/critic.bpk",
+                "eval.critic_heads = no/such/critic.bpk is not",
+            ),
         ] {
             let e = c.resolve(None, &[set.to_string()], path).unwrap_err().to_string();
             assert!(e.contains(says), "{set}: {e}");

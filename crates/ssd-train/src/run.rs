@@ -258,7 +258,7 @@ pub fn load_checkpoint(
     ssd.model_optim = optim("model-optim.bpk")?;
 
     let dims = critic_dims(shape);
-    let online = load_online_heads(dir, config, dims, device)?;
+    let online = load_online_heads(&dir.join("critic.bpk"), config, dims, device)?;
     let mut target = TwinQ::new(critic_input(dims), &config.critic.hidden, 0, device);
     load_pack(&mut target, &dir.join("critic-target.bpk"))?;
     ssd.critic = Critic::from_parts(
@@ -275,6 +275,12 @@ pub fn load_checkpoint(
     Ok(ssd)
 }
 
+/// Writes the online heads of `critic` to `path` in the layout of a checkpoint's `critic.bpk`
+/// (e.g. a critic fitted alone, to plan a run's checkpoint with: see [`load_critic`]).
+pub fn save_critic_heads(critic: &Critic, path: &Path) -> Result<(), TrainError> {
+    save_pack(critic.online(), path)
+}
+
 /// The critic of the checkpoint folder `dir`, its online heads only (no target heads or
 /// optimiser state: for planning, e.g. choosing among candidate plans).
 pub fn load_critic(
@@ -284,7 +290,8 @@ pub fn load_critic(
     device: &Device,
 ) -> Result<Critic, TrainError> {
     let dims = critic_dims(shape);
-    let online = load_online_heads(dir, config, dims, device)?;
+    let heads = config.eval.critic_heads.clone().unwrap_or_else(|| dir.join("critic.bpk"));
+    let online = load_online_heads(&heads, config, dims, device)?;
     let mut critic = Critic::from_parts(config.critic.clone(), dims, device, online, None, None, 0);
     if config.critic.normalize_inputs {
         crate::algorithm::scale_critic_inputs(
@@ -303,16 +310,17 @@ fn critic_input(d: CriticDims) -> usize {
     d.state_dim + d.action_dim + d.goal_dim
 }
 
-/// `critic.bpk`, on the autodiff twin of `device` (where [`Critic::from_parts`] wants them).
+/// The online heads in `file` (a checkpoint's `critic.bpk`), on the autodiff twin of `device`
+/// (where [`Critic::from_parts`] wants them).
 fn load_online_heads(
-    dir: &Path,
+    file: &Path,
     config: &ExperimentConfig,
     dims: CriticDims,
     device: &Device,
 ) -> Result<TwinQ, TrainError> {
     let mut online =
         TwinQ::new(critic_input(dims), &config.critic.hidden, 0, &device.clone().autodiff());
-    load_pack(&mut online, &dir.join("critic.bpk"))?;
+    load_pack(&mut online, file)?;
     Ok(online)
 }
 

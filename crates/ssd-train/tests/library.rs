@@ -12,7 +12,7 @@ use ssd_train::datasets::{PreparedData, maze2d_dataset, prepare_data};
 use ssd_train::eval::{MazePlanner, evaluate_checkpoint};
 use ssd_train::experiment;
 use ssd_train::progress::Progress;
-use ssd_train::run::RunDir;
+use ssd_train::run::{RunDir, load_critic};
 use ssd_train::trainer::train;
 
 /// The tiny experiment of `tests/cli.rs`: seconds per run.
@@ -94,6 +94,36 @@ fn a_trained_checkpoint_plans_and_its_evaluation_repeats() {
     for (a, b) in reports.iter().zip(&again) {
         assert_eq!((&a.scores, a.plans, a.first_step), (&b.scores, b.plans, b.first_step));
     }
+}
+
+#[test]
+fn eval_critic_heads_replace_the_checkpoints_critic() {
+    let (config, prepared) = setup();
+    let dir = tempfile::tempdir().unwrap();
+    let mut last = Vec::new();
+    for (name, seed) in [("a", 0), ("b", 7)] {
+        let mut c = config.clone();
+        c.train.seed = seed;
+        let run = RunDir::create(dir.path().join(name)).unwrap();
+        train(&c, &prepared, &run, false, |_| ControlFlow::Continue(())).unwrap();
+        last.push(run.latest_checkpoint().unwrap().unwrap());
+    }
+    let shape = ssd_model::TrajectoryShape {
+        obs_dim: 4,
+        action_dim: 2,
+        goal_dim: 2,
+        horizon: config.sampler.horizon,
+    };
+    let device = config.train.backend.device().unwrap();
+    let value = |checkpoint: &Path, c: &ExperimentConfig| {
+        let critic = load_critic(checkpoint, c, shape, &device).unwrap();
+        critic.value(&[1.0, 2.0, 0.1, -0.1], &[0.5, -0.5], &[1.0, 1.0]).unwrap()[0]
+    };
+    let mut with_b = config.clone();
+    with_b.eval.critic_heads = Some(last[1].join("critic.bpk"));
+    let (own, b) = (value(&last[0], &config), value(&last[1], &config));
+    assert_ne!(own, b, "two seeds, two critics");
+    assert_eq!(value(&last[0], &with_b), b, "run a's checkpoint planned with b's heads");
 }
 
 /// A [`Progress`] that records what it is told and raises `stop` at iteration 3.
