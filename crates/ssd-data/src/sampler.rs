@@ -77,6 +77,13 @@ pub enum DiffusionGoals {
     /// the goal its controller drove to). The authors feed each of the two halves as a full batch; here
     /// they share one, so an iteration costs the same as with the paper's goals.
     LastAndDesired,
+    /// A batch of its own (ours): even rows an in-window goal `psi(s_{t+k})`, `k` uniform in
+    /// `1..=h` with PAD after it (the paper's in-window rule, always applied), odd rows the
+    /// episode's desired goal as in [`DiffusionGoals::LastAndDesired`]. Every window heads for
+    /// its goal, as with the authors' goals, and goals less than a window ahead keep the share
+    /// the paper's relabelling gives them, which the authors' batch (every goal `h` steps
+    /// ahead or more) lacks.
+    InWindowAndDesired,
     /// A batch of its own, every window's goal `psi(s_{t+h})`, its own last step (Diffuser,
     /// whose plans reach their goal by inpainting it at the last step).
     Last,
@@ -243,12 +250,13 @@ impl<'a> WindowSampler<'a> {
     }
 
     /// The diffusion model's batch of iteration `index`: [`WindowSampler::sample`]`(index)`
-    /// with the paper's goals, or a batch of its own with [`DiffusionGoals::LastAndDesired`] or
-    /// [`DiffusionGoals::Last`].
+    /// with the paper's goals, or a batch of its own with [`DiffusionGoals::LastAndDesired`],
+    /// [`DiffusionGoals::InWindowAndDesired`] or [`DiffusionGoals::Last`].
     pub fn sample_diffusion(&self, index: u64) -> Batch {
         let rule = match self.config.diffusion_goals {
             DiffusionGoals::Relabelled => return self.sample(index),
             DiffusionGoals::LastAndDesired => GoalRule::LastAndDesired,
+            DiffusionGoals::InWindowAndDesired => GoalRule::InWindowAndDesired,
             DiffusionGoals::Last => GoalRule::Last,
         };
         let mut batch = Batch::default();
@@ -281,6 +289,8 @@ impl<'a> WindowSampler<'a> {
                 let rule = match rule {
                     GoalRule::LastAndDesired if (first + i) % 2 == 1 => GoalRule::Desired,
                     GoalRule::LastAndDesired => GoalRule::Last,
+                    GoalRule::InWindowAndDesired if (first + i) % 2 == 1 => GoalRule::Desired,
+                    GoalRule::InWindowAndDesired => GoalRule::InWindow,
                     other => other,
                 };
                 (*start, *k) = self.sample_one(&mut rng, obs, act, goal, rule);
@@ -340,6 +350,7 @@ impl<'a> WindowSampler<'a> {
             GoalRule::Desired if recorded.is_some() => 0,
             GoalRule::Desired if last - t <= h => last - t,
             GoalRule::Desired => 0,
+            GoalRule::InWindow if max_k >= 1 => rng.random_range(1..=max_k),
             _ if max_k >= 1 && rng.random_bool(self.config.in_window_prob) => {
                 rng.random_range(1..=max_k)
             }
@@ -412,6 +423,10 @@ enum GoalRule {
     Desired,
     /// `Last` on even rows, `Desired` on odd ones.
     LastAndDesired,
+    /// `psi(s_{t+k})`, `k` uniform in `1..=h`: always in the window.
+    InWindow,
+    /// `InWindow` on even rows, `Desired` on odd ones.
+    InWindowAndDesired,
 }
 
 /// The generator of sample `row` of batch `batch` under `seed`.

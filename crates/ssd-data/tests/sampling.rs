@@ -266,7 +266,7 @@ fn future_goals_lie_later_in_the_windows_episode() {
 }
 
 #[test]
-fn diffusion_batches_head_for_the_windows_end_and_the_episodes_end() {
+fn diffusion_batches_head_for_the_windows_end_the_episodes_end_or_a_step_between() {
     for windows in [WindowMode::Inside, WindowMode::PadEnd] {
         let lengths = random_lengths(11);
         let st = store(&lengths);
@@ -282,6 +282,30 @@ fn diffusion_batches_head_for_the_windows_end_and_the_episodes_end() {
             let end = (t + h).min(lengths[episode as usize] - 1);
             let goal = (last.goals[2 * i], last.goals[2 * i + 1] as usize);
             assert_eq!(goal, (episode, end), "Diffuser's row {i}: the window's last step");
+        }
+        let ours =
+            SamplerConfig { diffusion_goals: DiffusionGoals::InWindowAndDesired, ..paper.clone() };
+        let mixed = WindowSampler::new(&st, ours).unwrap().sample_diffusion(3);
+        let mut ks = std::collections::BTreeSet::new();
+        for i in (0..mixed.batch_size).step_by(2) {
+            let first = step(&mixed, i, 0);
+            let (episode, t) = (first[0], first[1] as usize);
+            let k = mixed.goal_step[i];
+            assert!(k >= 1 && k as usize <= h, "row {i}: always in the window, k = {k}");
+            let goal = (mixed.goals[2 * i], mixed.goals[2 * i + 1] as usize);
+            assert_eq!(goal, (episode, t + k as usize), "row {i}: psi(s_(t+k))");
+            assert_eq!(step(&mixed, i, h)[1] as usize, t + k as usize, "row {i}: PAD");
+            ks.insert(k);
+        }
+        assert!(ks.len() > 3 && ks.iter().any(|&k| (k as usize) < h / 2), "k uniform: {ks:?}");
+        for i in (1..mixed.batch_size).step_by(2) {
+            let episode = step(&mixed, i, 0)[0];
+            let goal = (mixed.goals[2 * i], mixed.goals[2 * i + 1] as usize);
+            assert_eq!(
+                goal,
+                (episode, lengths[episode as usize] - 1),
+                "row {i}: the episode's end"
+            );
         }
         let authors = SamplerConfig { diffusion_goals: DiffusionGoals::LastAndDesired, ..paper };
         let sampler = WindowSampler::new(&st, authors).unwrap();

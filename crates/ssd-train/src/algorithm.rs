@@ -153,7 +153,9 @@ impl Ssd {
         let own;
         let batch = match sampler.config().diffusion_goals {
             DiffusionGoals::Relabelled => &batch,
-            DiffusionGoals::LastAndDesired | DiffusionGoals::Last => {
+            DiffusionGoals::LastAndDesired
+            | DiffusionGoals::InWindowAndDesired
+            | DiffusionGoals::Last => {
                 own = sampler.sample_diffusion(self.step as u64);
                 &own
             }
