@@ -317,8 +317,8 @@ pub fn critic_fit(
     ssd_train::run::save_critic_heads(&critic, &heads)?;
     say!(
         out,
-        "wrote {} (the online heads, as a checkpoint's critic.bpk: a run's checkpoint planned \
-         with it by `ssd eval` chooses candidates by this critic)",
+        "wrote {0} (the online heads, as a checkpoint's critic.bpk: `ssd eval RUN --set \
+         eval.critic_heads={0}` chooses a run's plan candidates by this critic)",
         heads.display()
     );
     Ok(())
