@@ -76,7 +76,7 @@ fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
                    | Diffuser-AM: paper | DD: ours | DD: paper |";
     assert!(md.contains(columns), "{md}");
     assert!(md.contains("| 113.9 ± 1.8 |"), "the paper's Diffuser, U-Maze: {md}");
-    assert!(md.contains("U-Maze (v = 0.6; paper v = 0.2), one plan |"), "{md}");
+    assert!(md.contains("U-Maze (v = 0.7; paper v = 0.2), one plan |"), "{md}");
     assert_eq!(
         fetch,
         4 * 2 * (8 + 5) * 3,
