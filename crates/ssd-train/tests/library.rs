@@ -171,3 +171,61 @@ fn an_experiment_stops_on_request_and_resumes() {
     assert_eq!(reports.summaries().len(), 2, "both Maze2D protocols");
     assert!(run.latest_checkpoint().unwrap().unwrap().join("eval.json").is_file());
 }
+
+/// The numbers a fixed-seed tiny run produces: every logged metric of its 6 iterations, then
+/// both Maze2D protocols' per-episode scores and plan counts of its evaluation, in a fixed order.
+fn tiny_run_numbers() -> Vec<(String, f64)> {
+    let (config, prepared) = setup();
+    let dir = tempfile::tempdir().unwrap();
+    let run = RunDir::create(dir.path().join("run")).unwrap();
+    train(&config, &prepared, &run, false, |_| ControlFlow::Continue(())).unwrap();
+    let text = String::from_utf8(read(&run.metrics_path())).unwrap();
+    let mut numbers = Vec::new();
+    for line in text.lines() {
+        let value: serde_json::Value = serde_json::from_str(line).unwrap();
+        let metrics = value["metrics"].as_object().expect("a metrics object");
+        let step = metrics["step"].as_u64().expect("a step");
+        for (name, v) in metrics.iter().filter(|(name, _)| *name != "step") {
+            numbers.push((format!("step {step} {name}"), v.as_f64().expect("a number")));
+        }
+    }
+    let checkpoint = run.latest_checkpoint().unwrap().unwrap();
+    let tasks = [MazeTask::SingleGoal, MazeTask::MultiGoal];
+    for r in evaluate_checkpoint(&checkpoint, &config, &tasks, 2, None, None, 0).unwrap() {
+        for (i, score) in r.scores.iter().enumerate() {
+            numbers.push((format!("{} episode {i} score", r.protocol), *score));
+        }
+        numbers.push((format!("{} plans", r.protocol), r.plans as f64));
+    }
+    numbers
+}
+
+/// Behaviour pinned across refactors: the tiny run's numbers against those recorded in
+/// `pinned-tiny-run.json` (`SSD_UPDATE_PINS=1` rewrites the file after an intended change).
+///
+/// On the CPU model that recorded them the numbers repeat bit for bit; other CPU models round
+/// differently (burn's kernels pick SIMD paths per CPU), so the comparison allows a relative
+/// 1e-4 on the losses and 2 points (under three steps' reward) on each episode's score. Any
+/// change of the algorithm, its seeds or the order of its random draws moves the first losses
+/// by far more.
+#[test]
+fn a_fixed_seed_tiny_run_gives_its_pinned_numbers() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/pinned-tiny-run.json");
+    let numbers = tiny_run_numbers();
+    if std::env::var_os("SSD_UPDATE_PINS").is_some() {
+        let map: serde_json::Map<String, serde_json::Value> =
+            numbers.iter().map(|(k, v)| (k.clone(), serde_json::json!(v))).collect();
+        std::fs::write(&path, serde_json::to_string_pretty(&map).unwrap() + "\n").unwrap();
+        return;
+    }
+    let pinned: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_slice(&read(&path)).unwrap();
+    let mut names: Vec<&String> = numbers.iter().map(|(k, _)| k).collect();
+    names.sort();
+    assert_eq!(names, pinned.keys().collect::<Vec<_>>(), "the same numbers, no more, no fewer");
+    for (name, got) in &numbers {
+        let want = pinned[name].as_f64().unwrap();
+        let tolerance = if name.ends_with("score") { 2.0 } else { 1e-4 * want.abs().max(1e-3) };
+        assert!((got - want).abs() <= tolerance, "{name}: {got} against the pinned {want}");
+    }
+}
