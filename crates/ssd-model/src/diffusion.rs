@@ -109,6 +109,9 @@ pub enum Prompts {
     /// Zeros in their place, whatever the conditions say: the model is unconditional and sees
     /// the goal only where it is inpainted (Diffuser, Janner et al. 2022).
     None,
+    /// The goal, and zeros for the value (ours, an ablation): a goal-conditioned behaviour
+    /// model with no value to select by, the diffusion counterpart of GCSL.
+    Goal,
 }
 
 /// The network's regression target.
@@ -643,12 +646,13 @@ impl Diffusion {
     }
 
     /// The goal and value prompts the network sees: the conditions', or zeros of their shape
-    /// with [`Prompts::None`].
+    /// where [`Prompts`] leaves them out.
     fn prompts(&self, conditions: &Conditions) -> (Tensor<2>, Tensor<2>) {
         let (goal, value) = (conditions.goal.clone(), conditions.value.clone());
         match self.config.prompts {
             Prompts::GoalAndValue => (goal, value),
             Prompts::None => (goal.zeros_like(), value.zeros_like()),
+            Prompts::Goal => (goal, value.zeros_like()),
         }
     }
 

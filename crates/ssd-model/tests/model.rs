@@ -302,19 +302,28 @@ fn the_value_and_goal_prompts_change_the_prediction() {
 }
 
 #[test]
-fn an_unconditional_model_plans_the_same_whatever_the_prompts_say() {
-    // Prompts::None (Diffuser): the goal reaches the plan only by inpainting.
+fn a_model_plans_the_same_whatever_the_prompts_it_leaves_out_say() {
+    // Prompts::None (Diffuser): the goal reaches the plan only by inpainting; Prompts::Goal:
+    // the goal prompt, no value.
     let device = BackendKind::Flex.device().unwrap();
     let shape = maze_shape(8);
     let model = reinitialize(UnetPreset::Tiny.config().init(&shape, &device).unwrap(), 5);
     let (_, c) = batch(&shape, 2, &device);
-    let other = Conditions { value: c.value.clone().add_scalar(0.5), ..c.clone() };
-    for (prompts, same) in [(Prompts::None, true), (Prompts::GoalAndValue, false)] {
+    let other_value = Conditions { value: c.value.clone().add_scalar(0.5), ..c.clone() };
+    let other_goal = Conditions { goal: c.goal.clone().neg(), ..c.clone() };
+    let cases = [
+        (Prompts::None, [true, true]),
+        (Prompts::Goal, [true, false]),
+        (Prompts::GoalAndValue, [false, false]),
+    ];
+    for (prompts, same) in cases {
         let config = DiffusionConfig { n_timesteps: 4, prompts, ..Default::default() };
         let diffusion = Diffusion::new(config, shape).unwrap();
         let a = values(diffusion.sample(&model, &c, &mut rng(3)).unwrap());
-        let b = values(diffusion.sample(&model, &other, &mut rng(3)).unwrap());
-        assert_eq!(a == b, same, "{prompts:?}");
+        for (other, same) in [&other_value, &other_goal].into_iter().zip(same) {
+            let b = values(diffusion.sample(&model, other, &mut rng(3)).unwrap());
+            assert_eq!(a == b, same, "{prompts:?}");
+        }
     }
 }
 

@@ -589,11 +589,11 @@ impl ExperimentConfig {
         if self.critic.updates_per_step > 0 {
             return Ok(());
         }
-        if self.diffusion.prompts != ssd_model::Prompts::None {
+        if self.diffusion.prompts == ssd_model::Prompts::GoalAndValue {
             return bad(
                 "critic.updates_per_step = 0 trains no critic, whose value the model's prompt \
                  needs: set diffusion.prompts = \"none\" (an unconditional model, Diffuser) or \
-                 train the critic",
+                 \"goal\" (no value prompt), or train the critic",
             );
         }
         if self.eval.plan_candidates.is_some_and(|k| k > 1) {
