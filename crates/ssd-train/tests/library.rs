@@ -36,6 +36,14 @@ fn read(path: &Path) -> Vec<u8> {
     std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
+/// The `metrics` object of each line of a run's metrics log.
+fn metrics(run: &RunDir) -> Vec<serde_json::Value> {
+    let text = String::from_utf8(read(&run.metrics_path())).unwrap();
+    text.lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["metrics"].clone())
+        .collect()
+}
+
 #[test]
 fn a_resumed_run_ends_exactly_as_an_uninterrupted_one() {
     let (config, prepared) = setup();
@@ -63,12 +71,6 @@ fn a_resumed_run_ends_exactly_as_an_uninterrupted_one() {
     for file in ["ema.safetensors", "state.json"] {
         assert!(read(&last(&whole).join(file)) == read(&last(&split).join(file)), "{file} differs");
     }
-    let metrics = |run: &RunDir| {
-        let text = String::from_utf8(read(&run.metrics_path())).unwrap();
-        let lines: Vec<serde_json::Value> =
-            text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-        lines.into_iter().map(|v| v["metrics"].clone()).collect::<Vec<_>>()
-    };
     assert_eq!(metrics(&whole), metrics(&split));
     assert_eq!(metrics(&whole).len(), 6);
 }
@@ -179,13 +181,11 @@ fn tiny_run_numbers() -> Vec<(String, f64)> {
     let dir = tempfile::tempdir().unwrap();
     let run = RunDir::create(dir.path().join("run")).unwrap();
     train(&config, &prepared, &run, false, |_| ControlFlow::Continue(())).unwrap();
-    let text = String::from_utf8(read(&run.metrics_path())).unwrap();
     let mut numbers = Vec::new();
-    for line in text.lines() {
-        let value: serde_json::Value = serde_json::from_str(line).unwrap();
-        let metrics = value["metrics"].as_object().expect("a metrics object");
-        let step = metrics["step"].as_u64().expect("a step");
-        for (name, v) in metrics.iter().filter(|(name, _)| *name != "step") {
+    for line in metrics(&run) {
+        let line = line.as_object().expect("a metrics object");
+        let step = line["step"].as_u64().expect("a step");
+        for (name, v) in line.iter().filter(|(name, _)| *name != "step") {
             numbers.push((format!("step {step} {name}"), v.as_f64().expect("a number")));
         }
     }
