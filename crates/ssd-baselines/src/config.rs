@@ -69,6 +69,32 @@ impl std::str::FromStr for FetchMethod {
     }
 }
 
+/// What WGCSL's advantage `A = y - b` subtracts from the TD target `y`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WgcslAdvantage {
+    /// `b = clip(Q(s, pi(s, g), g), -50, 0)`, the value of the actor's action (GoFAR's HEAD,
+    /// commit "fix wgcsl implementation", 2022-10-04; the WGCSL paper's form).
+    #[default]
+    Policy,
+    /// `b = Q(s, a, g)` of the data's action: `A` is the TD error (GoFAR's code from June 2022,
+    /// when its paper, whose WGCSL numbers the SSD paper's table shows, was published).
+    TdError,
+}
+
+impl std::str::FromStr for WgcslAdvantage {
+    type Err = BaselineError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "policy" => Ok(WgcslAdvantage::Policy),
+            "td-error" => Ok(WgcslAdvantage::TdError),
+            _ => Err(BaselineError::Settings(format!(
+                "unknown WGCSL advantage {s:?}; one of policy, td-error"
+            ))),
+        }
+    }
+}
+
 /// A Fetch baseline's settings ([`FetchConfig::of`]: GoFAR's for the method).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FetchConfig {
@@ -98,6 +124,9 @@ pub struct FetchConfig {
     /// dropping it on the random datasets of the harder tasks).
     #[serde(default = "yes")]
     pub discount_weights: bool,
+    /// WGCSL's advantage: GoFAR's code now, or as it was when GoFAR published.
+    #[serde(default)]
+    pub advantage: WgcslAdvantage,
     /// Actionable Models' weight of the conservative term in the critic's loss (GoFAR: 1).
     pub conservative_weight: f64,
     /// GoFAR's discriminator: Adam's learning rate (5e-4) ...
@@ -149,6 +178,7 @@ impl FetchConfig {
             target_every: 20,
             action_l2: 1.0,
             discount_weights: true,
+            advantage: WgcslAdvantage::Policy,
             conservative_weight: 1.0,
             discriminator_lr: 5e-4,
             gradient_penalty: 0.01,

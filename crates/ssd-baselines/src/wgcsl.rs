@@ -6,9 +6,12 @@
 //! `L_pi = mean(w * (pi(s, g) - a)^2)`, `L_Q = mean((y - Q(s, a, g))^2)`,
 //!
 //! with `y` the TD target and `d` the relabelling offset (the `gamma^d` factor can be dropped:
-//! `discount_weights`); the actor's step, then the critic's.
+//! `discount_weights`); the actor's step, then the critic's. With
+//! [`WgcslAdvantage::TdError`] the advantage is the TD error `y - Q(s, a, g)` instead, as in
+//! GoFAR's code before that commit.
 //! No best-advantage filter and no constant `C` (the WGCSL paper's; GoFAR's code has neither).
 
+use crate::config::WgcslAdvantage;
 use crate::error::BaselineError;
 use crate::learner::{Batch, Learner, Losses};
 
@@ -18,8 +21,15 @@ const MAX_WEIGHT: f32 = 10.0;
 pub(crate) fn update(l: &mut Learner, b: &Batch) -> Result<Losses, BaselineError> {
     let y = l.td_target(b);
     let clip = 1.0 / (1.0 - l.config.gamma);
-    let q_pi = l.critics().online.forward(b.x.clone(), l.actor.forward(b.x.clone()).detach());
-    let advantage = y.clone() - q_pi.clamp(-clip, 0.0).detach();
+    let critic = &l.critics().online;
+    let baseline = match l.config.advantage {
+        WgcslAdvantage::Policy => {
+            let q_pi = critic.forward(b.x.clone(), l.actor.forward(b.x.clone()).detach());
+            q_pi.clamp(-clip, 0.0)
+        }
+        WgcslAdvantage::TdError => critic.forward(b.x.clone(), b.actions.clone()),
+    };
+    let advantage = y.clone() - baseline.detach();
     let mut weight = advantage.clone().exp().clamp_max(MAX_WEIGHT).detach();
     if l.config.discount_weights {
         weight = b.discounts.clone() * weight;

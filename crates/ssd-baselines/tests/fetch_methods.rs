@@ -5,7 +5,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use ssd_baselines::her::HerSampler;
 use ssd_baselines::train::train_fetch;
-use ssd_baselines::{FetchConfig, FetchMethod};
+use ssd_baselines::{FetchConfig, FetchMethod, WgcslAdvantage};
 use ssd_data::FetchDataset;
 
 const T: usize = 10;
@@ -68,6 +68,11 @@ fn the_weighted_regressions_learn_to_move_toward_the_goal() {
         let cos = alignment(FetchConfig { updates: 400, ..FetchConfig::of(method) });
         assert!(cos > 0.8, "{method}: mean cosine to the goal's direction {cos}");
     }
+    // WGCSL with the TD error as its advantage (GoFAR's code when its paper was published).
+    let td =
+        FetchConfig { advantage: WgcslAdvantage::TdError, ..FetchConfig::of(FetchMethod::Wgcsl) };
+    let cos = alignment(FetchConfig { updates: 400, ..td });
+    assert!(cos > 0.8, "WGCSL (TD-error advantage): mean cosine to the goal's direction {cos}");
 }
 
 #[test]

@@ -182,7 +182,7 @@ impl Ssd {
             });
         }
         let model = self.model.clone();
-        self.model = self.model_optim.step(self.config.train.learning_rate, model, grads);
+        self.model = self.model_optim.step(self.config.train.learning_rate_at(step), model, grads);
 
         // EMA of the diffusion weights.
         self.ema.update(step, &self.model);

@@ -265,6 +265,49 @@ pub struct TrainConfig {
     /// the first (the paper's `Q(s_t, a_t, g')`), the last (ours) or all of them, averaged (DD).
     #[serde(default)]
     pub condition_value: ConditionValue,
+    /// After this many iterations the diffusion model trains at `late_learning_rate` instead of
+    /// `learning_rate` (a step decay; unset: one rate throughout, the paper's). A step, not a
+    /// curve over `steps`, so that a run resumed with more iterations repeats an uninterrupted
+    /// one, and a run without the decay, resumed from its checkpoint at `decay_at` with it,
+    /// repeats one trained with it from the start.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub decay_at: Option<usize>,
+    /// The learning rate after `decay_at` iterations (set both or neither).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub late_learning_rate: Option<f64>,
+}
+
+impl TrainConfig {
+    /// The diffusion model's learning rate at iteration `step` (counted from 1).
+    pub fn learning_rate_at(&self, step: usize) -> f64 {
+        match (self.decay_at, self.late_learning_rate) {
+            (Some(at), Some(late)) if step > at => late,
+            _ => self.learning_rate,
+        }
+    }
+
+    /// The learning rates are positive and finite, and the decay is set whole or not at all.
+    fn check_rates(&self) -> Result<(), String> {
+        let good = |r: f64| r > 0.0 && r.is_finite();
+        if !good(self.learning_rate) {
+            return Err(format!(
+                "train.learning_rate must be positive, got {}",
+                self.learning_rate
+            ));
+        }
+        match (self.decay_at, self.late_learning_rate) {
+            (None, None) => Ok(()),
+            (Some(at), Some(late)) if at >= 1 && good(late) => Ok(()),
+            (Some(_), Some(late)) if !good(late) => {
+                Err(format!("train.late_learning_rate must be positive, got {late}"))
+            }
+            (Some(_), Some(_)) => Err("train.decay_at must be at least 1".into()),
+            _ => {
+                Err("train.decay_at and train.late_learning_rate go together: set both or neither"
+                    .into())
+            }
+        }
+    }
 }
 
 /// The state-action pair of a training window whose value `min(Q1, Q2)(s, a, g')` conditions
@@ -299,6 +342,8 @@ impl Default for TrainConfig {
             checkpoint_every: 10_000,
             data_parallel: 1,
             condition_value: ConditionValue::FirstStep,
+            decay_at: None,
+            late_learning_rate: None,
         }
     }
 }
@@ -544,6 +589,9 @@ impl ExperimentConfig {
             || config.train.checkpoint_every == 0
         {
             return bad("train.steps, log_every and checkpoint_every must be positive".into());
+        }
+        if let Err(message) = config.train.check_rates() {
+            return bad(message);
         }
         if config.train.data_parallel == 0 || config.eval.data_parallel == 0 {
             return bad(
@@ -918,12 +966,29 @@ follower = "plan-actions"
                 "eval.critic_heads=no/such/critic.bpk",
                 "eval.critic_heads = no/such/critic.bpk is not",
             ),
+            ("train.learning_rate=0", "train.learning_rate must be positive"),
+            ("train.decay_at=100", "set both or neither"),
+            ("train.late_learning_rate=1e-4", "set both or neither"),
         ] {
             let e = c.resolve(None, &[set.to_string()], path).unwrap_err().to_string();
             assert!(e.contains(says), "{set}: {e}");
         }
         let ok = c.resolve(None, &["eval.every_episodes=10".into()], path).unwrap();
         assert_eq!(ok.eval.every_episodes, Some(10));
+    }
+
+    #[test]
+    fn the_learning_rate_steps_down_after_decay_at() {
+        let path = Path::new("x.toml");
+        let c = ExperimentConfig::parse(GOOD, path).unwrap();
+        assert_eq!(c.train.learning_rate_at(1), c.train.learning_rate);
+        let sets = ["train.decay_at=100".to_string(), "train.late_learning_rate=1e-5".to_string()];
+        let d = c.resolve(None, &sets, path).unwrap();
+        assert_eq!(d.train.learning_rate_at(100), c.train.learning_rate);
+        assert_eq!(d.train.learning_rate_at(101), 1e-5);
+        assert_eq!(d.train.learning_rate_at(5000), 1e-5);
+        let e = c.resolve(None, &["train.decay_at=0".into(), sets[1].clone()], path).unwrap_err();
+        assert!(e.to_string().contains("decay_at must be at least 1"), "{e}");
     }
 
     #[test]

@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use ssd_baselines::diffuser::{self, GuideCritic, guided_overrides as guided};
 use ssd_baselines::iql::{IqlConfig, run_maze_iql};
 use ssd_baselines::train::run_fetch;
-use ssd_baselines::{FetchConfig, FetchMethod};
+use ssd_baselines::{FetchConfig, FetchMethod, WgcslAdvantage};
 use ssd_env::{FetchTask, MazeLayout};
 use ssd_plan::FetchEvalConfig;
 use ssd_train::config::EnvKind;
@@ -106,6 +106,11 @@ pub struct FetchArgs {
     /// datasets of the harder tasks; GoFAR's code keeps it).
     #[arg(long)]
     pub no_discount_weights: bool,
+    /// WGCSL: what its advantage subtracts from the TD target: `policy`, the value of the
+    /// actor's action (GoFAR's code now), or `td-error`, the value of the data's action (GoFAR's
+    /// code when its paper, whose WGCSL numbers the SSD paper shows, was published).
+    #[arg(long, default_value = "policy")]
+    pub advantage: WgcslAdvantage,
     /// Evaluation episodes.
     #[arg(long, default_value_t = 50)]
     pub episodes: usize,
@@ -196,6 +201,9 @@ fn run_fetch_method(method: FetchMethod, args: FetchArgs) -> anyhow::Result<Exit
     if args.no_discount_weights && method != FetchMethod::Wgcsl {
         anyhow::bail!("--no-discount-weights is a WGCSL setting; {} has no such weights", method);
     }
+    if args.advantage != WgcslAdvantage::Policy && method != FetchMethod::Wgcsl {
+        anyhow::bail!("--advantage is a WGCSL setting; {} weights no advantage", method);
+    }
     let defaults = FetchConfig::of(method);
     let config = FetchConfig {
         updates: args.updates.unwrap_or(defaults.updates),
@@ -203,6 +211,7 @@ fn run_fetch_method(method: FetchMethod, args: FetchArgs) -> anyhow::Result<Exit
         seed: args.seed,
         keep_obs_dims: args.keep_obs_dims,
         discount_weights: !args.no_discount_weights,
+        advantage: args.advantage,
         ..defaults
     };
     let eval = FetchEvalConfig {
