@@ -74,11 +74,14 @@ impl std::str::FromStr for FetchMethod {
 #[serde(rename_all = "kebab-case")]
 pub enum WgcslAdvantage {
     /// `b = clip(Q(s, pi(s, g), g), -50, 0)`, the value of the actor's action (GoFAR's HEAD,
-    /// commit "fix wgcsl implementation", 2022-10-04; the WGCSL paper's form).
+    /// commit "fix wgcsl implementation", 2022-10-04; the WGCSL paper's form). The default of
+    /// records written before this setting existed, which all used it.
     #[default]
     Policy,
     /// `b = Q(s, a, g)` of the data's action: `A` is the TD error (GoFAR's code from June 2022,
     /// when its paper, whose WGCSL numbers the SSD paper's table shows, was published).
+    /// [`FetchConfig::of`]'s choice: on FetchPush it scores the paper's WGCSL where `Policy`
+    /// scores below GCSL (`docs/results.md`).
     TdError,
 }
 
@@ -124,7 +127,8 @@ pub struct FetchConfig {
     /// dropping it on the random datasets of the harder tasks).
     #[serde(default = "yes")]
     pub discount_weights: bool,
-    /// WGCSL's advantage: GoFAR's code now, or as it was when GoFAR published.
+    /// WGCSL's advantage: as GoFAR's code had it when GoFAR published (the default), or as it
+    /// has it now.
     #[serde(default)]
     pub advantage: WgcslAdvantage,
     /// Actionable Models' weight of the conservative term in the critic's loss (GoFAR: 1).
@@ -178,7 +182,7 @@ impl FetchConfig {
             target_every: 20,
             action_l2: 1.0,
             discount_weights: true,
-            advantage: WgcslAdvantage::Policy,
+            advantage: WgcslAdvantage::TdError,
             conservative_weight: 1.0,
             discriminator_lr: 5e-4,
             gradient_penalty: 0.01,

@@ -1,14 +1,14 @@
-//! WGCSL (Yang et al. 2022) as GoFAR's framework runs it (`gcsl_agent.py`, method `wgcsl`, at
-//! its commit "fix wgcsl implementation"): every goal relabelled to a future achieved goal, a TD
-//! critic, and the GCSL regression weighted per transition,
+//! WGCSL (Yang et al. 2022) as GoFAR's framework runs it (`gcsl_agent.py`, method `wgcsl`):
+//! every goal relabelled to a future achieved goal, a TD critic, and the GCSL regression
+//! weighted per transition,
 //!
-//! `A = y - clip(Q(s, pi(s, g), g), -50, 0)`, `w = gamma^d * min(exp(A), 10)`,
+//! `A = y - Q(s, a, g)`, `w = gamma^d * min(exp(A), 10)`,
 //! `L_pi = mean(w * (pi(s, g) - a)^2)`, `L_Q = mean((y - Q(s, a, g))^2)`,
 //!
 //! with `y` the TD target and `d` the relabelling offset (the `gamma^d` factor can be dropped:
-//! `discount_weights`); the actor's step, then the critic's. With
-//! [`WgcslAdvantage::TdError`] the advantage is the TD error `y - Q(s, a, g)` instead, as in
-//! GoFAR's code before that commit.
+//! `discount_weights`); the actor's step, then the critic's. The advantage is the TD error, as
+//! in GoFAR's code when its paper was published; with [`WgcslAdvantage::Policy`] it is
+//! `y - clip(Q(s, pi(s, g), g), -50, 0)`, as since its commit "fix wgcsl implementation".
 //! No best-advantage filter and no constant `C` (the WGCSL paper's; GoFAR's code has neither).
 
 use crate::config::WgcslAdvantage;

@@ -68,11 +68,12 @@ fn the_weighted_regressions_learn_to_move_toward_the_goal() {
         let cos = alignment(FetchConfig { updates: 400, ..FetchConfig::of(method) });
         assert!(cos > 0.8, "{method}: mean cosine to the goal's direction {cos}");
     }
-    // WGCSL with the TD error as its advantage (GoFAR's code when its paper was published).
+    // WGCSL with the advantage of GoFAR's code now (the default is the TD error, its code when
+    // its paper was published).
     let td =
-        FetchConfig { advantage: WgcslAdvantage::TdError, ..FetchConfig::of(FetchMethod::Wgcsl) };
+        FetchConfig { advantage: WgcslAdvantage::Policy, ..FetchConfig::of(FetchMethod::Wgcsl) };
     let cos = alignment(FetchConfig { updates: 400, ..td });
-    assert!(cos > 0.8, "WGCSL (TD-error advantage): mean cosine to the goal's direction {cos}");
+    assert!(cos > 0.8, "WGCSL (the policy's advantage): mean cosine to the goal's direction {cos}");
 }
 
 #[test]

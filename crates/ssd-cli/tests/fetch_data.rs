@@ -388,20 +388,23 @@ fn a_baseline_trains_and_evaluates_in_the_evaluation_loop() {
                 .unwrap();
         assert_eq!(m["method"], method);
         assert_eq!(m["config"]["critic_lr"], lr);
+        if method == "wgcsl" {
+            assert_eq!(m["config"]["advantage"], "td-error", "WGCSL's default advantage");
+        }
     }
     let wrong = ssd(dir.path(), &["baseline", "gcsl", "fetch-reach", "--no-discount-weights"]);
     assert_clear_failure(&wrong, &["--no-discount-weights is a WGCSL setting"]);
     let wrong = ssd(dir.path(), &["baseline", "ddpg", "fetch-reach", "--advantage", "td-error"]);
     assert_clear_failure(&wrong, &["--advantage is a WGCSL setting"]);
-    let td = ["baseline", "wgcsl", "fetch-reach", "--data", "reach.hdf5", "--updates", "30"];
+    let policy = ["baseline", "wgcsl", "fetch-reach", "--data", "reach.hdf5", "--updates", "30"];
     let out = ssd(
         dir.path(),
-        &[&td[..], &["--episodes", "1", "--advantage", "td-error", "--out", "t.json"]].concat(),
+        &[&policy[..], &["--episodes", "1", "--advantage", "policy", "--out", "t.json"]].concat(),
     );
     assert!(out.status.success(), "{}", text(&out));
     let t: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("t.json")).unwrap()).unwrap();
-    assert_eq!(t["config"]["advantage"], "td-error");
+    assert_eq!(t["config"]["advantage"], "policy");
     let unknown = ssd(dir.path(), &["baseline", "gofar2", "fetch-reach"]);
     let t = text(&unknown);
     assert!(!unknown.status.success() && t.contains("'gofar2'") && t.contains("'gofar'"), "{t}");

@@ -106,11 +106,12 @@ pub struct FetchArgs {
     /// datasets of the harder tasks; GoFAR's code keeps it).
     #[arg(long)]
     pub no_discount_weights: bool,
-    /// WGCSL: what its advantage subtracts from the TD target: `policy`, the value of the
-    /// actor's action (GoFAR's code now), or `td-error`, the value of the data's action (GoFAR's
-    /// code when its paper, whose WGCSL numbers the SSD paper shows, was published).
-    #[arg(long, default_value = "policy")]
-    pub advantage: WgcslAdvantage,
+    /// WGCSL: what its advantage subtracts from the TD target: `td-error`, the value of the
+    /// data's action (GoFAR's code when its paper, whose WGCSL numbers the SSD paper shows, was
+    /// published) or `policy`, the value of the actor's action (GoFAR's code now) [default:
+    /// td-error].
+    #[arg(long)]
+    pub advantage: Option<WgcslAdvantage>,
     /// Evaluation episodes.
     #[arg(long, default_value_t = 50)]
     pub episodes: usize,
@@ -201,7 +202,7 @@ fn run_fetch_method(method: FetchMethod, args: FetchArgs) -> anyhow::Result<Exit
     if args.no_discount_weights && method != FetchMethod::Wgcsl {
         anyhow::bail!("--no-discount-weights is a WGCSL setting; {} has no such weights", method);
     }
-    if args.advantage != WgcslAdvantage::Policy && method != FetchMethod::Wgcsl {
+    if args.advantage.is_some() && method != FetchMethod::Wgcsl {
         anyhow::bail!("--advantage is a WGCSL setting; {} weights no advantage", method);
     }
     let defaults = FetchConfig::of(method);
@@ -211,7 +212,7 @@ fn run_fetch_method(method: FetchMethod, args: FetchArgs) -> anyhow::Result<Exit
         seed: args.seed,
         keep_obs_dims: args.keep_obs_dims,
         discount_weights: !args.no_discount_weights,
-        advantage: args.advantage,
+        advantage: args.advantage.unwrap_or(defaults.advantage),
         ..defaults
     };
     let eval = FetchEvalConfig {
