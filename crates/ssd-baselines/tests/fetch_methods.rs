@@ -70,9 +70,9 @@ fn the_weighted_regressions_learn_to_move_toward_the_goal() {
     }
     // WGCSL with the advantage of GoFAR's code now (the default is the TD error, its code when
     // its paper was published).
-    let td =
+    let policy =
         FetchConfig { advantage: WgcslAdvantage::Policy, ..FetchConfig::of(FetchMethod::Wgcsl) };
-    let cos = alignment(FetchConfig { updates: 400, ..td });
+    let cos = alignment(FetchConfig { updates: 400, ..policy });
     assert!(cos > 0.8, "WGCSL (the policy's advantage): mean cosine to the goal's direction {cos}");
 }
 
