@@ -406,6 +406,12 @@ def build(spec, conv):
     raise SystemExit(f"unknown case kind {kind!r}")
 
 
+def sync():
+    """Waits for queued GPU work (a no-op on the CPU), so that the clock reads finished work."""
+    if torch.cuda.is_available() and torch.get_default_device().type == "cuda":
+        torch.cuda.synchronize()
+
+
 def measure(spec, conv):
     torch.manual_seed(0)
     gc.collect()
@@ -415,6 +421,7 @@ def measure(spec, conv):
     # As on the Rust side: an item that takes over a second is timed one at a time.
     t = time.perf_counter()
     item()
+    sync()
     first_ms = 1e3 * (time.perf_counter() - t)
     steps = max(spec.get("steps", 1), 1) if first_ms < 1e3 else 1
 
@@ -422,6 +429,7 @@ def measure(spec, conv):
         t = time.perf_counter()
         for _ in range(steps):
             item()
+        sync()
         return 1e3 * (time.perf_counter() - t) / steps
 
     warm = run()
@@ -447,7 +455,16 @@ def main():
         help="how the temporal convolutions run: nn.Conv1d (idiomatic PyTorch) or a Linear "
         "over the k neighbouring tokens (the Rust form); the maths are the same",
     )
+    parser.add_argument(
+        "--device",
+        choices=["cpu", "cuda"],
+        default="cpu",
+        help="where the networks run: the CPU, or the first CUDA GPU (every tensor is made there)",
+    )
     args = parser.parse_args()
+    if args.device == "cuda" and not torch.cuda.is_available():
+        sys.exit("--device cuda: this torch sees no CUDA GPU")
+    torch.set_default_device(args.device)
     with open(args.spec) as f:
         cases = json.load(f)
     results = []
@@ -464,6 +481,7 @@ def main():
     out = {
         "torch": torch.__version__,
         "threads": torch.get_num_threads(),
+        "device": torch.cuda.get_device_name(0) if args.device == "cuda" else "cpu",
         "python": sys.version.split()[0],
         "results": results,
     }

@@ -31,11 +31,11 @@ enum Task {
     /// Install MuJoCo 3.17.0, CMake and the Fetch models into .tools/ (from PyPI wheels,
     /// sha256-checked).
     Setup,
-    /// The whole test suite: formatting, clippy -D warnings, a compile check of the wgpu feature,
-    /// `cargo test --release` for the workspace, (as root or with Slurm installed) the Slurm
-    /// launcher against a local slurmctld + slurmd, and `bench --smoke` with its PyTorch
-    /// reference (burn's side alone, said so, where the disk lacks the 10 GiB PyTorch's install
-    /// needs): the command CI runs.
+    /// The whole test suite: formatting, clippy -D warnings, a compile check of the wgpu and
+    /// cuda features, `cargo test --release` for the workspace, (as root or with Slurm
+    /// installed) the Slurm launcher against a local slurmctld + slurmd, `bench --smoke` with
+    /// its PyTorch reference (burn's side alone, said so, where the disk lacks the 10 GiB
+    /// PyTorch's install needs), and `gpu-check --cpu`: the command CI runs.
     Test {
         /// Extra arguments for `cargo test` (e.g. a test name filter).
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
@@ -104,6 +104,21 @@ enum Task {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
     },
+    /// The GPU check (issue 21) in two halves: here, on a CPU machine, build its bundle
+    /// (gpu-check/: `ssd` and `ssd-bench` with the wgpu feature, and with `--cuda` the cuda one,
+    /// stripped and gzipped, libmujoco and Debian's Vulkan loader), which a GPU machine runs
+    /// with `benches/gpu-check.sh` (no toolchain, no network needed there). `--cpu` bundles the
+    /// CPU build instead and runs the script here end to end at smoke sizes (the test command
+    /// does).
+    GpuCheck {
+        /// Bundle the CPU build and run `benches/gpu-check.sh --cpu` here.
+        #[arg(long, conflicts_with = "cuda")]
+        cpu: bool,
+        /// Build the CUDA backend in too. burn 0.22's CUDA runtime (cubecl-cuda 0.11) downloads
+        /// Tracel's LLVM bundle from GitHub while it builds: this needs that network access.
+        #[arg(long)]
+        cuda: bool,
+    },
     /// Run the `ssd` binary with any arguments.
     #[command(disable_help_flag = true)]
     Ssd {
@@ -141,6 +156,7 @@ fn run(task: Task) -> anyhow::Result<ExitCode> {
         Task::Data { args } => ssd(&root, &tools, "data", &args),
         Task::Diagnose { args } => ssd(&root, &tools, "diagnose", &args),
         Task::Baseline { args } => ssd(&root, &tools, "baseline", &args),
+        Task::GpuCheck { cpu, cuda } => gpu_check(&root, &tools, cpu, cuda),
         Task::Ssd { args } => match args.split_first() {
             Some((cmd, rest)) => ssd(&root, &tools, cmd, rest),
             None => ssd(&root, &tools, "--help", &[]),
@@ -187,10 +203,13 @@ fn test(root: &Path, tools: &setup::Tools, extra: &[String]) -> anyhow::Result<E
                 "warnings",
             ],
         ),
-        // The GPU backend is an optional feature: check that it still compiles (no GPU needed).
+        // The GPU backends are optional features of ssd-model (the crates above only forward
+        // them): check that its code still compiles with both (no GPU or CUDA toolkit needed).
+        // DOCS_RS=1 makes CubeCL's LLVM bundler skip its download from GitHub, which this
+        // check does not need (it links nothing) and CI cannot reach; see `gpu_check`.
         (
-            "cargo check (wgpu feature)",
-            vec!["check", "-p", "ssd-model", "--features", "wgpu", "--release", "--locked"],
+            "cargo check (wgpu and cuda features)",
+            vec!["check", "-p", "ssd-model", "--features", "wgpu,cuda", "--release", "--locked"],
         ),
         ("cargo test", vec!["test", "--workspace", "--release", "--locked"]),
     ];
@@ -201,6 +220,9 @@ fn test(root: &Path, tools: &setup::Tools, extra: &[String]) -> anyhow::Result<E
         if what == "cargo test" {
             cmd.args(extra);
             cmd.env("SSD_TEST_PYTHONPATH", &python_path);
+        }
+        if what.starts_with("cargo check") {
+            cmd.env("DOCS_RS", "1");
         }
         if !status(&mut cmd, what)? {
             bail!("{what} failed");
@@ -226,6 +248,12 @@ fn test(root: &Path, tools: &setup::Tools, extra: &[String]) -> anyhow::Result<E
         let code = bench(root, tools, &smoke)?;
         if code != ExitCode::SUCCESS {
             bail!("the benchmark smoke run failed");
+        }
+        eprintln!(
+            "==> cargo xtask gpu-check --cpu (the GPU check's script, end to end on the CPU)"
+        );
+        if gpu_check(root, tools, true, false)? != ExitCode::SUCCESS {
+            bail!("the GPU check's script failed on the CPU");
         }
     }
     eprintln!("all checks passed");
@@ -290,6 +318,108 @@ fn slurm_test(root: &Path, tools: &setup::Tools) -> anyhow::Result<()> {
         bail!("the Slurm test failed");
     }
     Ok(())
+}
+
+/// The folder of the GPU check's bundle (git-ignored).
+const GPU_BUNDLE: &str = "gpu-check";
+
+/// `cargo xtask gpu-check`: builds the bundle that `benches/gpu-check.sh` runs (the wgpu
+/// backend, and the CUDA one with `cuda`); with `cpu`, from the CPU build, and runs the script
+/// here.
+fn gpu_check(root: &Path, tools: &setup::Tools, cpu: bool, cuda: bool) -> anyhow::Result<ExitCode> {
+    let backends: &[&str] = match (cpu, cuda) {
+        (true, _) => &[],
+        (false, false) => &["wgpu"],
+        (false, true) => &["cuda", "wgpu"],
+    };
+    let mut build = cargo(root, tools);
+    build.args(["build", "--release", "--locked", "-p", "ssd-cli", "-p", "ssd-bench", "--bins"]);
+    if !backends.is_empty() {
+        let features: Vec<String> = backends
+            .iter()
+            .flat_map(|b| [format!("ssd-cli/{b}"), format!("ssd-bench/{b}")])
+            .collect();
+        build.args(["--features", &features.join(",")]);
+    }
+    if !status(&mut build, "cargo build")? {
+        bail!("building the GPU check's binaries failed");
+    }
+    let bundle = root.join(GPU_BUNDLE);
+    for sub in ["bin", "lib", "deb"] {
+        let dir = bundle.join(sub);
+        if dir.exists() {
+            std::fs::remove_dir_all(&dir).with_context(|| format!("clearing {}", dir.display()))?;
+        }
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let target =
+        std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root.join("target"), PathBuf::from);
+    for bin in ["ssd", "ssd-bench"] {
+        pack_binary(&target.join("release").join(bin), &bundle.join("bin"))?;
+    }
+    // Which GPU backends the binaries have, for the script (none: the CPU build).
+    std::fs::write(bundle.join("bin/backends.txt"), format!("{}\n", backends.join(" ")))?;
+    let lib = tools.mujoco_lib.join("libmujoco.so.3.17.0");
+    std::fs::copy(&lib, bundle.join("lib/libmujoco.so.3.17.0"))
+        .with_context(|| format!("copying {}", lib.display()))?;
+    if !cpu {
+        // wgpu needs a Vulkan loader, which a bare GPU image may lack (best effort).
+        let got = Command::new("apt-get")
+            .args(["download", "libvulkan1"])
+            .current_dir(bundle.join("deb"))
+            .status()
+            .is_ok_and(|s| s.success());
+        if !got {
+            eprintln!("note: no Vulkan loader bundled (apt-get download libvulkan1 failed)");
+        }
+    }
+    let size = dir_bytes(&bundle.join("bin"))? + dir_bytes(&bundle.join("lib"))?;
+    eprintln!("bundle: {} ({:.1} MiB)", bundle.display(), size as f64 / (1 << 20) as f64);
+    if !cpu {
+        eprintln!(
+            "on the GPU machine, from the project folder with {GPU_BUNDLE}/ beside it: \
+             benches/gpu-check.sh   (results in $OUT or {GPU_BUNDLE}/out; docs/performance.md)"
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
+    let mut run = Command::new("bash");
+    run.current_dir(root).args(["benches/gpu-check.sh", "--cpu"]);
+    if setup::bench_python_ready(root) {
+        run.arg("--python").arg(root.join(".tools/bench-venv/bin/python"));
+    } else {
+        run.arg("--no-torch");
+    }
+    run.env("OUT", bundle.join("out-cpu"));
+    Ok(if status(&mut run, "benches/gpu-check.sh")? {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
+
+/// Copies `exe` into `dir` as `<name>.gz`, stripped of its symbols where `strip` exists.
+fn pack_binary(exe: &Path, dir: &Path) -> anyhow::Result<()> {
+    let name = exe.file_name().context("a binary has a file name")?.to_string_lossy().to_string();
+    let plain = dir.join(&name);
+    let stripped =
+        Command::new("strip").arg("-o").arg(&plain).arg(exe).status().is_ok_and(|s| s.success());
+    if !stripped {
+        std::fs::copy(exe, &plain).with_context(|| format!("copying {}", exe.display()))?;
+    }
+    let gz = Command::new("gzip").arg("-6").arg("-f").arg(&plain).status();
+    if !gz.is_ok_and(|s| s.success()) {
+        bail!("gzip {} failed (is gzip installed?)", plain.display());
+    }
+    Ok(())
+}
+
+/// The bytes of the files directly in `dir`.
+fn dir_bytes(dir: &Path) -> anyhow::Result<u64> {
+    let mut total = 0;
+    for entry in std::fs::read_dir(dir)? {
+        total += entry?.metadata()?.len();
+    }
+    Ok(total)
 }
 
 /// Builds the release `ssd` binary and runs `ssd <command> <args>` in the project folder.

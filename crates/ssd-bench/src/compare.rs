@@ -21,10 +21,12 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
-use ssd_model::{BackendKind, Diffusion, DiffusionConfig, TrajectoryShape, UnetPreset};
+use ssd_model::{Diffusion, DiffusionConfig, TrajectoryShape, UnetPreset};
 
 use crate::memory_mark::{mib, rss};
-use crate::model::{ModelBenchArgs, median_ms, plan_ms, slices, time_ssd_iterations, train_steps};
+use crate::model::{
+    ModelBenchArgs, median_ms, plan_ms, slices, time_ssd_iterations, train_steps, variant,
+};
 
 /// What to compare.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -45,6 +47,13 @@ pub struct CompareArgs {
     pub script: PathBuf,
     /// How the reference runs its temporal convolutions (`im2col` or `conv1d`).
     pub torch_conv: String,
+    /// Where the reference runs: `cpu` or `cuda` (its first GPU).
+    #[serde(default = "cpu")]
+    pub torch_device: String,
+}
+
+fn cpu() -> String {
+    "cpu".into()
 }
 
 /// A measurement on both sides.
@@ -54,7 +63,7 @@ pub struct CompareRow {
     pub name: String,
     /// Parameters of the diffusion network (the same on both sides; checked).
     pub parameters: usize,
-    /// burn (flex backend): milliseconds per item, median, min, max.
+    /// burn (the report's backend): milliseconds per item, median, min, max.
     pub burn_ms: [f64; 3],
     /// burn's peak resident memory during the case, MiB.
     pub burn_peak_rss_mb: Option<f64>,
@@ -115,6 +124,9 @@ struct TorchResult {
 struct TorchOutput {
     torch: String,
     threads: usize,
+    /// `cpu`, or the GPU's name.
+    #[serde(default = "cpu")]
+    device: String,
     python: String,
     results: Vec<TorchResult>,
 }
@@ -193,7 +205,7 @@ pub fn run_child(task_file: &Path) -> anyhow::Result<()> {
 /// same shape, diffusion and result closures, so that the four measurements read side by side.)
 fn run_case(args: &CompareArgs, case: Case) -> anyhow::Result<CaseResult> {
     let shape = TrajectoryShape { obs_dim: 4, action_dim: 2, goal_dim: 2, horizon: 64 };
-    let device = BackendKind::Flex.device()?;
+    let device = args.model.backend.device()?;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let diffusion = Diffusion::new(
         DiffusionConfig { n_timesteps: args.model.n_timesteps, ..Default::default() },
@@ -201,7 +213,7 @@ fn run_case(args: &CompareArgs, case: Case) -> anyhow::Result<CaseResult> {
     )?;
     let model_spec = |kind: &str, name: &str, preset: UnetPreset, batch: usize, steps: usize| {
         json!({
-            "name": name, "kind": kind, "unet": preset.config(), "shape": shape,
+            "name": name, "kind": kind, "unet": args.model.unet(preset), "shape": shape,
             "n_timesteps": args.model.n_timesteps, "prediction": diffusion.config().prediction,
             "batch": batch, "steps": steps, "repeats": args.model.repeats,
         })
@@ -221,7 +233,8 @@ fn run_case(args: &CompareArgs, case: Case) -> anyhow::Result<CaseResult> {
         let (config, ssd, ms) = time_ssd_iterations(
             named,
             args.ssd_samples,
-            (args.model.train_steps, args.model.repeats, args.model.data_parallel),
+            (args.model.train_steps, args.model.repeats),
+            args.model.setup(),
         )?;
         Ok((profile.clone(), config, ssd, ms))
     };
@@ -231,10 +244,10 @@ fn run_case(args: &CompareArgs, case: Case) -> anyhow::Result<CaseResult> {
             let name = format!(
                 "train step (loss + backward + Adam), {}, batch {b}{}",
                 preset.name(),
-                slices(args.model.data_parallel)
+                variant(args.model.data_parallel, args.model.mish)
             );
             let (_, parameters, ms) = train_steps(
-                &preset.config(),
+                &args.model.unet(preset),
                 &shape,
                 &diffusion,
                 b,
@@ -250,9 +263,9 @@ fn run_case(args: &CompareArgs, case: Case) -> anyhow::Result<CaseResult> {
                 "plan: {}-step sampling, {}, batch {pb}{}",
                 args.model.n_timesteps,
                 preset.name(),
-                slices(args.model.data_parallel.min(pb))
+                variant(args.model.data_parallel.min(pb), args.model.mish)
             );
-            let planner = preset.config().init(&shape, &device)?;
+            let planner = args.model.unet(preset).init(&shape, &device)?;
             let parameters = planner.num_params();
             let repeats = (args.model.repeats, args.model.data_parallel);
             let ms = plan_ms(&planner, &diffusion, pb, repeats, &mut rng, &device)?;
@@ -265,7 +278,7 @@ fn run_case(args: &CompareArgs, case: Case) -> anyhow::Result<CaseResult> {
                 "SSD iteration (critic + diffusion + EMA), {profile} profile ({}, batch {}){}",
                 config.model.preset.name(),
                 config.sampler.batch_size,
-                slices(config.train.data_parallel)
+                variant(config.train.data_parallel, args.model.mish)
             );
             let c = &config.critic;
             let spec = json!({
@@ -361,10 +374,10 @@ pub fn run(args: &CompareArgs, command: String, out: &Path) -> anyhow::Result<St
             for (spec, (_, parameters, _, _)) in specs.iter_mut().zip(&ours) {
                 spec["expected_parameters"] = json!(parameters);
             }
-            let output = run_torch(python, &args.script, &args.torch_conv, &specs, out)?;
+            let output = run_torch(python, args, &specs, out)?;
             let info = json!({
                 "version": output.torch, "threads": output.threads, "python": output.python,
-                "conv": args.torch_conv,
+                "conv": args.torch_conv, "device": output.device,
             });
             (Some(info), output.results)
         }
@@ -401,10 +414,9 @@ pub fn run(args: &CompareArgs, command: String, out: &Path) -> anyhow::Result<St
         .collect::<anyhow::Result<Vec<_>>>()?;
 
     let report = CompareReport {
-        what: "burn (flex, CPU) against PyTorch (CPU): the same networks, batches and steps, \
-               one invocation",
+        what: "burn against PyTorch: the same networks, batches and steps, one invocation",
         command,
-        backend: BackendKind::Flex.name(),
+        backend: args.model.backend.name(),
         threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
         torch,
         rows,
@@ -423,8 +435,9 @@ fn markdown(report: &CompareReport, repeats: usize) -> String {
         || "PyTorch not run (--no-torch)".to_string(),
         |t| {
             format!(
-                "PyTorch {} ({} threads, Python {}, convolutions as {})",
+                "PyTorch {} on {} ({} threads, Python {}, convolutions as {})",
                 t["version"].as_str().unwrap_or("?"),
+                t["device"].as_str().unwrap_or("cpu"),
                 t["threads"],
                 t["python"].as_str().unwrap_or("?"),
                 t["conv"].as_str().unwrap_or("?")
@@ -432,7 +445,7 @@ fn markdown(report: &CompareReport, repeats: usize) -> String {
         },
     );
     let mut md = format!(
-        "burn {} backend ({} threads) against {torch}; median of {repeats} after a warm-up \
+        "burn {} backend ({} CPU threads) against {torch}; median of {repeats} after a warm-up \
          (1 run where the warm-up alone took over 10 s).\n\n\
          | measurement | parameters | burn ms | min–max | PyTorch ms | min–max | PyTorch / burn | \
          burn peak RSS | PyTorch peak RSS (at the case's start: torch's libraries) |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
@@ -554,11 +567,11 @@ fn check_python(python: &Path, script: &Path) -> anyhow::Result<()> {
 /// Runs the reference on `specs`; its results.
 fn run_torch(
     python: &Path,
-    script: &Path,
-    conv: &str,
+    args: &CompareArgs,
     specs: &[serde_json::Value],
     out: &Path,
 ) -> anyhow::Result<TorchOutput> {
+    let script = &args.script;
     let spec_file = out.join("torch-spec.json");
     std::fs::write(&spec_file, serde_json::to_string_pretty(specs)?)?;
     tracing::info!(
@@ -580,7 +593,9 @@ fn run_torch(
             .arg("--out")
             .arg(&result_file)
             .arg("--conv")
-            .arg(conv)
+            .arg(&args.torch_conv)
+            .arg("--device")
+            .arg(&args.torch_device)
             .status()
             .with_context(|| format!("could not run {}", python.display()))?;
         if !st.success() {

@@ -24,7 +24,11 @@ pub struct MemoryRow {
 /// Trains `steps.1` tiny iterations on a 20,000-step umaze stream, checkpointing every tenth,
 /// and reads the peak after `steps.0` and at the end; writes `memory.{json,md}` under `out`.
 pub fn run(steps: (usize, usize), command: String, out: &Path) -> anyhow::Result<String> {
-    let (mut config, _, prepared) = crate::model::bench_ssd(Some("smoke"), 20_000, 1)?;
+    let (mut config, _, prepared) = crate::model::bench_ssd(
+        Some("smoke"),
+        20_000,
+        (1, ssd_model::BackendKind::Flex, ssd_model::MishForm::Burn),
+    )?;
     config.train.steps = steps.1;
     config.train.log_every = (steps.0 / 10).max(1);
     config.train.checkpoint_every = (steps.1 / 10).max(1);

@@ -11,7 +11,9 @@ use burn::tensor::{Distribution, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use ssd_model::{BackendKind, Conditions, Diffusion, DiffusionConfig, TrajectoryShape, UnetPreset};
+use ssd_model::{
+    BackendKind, Conditions, Diffusion, DiffusionConfig, MishForm, TrajectoryShape, UnetPreset,
+};
 
 /// What to measure (also the model half of the compare suite's arguments).
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -32,7 +34,29 @@ pub struct ModelBenchArgs {
     /// (`eval.data_parallel`); 1: none.
     #[serde(default = "one")]
     pub data_parallel: usize,
+    /// burn's backend for every case (flex: the CPU; wgpu or cuda: a GPU, where each timing
+    /// waits for the queued work).
+    #[serde(default)]
+    pub backend: BackendKind,
+    /// The networks' Mish (`model.mish`): burn's or the fused form.
+    #[serde(default)]
+    pub mish: MishForm,
 }
+
+impl ModelBenchArgs {
+    /// The preset's network with this benchmark's Mish.
+    pub fn unet(&self, preset: UnetPreset) -> ssd_model::UnetConfig {
+        ssd_model::UnetConfig { mish: self.mish, ..preset.config() }
+    }
+
+    /// What the SSD-iteration cases run with: slices, backend, Mish.
+    pub fn setup(&self) -> Setup {
+        (self.data_parallel, self.backend, self.mish)
+    }
+}
+
+/// Data-parallel slices, the backend and the Mish of an SSD-iteration case.
+pub(crate) type Setup = (usize, BackendKind, MishForm);
 
 fn one() -> usize {
     1
@@ -41,6 +65,12 @@ fn one() -> usize {
 /// `", N data-parallel slices"` where there is more than one, for a row's name.
 pub(crate) fn slices(n: usize) -> String {
     if n > 1 { format!(", {n} data-parallel slices") } else { String::new() }
+}
+
+/// [`slices`], then `", fused Mish"` where the networks use it, for a row's name.
+pub(crate) fn variant(n: usize, mish: MishForm) -> String {
+    let note = if mish == MishForm::Fused { ", fused Mish" } else { "" };
+    format!("{}{note}", slices(n))
 }
 
 #[derive(Debug, Serialize)]
@@ -96,7 +126,7 @@ pub(crate) fn measure(
 /// next to each other, so that a row's numbers can be traced to the code that timed them.)
 pub fn run(args: &ModelBenchArgs, command: String, out: &Path) -> anyhow::Result<String> {
     let shape = TrajectoryShape { obs_dim: 4, action_dim: 2, goal_dim: 2, horizon: 64 };
-    let backend = BackendKind::Flex;
+    let backend = args.backend;
     let device = backend.device()?;
     let diffusion = Diffusion::new(
         DiffusionConfig { n_timesteps: args.n_timesteps, ..Default::default() },
@@ -107,7 +137,7 @@ pub fn run(args: &ModelBenchArgs, command: String, out: &Path) -> anyhow::Result
     for &preset in &args.presets {
         let b = args.train_batch;
         let (model, parameters, ms) = train_steps(
-            &preset.config(),
+            &args.unet(preset),
             &shape,
             &diffusion,
             b,
@@ -122,7 +152,7 @@ pub fn run(args: &ModelBenchArgs, command: String, out: &Path) -> anyhow::Result
             parameters,
             what: format!(
                 "train step (loss + backward + Adam), batch {b}{}",
-                slices(args.data_parallel)
+                variant(args.data_parallel, args.mish)
             ),
             backend: backend.name(),
             ms_median,
@@ -142,7 +172,7 @@ pub fn run(args: &ModelBenchArgs, command: String, out: &Path) -> anyhow::Result
                 what: format!(
                     "plan: {}-step sampling, batch {pb}{}",
                     args.n_timesteps,
-                    slices(args.data_parallel.min(pb))
+                    variant(args.data_parallel.min(pb), args.mish)
                 ),
                 backend: backend.name(),
                 ms_median,
@@ -225,7 +255,8 @@ pub(crate) fn train_steps(
         for _ in 0..steps {
             model = step(model, rng)?;
         }
-        // flex computes eagerly: the steps are done when `step` returns.
+        // flex computes eagerly: the steps are done when `step` returns; a GPU queues them.
+        train_device.sync()?;
         slot = Some(model);
         Ok(1e3 * t.elapsed().as_secs_f64() / steps as f64)
     })?;
@@ -264,7 +295,7 @@ pub(crate) fn plan_ms(
 pub(crate) fn bench_ssd(
     profile: Option<&str>,
     samples: usize,
-    data_parallel: usize,
+    (data_parallel, backend, mish): Setup,
 ) -> anyhow::Result<(
     ssd_train::config::ExperimentConfig,
     ssd_train::algorithm::Ssd,
@@ -281,13 +312,15 @@ pub(crate) fn bench_ssd(
     config.ema.start_step = 0;
     config.train.data_parallel = data_parallel;
     config.eval.data_parallel = data_parallel;
+    config.train.backend = backend;
+    config.model.mish = Some(mish);
     let collect =
         Maze2dCollectConfig { n_samples: samples, ..Maze2dCollectConfig::d4rl(MazeLayout::Umaze) };
     let data = maze2d_dataset(collect_maze2d(&collect, usize::MAX, |_| {})?);
     let prepared = prepare_data(&config, data, "memory".as_ref())?;
     let normalizers = prepared.normalizers();
     let shape = trajectory_shape(&config, &prepared);
-    let device = BackendKind::Flex.device()?;
+    let device = backend.device()?;
     let ssd = Ssd::new(&config, shape, normalizers, &device)?;
     Ok((config, ssd, prepared))
 }
@@ -299,9 +332,12 @@ pub(crate) fn bench_ssd(
 pub(crate) fn time_ssd_iterations(
     profile: Option<&str>,
     samples: usize,
-    (steps, repeats, data_parallel): (usize, usize, usize),
+    (steps, repeats): (usize, usize),
+    setup: Setup,
 ) -> anyhow::Result<(ssd_train::config::ExperimentConfig, ssd_train::algorithm::Ssd, Vec<f64>)> {
-    let (config, mut ssd, prepared) = bench_ssd(profile, samples, data_parallel)?;
+    let (config, mut ssd, prepared) = bench_ssd(profile, samples, setup)?;
+    let backend = setup.1;
+    let device = backend.device()?;
     let sampler = ssd_data::WindowSampler::new(&prepared.store, config.sampler.clone())?;
     let t = Instant::now();
     ssd.train_step(&sampler)?;
@@ -311,6 +347,7 @@ pub(crate) fn time_ssd_iterations(
         for _ in 0..steps {
             ssd.train_step(&sampler)?;
         }
+        device.sync()?;
         Ok(1e3 * t.elapsed().as_secs_f64() / steps as f64)
     })?;
     Ok((config, ssd, ms))
@@ -323,7 +360,7 @@ fn ssd_iteration_rows(args: &ModelBenchArgs) -> anyhow::Result<Vec<Row>> {
     use ssd_env::MazeLayout;
 
     let (config, ssd, ms) =
-        time_ssd_iterations(None, 200_000, (args.train_steps, args.repeats, args.data_parallel))?;
+        time_ssd_iterations(None, 200_000, (args.train_steps, args.repeats), args.setup())?;
     let shape = *ssd.diffusion.shape();
     let parameters = ssd.model.num_params();
     let (ms_median, ms_min, ms_max) = median_ms(ms);
@@ -334,9 +371,9 @@ fn ssd_iteration_rows(args: &ModelBenchArgs) -> anyhow::Result<Vec<Row>> {
         what: format!(
             "SSD iteration (critic + diffusion + EMA), quick profile, batch {}{}",
             config.sampler.batch_size,
-            slices(args.data_parallel)
+            variant(args.data_parallel, args.mish)
         ),
-        backend: BackendKind::Flex.name(),
+        backend: args.backend.name(),
         ms_median,
         ms_min,
         ms_max,
@@ -373,7 +410,7 @@ fn ssd_iteration_rows(args: &ModelBenchArgs) -> anyhow::Result<Vec<Row>> {
              replanning every {})",
             eval.replan_every
         ),
-        backend: BackendKind::Flex.name(),
+        backend: args.backend.name(),
         ms_median,
         ms_min,
         ms_max,

@@ -82,6 +82,17 @@ pub struct Args {
     /// (nn.Conv1d).
     #[arg(long, default_value = "im2col", value_parser = ["im2col", "conv1d"])]
     pub torch_conv: String,
+    /// burn's backend in the model and compare suites: `flex` (the CPU), `wgpu` or `cuda` (a
+    /// GPU; the program must be built with the feature of that name).
+    #[arg(long, default_value = "flex")]
+    pub backend: ssd_model::BackendKind,
+    /// The diffusion networks' Mish in the model and compare suites: `burn` (burn's composition,
+    /// what every score so far was trained with) or `fused` (one pass on flex; `model.mish`).
+    #[arg(long, default_value = "burn", value_parser = parse_mish)]
+    pub mish: ssd_model::MishForm,
+    /// Where the PyTorch reference runs: `cpu`, or `cuda` (its first GPU).
+    #[arg(long, default_value = "cpu", value_parser = ["cpu", "cuda"])]
+    pub torch_device: String,
     /// Every measurement for a moment (the tiny network, 5 diffusion steps, small datasets,
     /// one repetition), into results/bench/smoke unless --out is given: CI runs it so that the
     /// benchmarks cannot rot. Its numbers mean nothing.
@@ -100,6 +111,8 @@ impl Args {
             plan_batches: self.plan_batches.clone(),
             n_timesteps: self.n_timesteps,
             data_parallel: self.data_parallel as usize,
+            backend: self.backend,
+            mish: self.mish,
         })
     }
 
@@ -122,6 +135,23 @@ impl Args {
             }
         }
         self
+    }
+}
+
+/// `burn` or `fused` (`--mish`).
+fn parse_mish(s: &str) -> Result<ssd_model::MishForm, String> {
+    match s {
+        "burn" => Ok(ssd_model::MishForm::Burn),
+        "fused" => Ok(ssd_model::MishForm::Fused),
+        _ => Err(format!("--mish {s:?}: expected burn or fused")),
+    }
+}
+
+/// The name `--mish` takes for `form`.
+fn mish_name(form: ssd_model::MishForm) -> &'static str {
+    match form {
+        ssd_model::MishForm::Burn => "burn",
+        ssd_model::MishForm::Fused => "fused",
     }
 }
 
@@ -269,6 +299,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             python,
             script: args.torch_script.clone(),
             torch_conv: args.torch_conv.clone(),
+            torch_device: args.torch_device.clone(),
         };
         let command = compare_command(&args);
         let md = crate::compare::run(&compare, command, &args.out)?;
@@ -288,13 +319,15 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.suite == Suite::Model {
         let model_args = args.model_args()?;
         let command = format!(
-            "cargo xtask bench -- --suite model --presets {} --repeats {} --train-steps {} --train-batch {} --plan-batches {} --data-parallel {}",
+            "cargo xtask bench -- --suite model --presets {} --repeats {} --train-steps {} --train-batch {} --plan-batches {} --data-parallel {} --backend {} --mish {}",
             args.presets.join(","),
             args.repeats,
             args.train_steps,
             args.train_batch,
             args.plan_batches.iter().map(|b| b.to_string()).collect::<Vec<_>>().join(","),
-            args.data_parallel
+            args.data_parallel,
+            args.backend,
+            mish_name(args.mish)
         );
         let md = crate::model::run(&model_args, command, &args.out)?;
         print!("\n{md}");
@@ -329,7 +362,7 @@ fn compare_command(args: &Args) -> String {
         format!(
             "cargo xtask bench -- --suite compare --presets {} --repeats {} --train-steps {} \
              --train-batch {} --plan-batches {} --ssd-profiles {} --eval-episodes {} \
-             --data-parallel {}",
+             --data-parallel {} --backend {} --torch-device {} --mish {}",
             args.presets.join(","),
             args.repeats,
             args.train_steps,
@@ -337,7 +370,10 @@ fn compare_command(args: &Args) -> String {
             args.plan_batches.iter().map(|b| b.to_string()).collect::<Vec<_>>().join(","),
             args.ssd_profiles.join(","),
             args.eval_episodes,
-            args.data_parallel
+            args.data_parallel,
+            args.backend,
+            args.torch_device,
+            mish_name(args.mish)
         )
     }
 }

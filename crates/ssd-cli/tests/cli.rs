@@ -101,6 +101,11 @@ fn a_backend_this_build_cannot_run_is_a_clear_error_before_any_work() {
         assert!(!wgpu.status.success());
         assert!(text(&wgpu).contains("--features wgpu"), "{}", text(&wgpu));
     }
+    if !cfg!(feature = "cuda") {
+        let cuda = train("cuda");
+        assert!(!cuda.status.success());
+        assert!(text(&cuda).contains("--features cuda"), "{}", text(&cuda));
+    }
     assert!(!text(&unknown).contains("panicked"));
     assert!(!dir.path().join("data/tiny.hdf5").exists(), "no dataset was generated");
 }

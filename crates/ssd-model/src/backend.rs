@@ -14,7 +14,7 @@ use burn::tensor::Device;
 
 use crate::error::ModelError;
 
-/// A burn backend this crate can run on (in configs: `"flex"`, `"ndarray"`, `"wgpu"`).
+/// A burn backend this crate can run on (in configs: `"flex"`, `"ndarray"`, `"wgpu"`, `"cuda"`).
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,
 )]
@@ -28,11 +28,15 @@ pub enum BackendKind {
     Ndarray,
     /// burn-wgpu (Vulkan, Metal, DX12; lavapipe on CPU-only machines). Needs the `wgpu` feature.
     Wgpu,
+    /// burn-cuda (NVIDIA GPUs; CubeCL's CUDA runtime, which loads the driver's libraries at run
+    /// time, so the build needs no CUDA toolkit). Needs the `cuda` feature.
+    Cuda,
 }
 
 impl BackendKind {
     /// Every backend, compiled in or not.
-    pub const ALL: [BackendKind; 3] = [BackendKind::Flex, BackendKind::Ndarray, BackendKind::Wgpu];
+    pub const ALL: [BackendKind; 4] =
+        [BackendKind::Flex, BackendKind::Ndarray, BackendKind::Wgpu, BackendKind::Cuda];
 
     /// The name used in configs and on the command line.
     pub fn name(self) -> &'static str {
@@ -40,6 +44,7 @@ impl BackendKind {
             BackendKind::Flex => "flex",
             BackendKind::Ndarray => "ndarray",
             BackendKind::Wgpu => "wgpu",
+            BackendKind::Cuda => "cuda",
         }
     }
 
@@ -48,20 +53,28 @@ impl BackendKind {
         match self {
             BackendKind::Flex | BackendKind::Ndarray => true,
             BackendKind::Wgpu => cfg!(feature = "wgpu"),
+            BackendKind::Cuda => cfg!(feature = "cuda"),
         }
     }
 
     /// The device for this backend, without autodiff (call `.autodiff()` on it to train).
     ///
     /// For wgpu the device is lazy: the adapter is picked on first use, by wgpu's heuristics
-    /// (override with `CUBECL_WGPU_DEFAULT_DEVICE`).
+    /// (override with `CUBECL_WGPU_DEFAULT_DEVICE`). For CUDA it is the first GPU.
     pub fn device(self) -> Result<Device, ModelError> {
         match self {
             BackendKind::Flex => Ok(Device::flex()),
             #[allow(deprecated)] // burn deprecates ndarray; users asked to keep it selectable
             BackendKind::Ndarray => Ok(Device::ndarray()),
             BackendKind::Wgpu => wgpu_device(),
+            BackendKind::Cuda => cuda_device(),
         }
+    }
+
+    /// Whether the backend runs on a GPU (its work is queued: wait with [`Device::sync`] before
+    /// reading a clock).
+    pub fn is_gpu(self) -> bool {
+        matches!(self, BackendKind::Wgpu | BackendKind::Cuda)
     }
 }
 
@@ -73,6 +86,16 @@ fn wgpu_device() -> Result<Device, ModelError> {
 #[cfg(not(feature = "wgpu"))]
 fn wgpu_device() -> Result<Device, ModelError> {
     Err(ModelError::BackendNotCompiled { backend: "wgpu", feature: "wgpu" })
+}
+
+#[cfg(feature = "cuda")]
+fn cuda_device() -> Result<Device, ModelError> {
+    Ok(Device::cuda(0))
+}
+
+#[cfg(not(feature = "cuda"))]
+fn cuda_device() -> Result<Device, ModelError> {
+    Err(ModelError::BackendNotCompiled { backend: "cuda", feature: "cuda" })
 }
 
 impl fmt::Display for BackendKind {
@@ -104,8 +127,8 @@ mod tests {
         for b in BackendKind::ALL {
             assert_eq!(b.name().parse::<BackendKind>().unwrap(), b);
         }
-        let err = "cuda".parse::<BackendKind>().unwrap_err().to_string();
-        assert!(err.contains("cuda") && err.contains("flex, ndarray, wgpu"), "{err}");
+        let err = "rocm".parse::<BackendKind>().unwrap_err().to_string();
+        assert!(err.contains("rocm") && err.contains("flex, ndarray, wgpu, cuda"), "{err}");
     }
 
     #[test]
@@ -125,5 +148,12 @@ mod tests {
     fn wgpu_without_the_feature_is_a_clear_error() {
         let err = BackendKind::Wgpu.device().unwrap_err().to_string();
         assert!(err.contains("--features wgpu"), "{err}");
+    }
+
+    #[cfg(not(feature = "cuda"))]
+    #[test]
+    fn cuda_without_the_feature_is_a_clear_error() {
+        let err = BackendKind::Cuda.device().unwrap_err().to_string();
+        assert!(err.contains("--features cuda"), "{err}");
     }
 }

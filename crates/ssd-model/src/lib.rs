@@ -12,7 +12,9 @@
 //! - [`Ema`]: the moving average of the weights used for planning;
 //! - [`checkpoint`]: safetensors files with the config and normaliser in the header;
 //! - [`reinitialize`]: seeded, backend-independent initial weights;
-//! - [`BackendKind`]: `flex` (default, pure-Rust CPU), `ndarray`, `wgpu` (feature `wgpu`).
+//! - [`MishForm`]: burn's Mish or a fused one-pass form on flex ([`fused_mish`]);
+//! - [`BackendKind`]: `flex` (default, pure-Rust CPU), `ndarray`, `wgpu` (feature `wgpu`),
+//!   `cuda` (feature `cuda`).
 //!
 //! This crate is pure maths on burn 0.22: it knows nothing of MuJoCo or HDF5. burn picks the
 //! backend by device at run time; train on `device.autodiff()`, sample on the plain device.
@@ -58,6 +60,9 @@
 //! # Crate features
 //!
 //! - `wgpu`: adds burn's wgpu backend ([`BackendKind::Wgpu`]).
+//! - `cuda`: adds burn's CUDA backend ([`BackendKind::Cuda`]); it builds without a CUDA toolkit
+//!   (but downloads Tracel's LLVM bundle from GitHub while it builds) and loads the driver's
+//!   libraries when a CUDA device is first used.
 #![deny(missing_docs)]
 
 mod backend;
@@ -66,6 +71,7 @@ mod diffusion;
 mod ema;
 mod error;
 mod init;
+mod mish;
 mod unet;
 
 pub use backend::BackendKind;
@@ -76,6 +82,7 @@ pub use diffusion::{
 pub use ema::{Ema, EmaConfig};
 pub use error::ModelError;
 pub use init::reinitialize;
+pub use mish::{MishBackend, MishForm, fused_mish};
 pub use unet::{
     ConditionPromptedUnet, PositionalEmbedding, TrajectoryShape, UnetConfig, UnetPreset,
 };

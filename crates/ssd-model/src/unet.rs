@@ -30,13 +30,14 @@
 
 use burn::module::{Module, Param};
 use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
-use burn::tensor::activation::{gelu, mish};
+use burn::tensor::activation::gelu;
 use burn::tensor::module::attention;
 use burn::tensor::ops::AttentionModuleOptions;
 use burn::tensor::{Device, Distribution, Tensor};
 use serde::{Deserialize, Serialize};
 
 use crate::error::ModelError;
+use crate::mish::MishForm;
 
 /// The sizes of the data the model generates: fixed by the environment and the horizon.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -103,6 +104,7 @@ impl UnetPreset {
                 positional: PositionalEmbedding::Learned,
                 conv_blocks: 1,
                 conv_kernel: 5,
+                mish: MishForm::Burn,
             },
             UnetPreset::Small => UnetConfig {
                 dim: 32,
@@ -113,6 +115,7 @@ impl UnetPreset {
                 positional: PositionalEmbedding::Learned,
                 conv_blocks: 1,
                 conv_kernel: 5,
+                mish: MishForm::Burn,
             },
             UnetPreset::Paper => UnetConfig {
                 dim: 128,
@@ -123,6 +126,7 @@ impl UnetPreset {
                 positional: PositionalEmbedding::Learned,
                 conv_blocks: 1,
                 conv_kernel: 5,
+                mish: MishForm::Burn,
             },
         }
     }
@@ -175,6 +179,11 @@ pub struct UnetConfig {
     /// Kernel size of those convolutions over the token axis (authors: 5; must be odd).
     #[serde(default = "default_conv_kernel")]
     pub conv_kernel: usize,
+    /// Which Mish the time embedding and the temporal blocks compute: burn's composition (the
+    /// scores so far were trained with it) or the fused one-pass form (flex; the same function,
+    /// rounded differently: see [`MishForm`]).
+    #[serde(default)]
+    pub mish: MishForm,
 }
 
 fn default_conv_kernel() -> usize {
@@ -257,7 +266,7 @@ impl UnetConfig {
         Ok(ConditionPromptedUnet {
             token_embed: linear(shape.token_dim(), dim, device),
             position,
-            time_embed: TimeEmbedding::new(dim, time_dim, device),
+            time_embed: TimeEmbedding::new(dim, time_dim, self.mish, device),
             value_embed: linear(1, dim, device),
             goal_embed: linear(shape.goal_dim, dim, device),
             down,
@@ -416,14 +425,17 @@ struct TimeEmbedding {
     first: Linear,
     second: Linear,
     features: usize,
+    #[module(skip)]
+    mish: MishForm,
 }
 
 impl TimeEmbedding {
-    fn new(features: usize, out: usize, device: &Device) -> Self {
+    fn new(features: usize, out: usize, mish: MishForm, device: &Device) -> Self {
         TimeEmbedding {
             first: linear(features, 4 * features, device),
             second: linear(4 * features, out, device),
             features,
+            mish,
         }
     }
 
@@ -437,7 +449,7 @@ impl TimeEmbedding {
         let freqs = Tensor::<1>::from_floats(freqs.as_slice(), &device).unsqueeze_dim::<2>(0);
         let args = timesteps.unsqueeze_dim::<2>(1) * freqs; // [B, half]
         let features = Tensor::cat(vec![args.clone().sin(), args.cos()], 1); // [B, features]
-        self.second.forward(mish(self.first.forward(features)))
+        self.second.forward(self.mish.apply(self.first.forward(features)))
     }
 }
 
@@ -463,7 +475,7 @@ impl Stage {
             time: linear(time_dim, width, device),
             prompt: linear(prompt_dim, width, device),
             convs: (0..config.conv_blocks)
-                .map(|_| ConvBlock::new(width, config.conv_kernel, device))
+                .map(|_| ConvBlock::new(width, config.conv_kernel, config.mish, device))
                 .collect(),
             layers: (0..config.depth)
                 .map(|_| TransformerLayer::new(width, config.heads, config.ff_mult, device))
@@ -500,24 +512,28 @@ struct ConvBlock {
     second: Linear,
     second_norm: LayerNorm,
     kernel: usize,
+    #[module(skip)]
+    mish: MishForm,
 }
 
 impl ConvBlock {
-    fn new(width: usize, kernel: usize, device: &Device) -> Self {
+    fn new(width: usize, kernel: usize, mish: MishForm, device: &Device) -> Self {
         ConvBlock {
             first: linear(kernel * width, width, device),
             first_norm: LayerNormConfig::new(width).init(device),
             second: linear(kernel * width, width, device),
             second_norm: LayerNormConfig::new(width).init(device),
             kernel,
+            mish,
         }
     }
 
     /// `x [B, L, w]`, `time [B, 1, w]` -> `[B, L, w]`.
     fn forward(&self, x: Tensor<3>, time: Tensor<3>) -> Tensor<3> {
-        let h = mish(self.first_norm.forward(temporal_conv(x.clone(), &self.first, self.kernel)));
+        let conv = |x, linear| temporal_conv(x, linear, self.kernel);
+        let h = self.mish.apply(self.first_norm.forward(conv(x.clone(), &self.first)));
         let h = h + time; // [B, L, w]
-        let h = mish(self.second_norm.forward(temporal_conv(h, &self.second, self.kernel)));
+        let h = self.mish.apply(self.second_norm.forward(conv(h, &self.second)));
         x + h
     }
 }

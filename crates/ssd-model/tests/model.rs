@@ -429,3 +429,29 @@ fn mismatched_batches_are_named_errors() {
         .to_string();
     assert!(err.contains("8 state"), "{err}");
 }
+
+#[test]
+fn the_fused_mish_computes_the_same_network_and_gradients_as_burns() {
+    // The small preset: Mish in the time embedding and in every temporal block.
+    let shape = maze_shape(8);
+    let device = BackendKind::Flex.device().unwrap().autodiff();
+    let diffusion = Diffusion::new(DiffusionConfig::default(), shape).unwrap();
+    let run = |mish: ssd_model::MishForm| {
+        let config = ssd_model::UnetConfig { mish, ..UnetPreset::Small.config() };
+        let model = reinitialize(config.init(&shape, &device).unwrap(), 3);
+        let (x, c) = batch(&shape, 3, &device);
+        let out = values(forward(&model, x.clone(), &c, 11.0));
+        let loss = diffusion.loss(&model, x, &c, &mut rng(5)).unwrap();
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        (out, flat(&model, &grads))
+    };
+    let (burn_out, burn_grads) = run(ssd_model::MishForm::Burn);
+    let (fused_out, fused_grads) = run(ssd_model::MishForm::Fused);
+    for (a, b) in fused_out.iter().zip(&burn_out) {
+        assert!((a - b).abs() < 1e-4, "output: fused {a} vs burn's {b}");
+    }
+    assert_eq!(fused_grads.len(), burn_grads.len());
+    for (a, b) in fused_grads.iter().zip(&burn_grads) {
+        assert!((a - b).abs() < 1e-4 * (1.0 + b.abs()), "gradient: fused {a} vs burn's {b}");
+    }
+}

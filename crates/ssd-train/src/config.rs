@@ -81,6 +81,11 @@ pub struct ModelConfig {
     /// Overrides the preset's temporal convolution kernel size.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub conv_kernel: Option<usize>,
+    /// Which Mish the network computes: `"burn"` (burn's composition; unset) or `"fused"` (one
+    /// pass forward and backward on flex, the same function rounded differently: faster, but a
+    /// run leaves the bit-identical path of one with burn's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mish: Option<ssd_model::MishForm>,
 }
 
 impl Default for ModelConfig {
@@ -95,6 +100,7 @@ impl Default for ModelConfig {
             positional: None,
             conv_blocks: None,
             conv_kernel: None,
+            mish: None,
         }
     }
 }
@@ -111,6 +117,7 @@ impl ModelConfig {
         c.positional = self.positional.unwrap_or(c.positional);
         c.conv_blocks = self.conv_blocks.unwrap_or(c.conv_blocks);
         c.conv_kernel = self.conv_kernel.unwrap_or(c.conv_kernel);
+        c.mish = self.mish.unwrap_or(c.mish);
         Ok(c)
     }
 }
@@ -249,7 +256,7 @@ pub struct TrainConfig {
     pub learning_rate: f64,
     /// Seed of the weights and of every iteration's noise.
     pub seed: u64,
-    /// `flex` (CPU, default), `ndarray` or `wgpu`.
+    /// `flex` (CPU, default), `ndarray`, `wgpu` or `cuda` (the last two need their features).
     pub backend: ssd_model::BackendKind,
     /// Write a metrics line every this many iterations.
     pub log_every: usize,
@@ -975,6 +982,17 @@ follower = "plan-actions"
         }
         let ok = c.resolve(None, &["eval.every_episodes=10".into()], path).unwrap();
         assert_eq!(ok.eval.every_episodes, Some(10));
+    }
+
+    #[test]
+    fn the_mish_form_reaches_the_network_and_bad_forms_are_named() {
+        let path = Path::new("x.toml");
+        let c = ExperimentConfig::parse(GOOD, path).unwrap();
+        assert_eq!(c.model.unet_config().unwrap().mish, ssd_model::MishForm::Burn);
+        let fused = c.resolve(None, &["model.mish=fused".into()], path).unwrap();
+        assert_eq!(fused.model.unet_config().unwrap().mish, ssd_model::MishForm::Fused);
+        let e = c.resolve(None, &["model.mish=fast".into()], path).unwrap_err().to_string();
+        assert!(e.contains("fast") && e.contains("fused"), "{e}");
     }
 
     #[test]

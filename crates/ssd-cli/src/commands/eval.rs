@@ -39,7 +39,7 @@ pub struct Args {
     #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
     pub sets: Vec<String>,
     /// The burn backend to plan on, short for `--set train.backend=NAME` (`flex`, `ndarray`,
-    /// `wgpu`).
+    /// `wgpu`, `cuda`).
     #[arg(long, value_name = "NAME")]
     pub backend: Option<String>,
     /// Seed of the episodes and of the sampling noise.

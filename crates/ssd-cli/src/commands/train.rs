@@ -13,8 +13,8 @@ pub struct Args {
     #[command(flatten)]
     pub experiment: super::ExperimentArgs,
     /// The burn backend, short for `--set train.backend=NAME`: `flex` (CPU, the default),
-    /// `ndarray` (CPU) or `wgpu` (GPU; build with `cargo build --release -p ssd-cli
-    /// --features wgpu`).
+    /// `ndarray` (CPU), `wgpu` or `cuda` (GPU; build with `cargo build --release -p ssd-cli
+    /// --features wgpu` or `--features cuda`).
     #[arg(long, value_name = "NAME")]
     pub backend: Option<String>,
     /// Run name: the run folder is `<runs>/<env>/<name>/` (letters, digits, `.`, `_` and `-`;
