@@ -88,7 +88,7 @@ pub struct Args {
     pub backend: ssd_model::BackendKind,
     /// The diffusion networks' Mish in the model and compare suites: `burn` (burn's composition,
     /// what every score so far was trained with) or `fused` (one pass on flex; `model.mish`).
-    #[arg(long, default_value = "burn", value_parser = parse_mish)]
+    #[arg(long, default_value = "burn")]
     pub mish: ssd_model::MishForm,
     /// Where the PyTorch reference runs: `cpu`, or `cuda` (its first GPU).
     #[arg(long, default_value = "cpu", value_parser = ["cpu", "cuda"])]
@@ -135,23 +135,6 @@ impl Args {
             }
         }
         self
-    }
-}
-
-/// `burn` or `fused` (`--mish`).
-fn parse_mish(s: &str) -> Result<ssd_model::MishForm, String> {
-    match s {
-        "burn" => Ok(ssd_model::MishForm::Burn),
-        "fused" => Ok(ssd_model::MishForm::Fused),
-        _ => Err(format!("--mish {s:?}: expected burn or fused")),
-    }
-}
-
-/// The name `--mish` takes for `form`.
-fn mish_name(form: ssd_model::MishForm) -> &'static str {
-    match form {
-        ssd_model::MishForm::Burn => "burn",
-        ssd_model::MishForm::Fused => "fused",
     }
 }
 
@@ -327,7 +310,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             args.plan_batches.iter().map(|b| b.to_string()).collect::<Vec<_>>().join(","),
             args.data_parallel,
             args.backend,
-            mish_name(args.mish)
+            args.mish
         );
         let md = crate::model::run(&model_args, command, &args.out)?;
         print!("\n{md}");
@@ -373,7 +356,7 @@ fn compare_command(args: &Args) -> String {
             args.data_parallel,
             args.backend,
             args.torch_device,
-            mish_name(args.mish)
+            args.mish
         )
     }
 }

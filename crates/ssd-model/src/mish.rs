@@ -40,12 +40,36 @@ pub enum MishForm {
 }
 
 impl MishForm {
+    /// The name used in configs and on command lines (`burn`, `fused`).
+    pub fn name(self) -> &'static str {
+        match self {
+            MishForm::Burn => "burn",
+            MishForm::Fused => "fused",
+        }
+    }
+
     /// Mish of `x` in this form.
     pub fn apply<const D: usize>(self, x: Tensor<D>) -> Tensor<D> {
         match self {
             MishForm::Burn => burn::tensor::activation::mish(x),
             MishForm::Fused => fused_mish(x),
         }
+    }
+}
+
+impl std::fmt::Display for MishForm {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for MishForm {
+    type Err = crate::ModelError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        [MishForm::Burn, MishForm::Fused].into_iter().find(|m| m.name() == s).ok_or_else(|| {
+            crate::ModelError::InvalidConfig(format!("mish {s:?}: expected burn or fused"))
+        })
     }
 }
 
