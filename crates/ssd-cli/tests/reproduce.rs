@@ -137,6 +137,28 @@ fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
         serde_json::from_str(&std::fs::read_to_string(&record).unwrap()).unwrap();
     assert_eq!(r["one_plan"], one_plan);
     assert_eq!(std::fs::read_to_string(results.join("tables.tex")).unwrap(), tex);
+
+    // The complete runs are kept beside the tables without their checkpoints, so that a fresh
+    // clone (no run folders) resumes the grid from the committed results: nothing to do again.
+    let kept = results.join("runs/maze2d-umaze/smoke-seed0");
+    for file in ["reproduce.json", "config.toml", "metrics.jsonl", "eval/plans.json"] {
+        assert!(kept.join(file).is_file(), "kept {file}");
+    }
+    assert!(!kept.join("checkpoints").exists());
+    assert!(results.join("runs/fetch-push/gofar-smoke-seed1/fetch-run.json").is_file());
+    std::fs::rename(dir.path().join("runs"), dir.path().join("runs-before")).unwrap();
+    // One kept copy made with another config than the grid's now is trained anew.
+    let stale = results.join("runs/fetch-push/smoke-seed0/config.toml");
+    let config = std::fs::read_to_string(&stale).unwrap();
+    std::fs::write(&stale, config.replace("episodes = 4", "episodes = 3")).unwrap();
+    let fresh = ssd(dir.path(), &flags);
+    let t = text(&fresh);
+    assert!(fresh.status.success(), "{t}");
+    assert!(t.contains("83 complete run(s) restored"), "{t}");
+    assert!(t.contains("83 complete, 1 to do") && t.contains("trained anew"), "{t}");
+    assert!(std::fs::read_to_string(&stale).unwrap().contains("episodes = 4"), "replaced");
+    assert!(dir.path().join("runs/fetch-push/smoke-seed0/checkpoints").is_dir(), "retrained");
+    assert!(!dir.path().join("runs/fetch-push/smoke-seed1/checkpoints").exists(), "restored");
 }
 
 #[test]

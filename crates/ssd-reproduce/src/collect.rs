@@ -35,7 +35,8 @@ struct Gathered {
 
 /// Aggregates the complete runs into `results`: `tables.md` (headed by `command`, the command
 /// that made them, and the machine), `tables.tex`, `summary.md`, `observations.json`, the
-/// figures and the runs' configs. A grid with no complete run is an error.
+/// figures and the runs' configs, and keeps each complete run's files under `results/runs/`
+/// ([`crate::keep`]). A grid with no complete run is an error.
 pub fn collect(
     grid: &Grid,
     runs: &[RunSpec],
@@ -68,14 +69,17 @@ pub fn collect(
         std::fs::write(&path, text).map_err(io(&path))?;
     }
     write_reports(&results.join("observations.json"), &g.observations)?;
+    let kept = crate::keep::keep(grid, runs, results)?;
     let figures = results.join("figures");
     let written = draw_figures(&g, &figures);
     tracing::info!(
-        "wrote {} and {written} figure files under {} ({} of {} runs complete)",
+        "wrote {} and {written} figure files under {} ({} of {} runs complete; {kept} kept \
+         under {})",
         results.join("tables.md").display(),
         figures.display(),
         g.records.len(),
-        runs.len()
+        runs.len(),
+        results.join("runs").display()
     );
     Ok(Collected { complete: g.records.len(), missing: g.missing })
 }

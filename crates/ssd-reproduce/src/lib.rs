@@ -13,6 +13,8 @@
 //! - [`launch`]: the pending tasks as child processes ([`launch::run_local`]) or Slurm job
 //!   arrays ([`launch::submit_slurm`]);
 //! - [`collect::collect`]: the complete runs as the paper's tables and the figures;
+//! - [`keep`]: the complete runs' small files kept beside the tables (committed with them) and
+//!   restored on a fresh clone, so that the grid resumes where it stopped;
 //! - [`diagnose`]: why a Maze2D run plans as it does (its critic's reach, its first plans).
 //!
 //! # Example
@@ -45,6 +47,7 @@ pub mod collect;
 pub mod diagnose;
 mod error;
 mod grid;
+pub mod keep;
 pub mod launch;
 mod reproduce;
 pub mod task;

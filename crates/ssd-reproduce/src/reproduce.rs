@@ -63,6 +63,14 @@ pub enum Outcome {
 /// Runs the pending tasks of `r.grid` (complete runs are skipped) and collects the tables.
 pub fn reproduce(r: &Reproduction, progress: &dyn Progress) -> Result<Outcome, ReproduceError> {
     let runs = r.grid.runs()?;
+    let restored = crate::keep::restore(&r.grid, &runs, &r.results)?;
+    if restored.restored > 0 {
+        tracing::info!(
+            "reproduce-tables: {} complete run(s) restored from {}",
+            restored.restored,
+            r.results.join("runs").display()
+        );
+    }
     if !r.collect_only {
         let pending: Vec<_> = runs
             .iter()

@@ -318,7 +318,19 @@ fn latest_checkpoint(run: &RunDir) -> Result<std::path::PathBuf, ReproduceError>
 /// config needs one (SSD's, planning with several candidates; records from before that
 /// evaluation existed get it as a task).
 pub fn is_done(grid: &Grid, spec: &RunSpec) -> Result<bool, ReproduceError> {
-    let Some(record) = spec.record()? else { return Ok(false) };
+    match spec.record()? {
+        Some(record) => record_is_complete(grid, spec, &record),
+        None => Ok(false),
+    }
+}
+
+/// Whether `record` completes `spec`'s run: it has the one-plan evaluation where the run's
+/// config needs one.
+pub fn record_is_complete(
+    grid: &Grid,
+    spec: &RunSpec,
+    record: &RunRecord,
+) -> Result<bool, ReproduceError> {
     let config = grid.config(spec)?;
     let several = config.eval.plan_candidates.unwrap_or(1) > 1;
     let maze = matches!(config.env_kind(), EnvKind::Maze2d(_));
