@@ -22,15 +22,6 @@ pub fn kept_dir(results: &Path, spec: &RunSpec) -> PathBuf {
     results.join("runs").join(&spec.experiment).join(&spec.name)
 }
 
-/// What a restoration did.
-#[derive(Debug, Default, PartialEq, Eq)]
-pub struct Restored {
-    /// Runs restored from their kept copies.
-    pub restored: usize,
-    /// Kept copies left alone: made with another config than the grid's now.
-    pub stale: Vec<PathBuf>,
-}
-
 /// Copies each complete run of `runs` (its files, not its checkpoints) to its kept folder under
 /// `results`; how many it kept. A run without a `config.toml` of its own (the baselines trained
 /// in one go) is kept with the config the grid resolves for it.
@@ -52,9 +43,10 @@ pub fn keep(grid: &Grid, runs: &[RunSpec], results: &Path) -> Result<usize, Repr
 }
 
 /// Restores every run of `runs` whose folder does not exist from its kept copy under `results`,
-/// where the copy is complete and was made with the config the grid resolves for the run now.
-pub fn restore(grid: &Grid, runs: &[RunSpec], results: &Path) -> Result<Restored, ReproduceError> {
-    let mut outcome = Restored::default();
+/// where the copy is complete and was made with the config the grid resolves for the run now;
+/// how many it restored.
+pub fn restore(grid: &Grid, runs: &[RunSpec], results: &Path) -> Result<usize, ReproduceError> {
+    let mut restored = 0;
     for spec in runs {
         let from = kept_dir(results, spec);
         if spec.dir.exists() || !from.join("reproduce.json").exists() {
@@ -69,14 +61,13 @@ pub fn restore(grid: &Grid, runs: &[RunSpec], results: &Path) -> Result<Restored
                 from.display(),
                 spec.dir.display()
             );
-            outcome.stale.push(from);
             continue;
         }
         copy_files(&from, &spec.dir)?;
         tracing::info!("{}: restored from {}", spec.dir.display(), from.display());
-        outcome.restored += 1;
+        restored += 1;
     }
-    Ok(outcome)
+    Ok(restored)
 }
 
 /// Whether the kept copy in `dir` was made with the config the grid resolves for `spec` now.

@@ -64,10 +64,9 @@ pub enum Outcome {
 pub fn reproduce(r: &Reproduction, progress: &dyn Progress) -> Result<Outcome, ReproduceError> {
     let runs = r.grid.runs()?;
     let restored = crate::keep::restore(&r.grid, &runs, &r.results)?;
-    if restored.restored > 0 {
+    if restored > 0 {
         tracing::info!(
-            "reproduce-tables: {} complete run(s) restored from {}",
-            restored.restored,
+            "reproduce-tables: {restored} complete run(s) restored from {}",
             r.results.join("runs").display()
         );
     }
