@@ -244,7 +244,7 @@ fn run_case(args: &CompareArgs, case: Case) -> anyhow::Result<CaseResult> {
             let name = format!(
                 "train step (loss + backward + Adam), {}, batch {b}{}",
                 preset.name(),
-                variant(args.model.data_parallel, args.model.mish)
+                variant(args.model.data_parallel, args.model.kernels())
             );
             let (_, parameters, ms) = train_steps(
                 &args.model.unet(preset),
@@ -263,7 +263,7 @@ fn run_case(args: &CompareArgs, case: Case) -> anyhow::Result<CaseResult> {
                 "plan: {}-step sampling, {}, batch {pb}{}",
                 args.model.n_timesteps,
                 preset.name(),
-                variant(args.model.data_parallel.min(pb), args.model.mish)
+                variant(args.model.data_parallel.min(pb), args.model.kernels())
             );
             let planner = args.model.unet(preset).init(&shape, &device)?;
             let parameters = planner.num_params();
@@ -278,7 +278,7 @@ fn run_case(args: &CompareArgs, case: Case) -> anyhow::Result<CaseResult> {
                 "SSD iteration (critic + diffusion + EMA), {profile} profile ({}, batch {}){}",
                 config.model.preset.name(),
                 config.sampler.batch_size,
-                variant(config.train.data_parallel, args.model.mish)
+                variant(config.train.data_parallel, args.model.kernels())
             );
             let c = &config.critic;
             let spec = json!({

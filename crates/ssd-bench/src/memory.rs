@@ -27,7 +27,7 @@ pub fn run(steps: (usize, usize), command: String, out: &Path) -> anyhow::Result
     let (mut config, _, prepared) = crate::model::bench_ssd(
         Some("smoke"),
         20_000,
-        (1, ssd_model::BackendKind::Flex, ssd_model::MishForm::Burn),
+        (1, ssd_model::BackendKind::Flex, crate::model::Kernels::default()),
     )?;
     config.train.steps = steps.1;
     config.train.log_every = (steps.0 / 10).max(1);

@@ -12,7 +12,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use ssd_model::{
-    BackendKind, Conditions, Diffusion, DiffusionConfig, MishForm, TrajectoryShape, UnetPreset,
+    BackendKind, Conditions, Diffusion, DiffusionConfig, KernelForm, TrajectoryShape, UnetPreset,
 };
 
 /// What to measure (also the model half of the compare suite's arguments).
@@ -40,23 +40,47 @@ pub struct ModelBenchArgs {
     pub backend: BackendKind,
     /// The networks' Mish (`model.mish`): burn's or the fused form.
     #[serde(default)]
-    pub mish: MishForm,
+    pub mish: KernelForm,
+    /// The temporal convolutions' im2col (`model.im2col`): burn's or the fused form.
+    #[serde(default)]
+    pub im2col: KernelForm,
+    /// The transformer layers' self-attention (`model.attention`): burn's or the fused form.
+    #[serde(default)]
+    pub attention: KernelForm,
+}
+
+/// The forms of the networks' fusable ops in a benchmark case (`model.mish`, `model.im2col`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub(crate) struct Kernels {
+    pub mish: KernelForm,
+    pub im2col: KernelForm,
+    pub attention: KernelForm,
 }
 
 impl ModelBenchArgs {
-    /// The preset's network with this benchmark's Mish.
+    /// The preset's network with this benchmark's kernel forms.
     pub fn unet(&self, preset: UnetPreset) -> ssd_model::UnetConfig {
-        ssd_model::UnetConfig { mish: self.mish, ..preset.config() }
+        ssd_model::UnetConfig {
+            mish: self.mish,
+            im2col: self.im2col,
+            attention: self.attention,
+            ..preset.config()
+        }
     }
 
-    /// What the SSD-iteration cases run with: slices, backend, Mish.
-    pub fn setup(&self) -> Setup {
-        (self.data_parallel, self.backend, self.mish)
+    /// The forms of the fusable ops.
+    pub(crate) fn kernels(&self) -> Kernels {
+        Kernels { mish: self.mish, im2col: self.im2col, attention: self.attention }
+    }
+
+    /// What the SSD-iteration cases run with: slices, backend, kernel forms.
+    pub(crate) fn setup(&self) -> Setup {
+        (self.data_parallel, self.backend, self.kernels())
     }
 }
 
-/// Data-parallel slices, the backend and the Mish of an SSD-iteration case.
-pub(crate) type Setup = (usize, BackendKind, MishForm);
+/// Data-parallel slices, the backend and the kernel forms of an SSD-iteration case.
+pub(crate) type Setup = (usize, BackendKind, Kernels);
 
 fn one() -> usize {
     1
@@ -67,10 +91,14 @@ pub(crate) fn slices(n: usize) -> String {
     if n > 1 { format!(", {n} data-parallel slices") } else { String::new() }
 }
 
-/// [`slices`], then `", fused Mish"` where the networks use it, for a row's name.
-pub(crate) fn variant(n: usize, mish: MishForm) -> String {
-    let note = if mish == MishForm::Fused { ", fused Mish" } else { "" };
-    format!("{}{note}", slices(n))
+/// [`slices`], then `", fused Mish"`, `", fused im2col"` and `", fused attention"` where the
+/// networks use them, for a row's name.
+pub(crate) fn variant(n: usize, kernels: Kernels) -> String {
+    let fused = |form, what| if form == KernelForm::Fused { what } else { "" };
+    let (mish, im2col) =
+        (fused(kernels.mish, ", fused Mish"), fused(kernels.im2col, ", fused im2col"));
+    let attention = fused(kernels.attention, ", fused attention");
+    format!("{}{mish}{im2col}{attention}", slices(n))
 }
 
 #[derive(Debug, Serialize)]
@@ -152,7 +180,7 @@ pub fn run(args: &ModelBenchArgs, command: String, out: &Path) -> anyhow::Result
             parameters,
             what: format!(
                 "train step (loss + backward + Adam), batch {b}{}",
-                variant(args.data_parallel, args.mish)
+                variant(args.data_parallel, args.kernels())
             ),
             backend: backend.name(),
             ms_median,
@@ -172,7 +200,7 @@ pub fn run(args: &ModelBenchArgs, command: String, out: &Path) -> anyhow::Result
                 what: format!(
                     "plan: {}-step sampling, batch {pb}{}",
                     args.n_timesteps,
-                    variant(args.data_parallel.min(pb), args.mish)
+                    variant(args.data_parallel.min(pb), args.kernels())
                 ),
                 backend: backend.name(),
                 ms_median,
@@ -295,7 +323,7 @@ pub(crate) fn plan_ms(
 pub(crate) fn bench_ssd(
     profile: Option<&str>,
     samples: usize,
-    (data_parallel, backend, mish): Setup,
+    (data_parallel, backend, kernels): Setup,
 ) -> anyhow::Result<(
     ssd_train::config::ExperimentConfig,
     ssd_train::algorithm::Ssd,
@@ -313,7 +341,9 @@ pub(crate) fn bench_ssd(
     config.train.data_parallel = data_parallel;
     config.eval.data_parallel = data_parallel;
     config.train.backend = backend;
-    config.model.mish = Some(mish);
+    config.model.mish = Some(kernels.mish);
+    config.model.im2col = Some(kernels.im2col);
+    config.model.attention = Some(kernels.attention);
     let collect =
         Maze2dCollectConfig { n_samples: samples, ..Maze2dCollectConfig::d4rl(MazeLayout::Umaze) };
     let data = maze2d_dataset(collect_maze2d(&collect, usize::MAX, |_| {})?);
@@ -371,7 +401,7 @@ fn ssd_iteration_rows(args: &ModelBenchArgs) -> anyhow::Result<Vec<Row>> {
         what: format!(
             "SSD iteration (critic + diffusion + EMA), quick profile, batch {}{}",
             config.sampler.batch_size,
-            variant(args.data_parallel, args.mish)
+            variant(args.data_parallel, args.kernels())
         ),
         backend: args.backend.name(),
         ms_median,

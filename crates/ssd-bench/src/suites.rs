@@ -89,7 +89,17 @@ pub struct Args {
     /// The diffusion networks' Mish in the model and compare suites: `burn` (burn's composition,
     /// what every score so far was trained with) or `fused` (one pass on flex; `model.mish`).
     #[arg(long, default_value = "burn")]
-    pub mish: ssd_model::MishForm,
+    pub mish: ssd_model::KernelForm,
+    /// The diffusion networks' im2col in the model and compare suites: `burn` (burn's
+    /// composition, what every score so far was trained with) or `fused` (one pass forward and
+    /// backward on flex; `model.im2col`).
+    #[arg(long, default_value = "burn")]
+    pub im2col: ssd_model::KernelForm,
+    /// The diffusion networks' self-attention in the model and compare suites: `burn` (burn's
+    /// attention op, what every score so far was trained with) or `fused` (one pass per row
+    /// forward and backward on flex; `model.attention`).
+    #[arg(long, default_value = "burn")]
+    pub attention: ssd_model::KernelForm,
     /// Where the PyTorch reference runs: `cpu`, or `cuda` (its first GPU).
     #[arg(long, default_value = "cpu", value_parser = ["cpu", "cuda"])]
     pub torch_device: String,
@@ -113,6 +123,8 @@ impl Args {
             data_parallel: self.data_parallel as usize,
             backend: self.backend,
             mish: self.mish,
+            im2col: self.im2col,
+            attention: self.attention,
         })
     }
 
@@ -302,7 +314,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.suite == Suite::Model {
         let model_args = args.model_args()?;
         let command = format!(
-            "cargo xtask bench -- --suite model --presets {} --repeats {} --train-steps {} --train-batch {} --plan-batches {} --data-parallel {} --backend {} --mish {}",
+            "cargo xtask bench -- --suite model --presets {} --repeats {} --train-steps {} --train-batch {} --plan-batches {} --data-parallel {} --backend {} --mish {} --im2col {} --attention {}",
             args.presets.join(","),
             args.repeats,
             args.train_steps,
@@ -310,7 +322,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             args.plan_batches.iter().map(|b| b.to_string()).collect::<Vec<_>>().join(","),
             args.data_parallel,
             args.backend,
-            args.mish
+            args.mish,
+            args.im2col,
+            args.attention
         );
         let md = crate::model::run(&model_args, command, &args.out)?;
         print!("\n{md}");
@@ -345,7 +359,7 @@ fn compare_command(args: &Args) -> String {
         format!(
             "cargo xtask bench -- --suite compare --presets {} --repeats {} --train-steps {} \
              --train-batch {} --plan-batches {} --ssd-profiles {} --eval-episodes {} \
-             --data-parallel {} --backend {} --torch-device {} --mish {}",
+             --data-parallel {} --backend {} --torch-device {} --mish {} --im2col {} --attention {}",
             args.presets.join(","),
             args.repeats,
             args.train_steps,
@@ -356,7 +370,9 @@ fn compare_command(args: &Args) -> String {
             args.data_parallel,
             args.backend,
             args.torch_device,
-            args.mish
+            args.mish,
+            args.im2col,
+            args.attention
         )
     }
 }

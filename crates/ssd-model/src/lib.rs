@@ -12,7 +12,9 @@
 //! - [`Ema`]: the moving average of the weights used for planning;
 //! - [`checkpoint`]: safetensors files with the config and normaliser in the header;
 //! - [`reinitialize`]: seeded, backend-independent initial weights;
-//! - [`MishForm`]: burn's Mish or a fused one-pass form on flex ([`fused_mish`]);
+//! - [`KernelForm`]: burn's composition of an op or our fused kernel on flex, for Mish
+//!   ([`fused_mish`]), the temporal convolution's im2col ([`temporal_im2col`]) and multi-head
+//!   self-attention ([`multi_head_attention`]);
 //! - [`BackendKind`]: `flex` (default, pure-Rust CPU), `ndarray`, `wgpu` (feature `wgpu`),
 //!   `cuda` (feature `cuda`).
 //!
@@ -65,15 +67,19 @@
 //!   libraries when a CUDA device is first used.
 #![deny(missing_docs)]
 
+mod attention;
 mod backend;
 pub mod checkpoint;
 mod diffusion;
 mod ema;
 mod error;
+mod im2col;
 mod init;
+mod kernel;
 mod mish;
 mod unet;
 
+pub use attention::{AttentionBackend, multi_head_attention};
 pub use backend::BackendKind;
 pub use diffusion::{
     ActionWeightSteps, ClassifierGuide, Conditions, Diffusion, DiffusionConfig, Guidance,
@@ -81,8 +87,10 @@ pub use diffusion::{
 };
 pub use ema::{Ema, EmaConfig};
 pub use error::ModelError;
+pub use im2col::{Im2colBackend, temporal_im2col};
 pub use init::reinitialize;
-pub use mish::{MishBackend, MishForm, fused_mish};
+pub use kernel::KernelForm;
+pub use mish::{MishBackend, fused_mish, mish};
 pub use unet::{
     ConditionPromptedUnet, PositionalEmbedding, TrajectoryShape, UnetConfig, UnetPreset,
 };

@@ -14,7 +14,10 @@ use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::{Autodiff, Backend, Dispatch, Flex, backend_extension, tensor::FloatTensor};
-use burn::tensor::{Device, Tensor};
+use burn::tensor::Tensor;
+
+use crate::KernelForm;
+use crate::kernel::on_flex;
 
 /// Passes of the fused kernels (forward and backward) so far, so that tests can tell they ran.
 #[cfg(test)]
@@ -25,57 +28,17 @@ fn count_pass() {
     FUSED_PASSES.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
 }
 
-/// Which Mish a network computes (`model.mish` in configs).
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,
-)]
-#[serde(rename_all = "lowercase")]
-pub enum MishForm {
-    /// burn's composition (`burn::tensor::activation::mish`): the scores of the README were
-    /// trained with it.
-    #[default]
-    Burn,
-    /// One fused pass forward and backward on flex (see the module docs); burn's elsewhere.
-    Fused,
-}
-
-impl MishForm {
-    /// The name used in configs and on command lines (`burn`, `fused`).
-    pub fn name(self) -> &'static str {
-        match self {
-            MishForm::Burn => "burn",
-            MishForm::Fused => "fused",
-        }
-    }
-
-    /// Mish of `x` in this form.
-    pub fn apply<const D: usize>(self, x: Tensor<D>) -> Tensor<D> {
-        match self {
-            MishForm::Burn => burn::tensor::activation::mish(x),
-            MishForm::Fused => fused_mish(x),
-        }
-    }
-}
-
-impl std::fmt::Display for MishForm {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for MishForm {
-    type Err = crate::ModelError;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        [MishForm::Burn, MishForm::Fused].into_iter().find(|m| m.name() == s).ok_or_else(|| {
-            crate::ModelError::InvalidConfig(format!("mish {s:?}: expected burn or fused"))
-        })
+/// Mish of `x` in `form`.
+pub fn mish<const D: usize>(x: Tensor<D>, form: KernelForm) -> Tensor<D> {
+    match form {
+        KernelForm::Burn => burn::tensor::activation::mish(x),
+        KernelForm::Fused => fused_mish(x),
     }
 }
 
 /// The fused Mish (flex; burn's on other backends).
 pub fn fused_mish<const D: usize>(x: Tensor<D>) -> Tensor<D> {
-    if x.device().without_autodiff() != Device::flex() {
+    if !on_flex(&x.device()) {
         return burn::tensor::activation::mish(x);
     }
     Tensor::from_dispatch(<Dispatch as MishBackend>::fused_mish(x.into_dispatch()))
@@ -176,6 +139,14 @@ mod tests {
     use crate::BackendKind;
     use burn::tensor::TensorData;
 
+    fn mish_fused_form<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+        mish(x, KernelForm::Fused)
+    }
+
+    fn mish_burn_form<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+        mish(x, KernelForm::Burn)
+    }
+
     fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
         t.into_data().try_to_vec::<f32>().unwrap()
     }
@@ -194,8 +165,8 @@ mod tests {
         let x = || Tensor::<1>::from_data(TensorData::new(values.clone(), [n]), &device);
         let (ours_x, theirs_x) = (x().require_grad(), x().require_grad());
         let passes = FUSED_PASSES.load(std::sync::atomic::Ordering::SeqCst);
-        let ours = MishForm::Fused.apply(ours_x.clone());
-        let theirs = MishForm::Burn.apply(theirs_x.clone());
+        let ours = mish_fused_form(ours_x.clone());
+        let theirs = mish_burn_form(theirs_x.clone());
         close(&to_vec(ours.clone().detach()), &to_vec(theirs.clone().detach()), &values, "mish");
         // A weighted sum, so that the upstream gradient is not all ones.
         let weights = Tensor::<1>::from_data(
@@ -219,10 +190,10 @@ mod tests {
         let device = BackendKind::Flex.device().unwrap();
         let x = Tensor::<2>::from_floats([[-3.0, 0.0], [1.0, 25.0]], &device);
         let t = x.clone().transpose(); // a strided view
-        let fused = to_vec(MishForm::Fused.apply(t.clone()));
-        let burns = to_vec(MishForm::Burn.apply(t));
+        let fused = to_vec(mish_fused_form(t.clone()));
+        let burns = to_vec(mish_burn_form(t));
         close(&fused, &burns, &[-3.0, 1.0, 0.0, 25.0], "mish of a transposed tensor");
-        assert_eq!(MishForm::Fused.apply(x).dims(), [2, 2]);
+        assert_eq!(mish_fused_form(x).dims(), [2, 2]);
     }
 
     #[test]
@@ -230,6 +201,6 @@ mod tests {
         #[allow(deprecated)]
         let device = BackendKind::Ndarray.device().unwrap();
         let x = Tensor::<1>::from_floats([-1.0, 0.5, 2.0], &device);
-        assert_eq!(to_vec(MishForm::Fused.apply(x.clone())), to_vec(MishForm::Burn.apply(x)));
+        assert_eq!(to_vec(mish_fused_form(x.clone())), to_vec(mish_burn_form(x)));
     }
 }

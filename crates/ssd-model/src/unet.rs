@@ -31,13 +31,11 @@
 use burn::module::{Module, Param};
 use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::tensor::activation::gelu;
-use burn::tensor::module::attention;
-use burn::tensor::ops::AttentionModuleOptions;
 use burn::tensor::{Device, Distribution, Tensor};
 use serde::{Deserialize, Serialize};
 
 use crate::error::ModelError;
-use crate::mish::MishForm;
+use crate::{KernelForm, mish, multi_head_attention, temporal_im2col};
 
 /// The sizes of the data the model generates: fixed by the environment and the horizon.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -104,7 +102,9 @@ impl UnetPreset {
                 positional: PositionalEmbedding::Learned,
                 conv_blocks: 1,
                 conv_kernel: 5,
-                mish: MishForm::Burn,
+                mish: KernelForm::Burn,
+                im2col: KernelForm::Burn,
+                attention: KernelForm::Burn,
             },
             UnetPreset::Small => UnetConfig {
                 dim: 32,
@@ -115,7 +115,9 @@ impl UnetPreset {
                 positional: PositionalEmbedding::Learned,
                 conv_blocks: 1,
                 conv_kernel: 5,
-                mish: MishForm::Burn,
+                mish: KernelForm::Burn,
+                im2col: KernelForm::Burn,
+                attention: KernelForm::Burn,
             },
             UnetPreset::Paper => UnetConfig {
                 dim: 128,
@@ -126,7 +128,9 @@ impl UnetPreset {
                 positional: PositionalEmbedding::Learned,
                 conv_blocks: 1,
                 conv_kernel: 5,
-                mish: MishForm::Burn,
+                mish: KernelForm::Burn,
+                im2col: KernelForm::Burn,
+                attention: KernelForm::Burn,
             },
         }
     }
@@ -181,9 +185,17 @@ pub struct UnetConfig {
     pub conv_kernel: usize,
     /// Which Mish the time embedding and the temporal blocks compute: burn's composition (the
     /// scores so far were trained with it) or the fused one-pass form (flex; the same function,
-    /// rounded differently: see [`MishForm`]).
+    /// rounded differently: see [`KernelForm`]).
     #[serde(default)]
-    pub mish: MishForm,
+    pub mish: KernelForm,
+    /// Which im2col the temporal blocks compute: burn's composition or the fused one-pass form
+    /// (flex; exact forward, its backward summed in another order: see [`temporal_im2col`]).
+    #[serde(default)]
+    pub im2col: KernelForm,
+    /// Which self-attention the transformer layers compute: burn's (permuted views and burn's
+    /// attention op) or the fused one-pass form (flex; see [`multi_head_attention`]).
+    #[serde(default)]
+    pub attention: KernelForm,
 }
 
 fn default_conv_kernel() -> usize {
@@ -426,11 +438,11 @@ struct TimeEmbedding {
     second: Linear,
     features: usize,
     #[module(skip)]
-    mish: MishForm,
+    mish: KernelForm,
 }
 
 impl TimeEmbedding {
-    fn new(features: usize, out: usize, mish: MishForm, device: &Device) -> Self {
+    fn new(features: usize, out: usize, mish: KernelForm, device: &Device) -> Self {
         TimeEmbedding {
             first: linear(features, 4 * features, device),
             second: linear(4 * features, out, device),
@@ -449,7 +461,7 @@ impl TimeEmbedding {
         let freqs = Tensor::<1>::from_floats(freqs.as_slice(), &device).unsqueeze_dim::<2>(0);
         let args = timesteps.unsqueeze_dim::<2>(1) * freqs; // [B, half]
         let features = Tensor::cat(vec![args.clone().sin(), args.cos()], 1); // [B, features]
-        self.second.forward(self.mish.apply(self.first.forward(features)))
+        self.second.forward(mish(self.first.forward(features), self.mish))
     }
 }
 
@@ -474,11 +486,9 @@ impl Stage {
         Stage {
             time: linear(time_dim, width, device),
             prompt: linear(prompt_dim, width, device),
-            convs: (0..config.conv_blocks)
-                .map(|_| ConvBlock::new(width, config.conv_kernel, config.mish, device))
-                .collect(),
+            convs: (0..config.conv_blocks).map(|_| ConvBlock::new(width, config, device)).collect(),
             layers: (0..config.depth)
-                .map(|_| TransformerLayer::new(width, config.heads, config.ff_mult, device))
+                .map(|_| TransformerLayer::new(width, config, device))
                 .collect(),
         }
     }
@@ -503,8 +513,8 @@ impl Stage {
 /// A residual temporal block (Diffuser's, as in the authors' stages):
 /// `x + Mish(LN(conv(Mish(LN(conv(x))) + time)))`, each `conv` over the token axis with kernel
 /// `k` and zero padding, written as a linear map of the `k` neighbouring tokens (an explicit
-/// im2col, so it runs on the fast matrix product of every backend). LayerNorm over each token's
-/// channels stands in for the authors' GroupNorm(8).
+/// im2col, [`temporal_im2col`], so it runs on the fast matrix product of every backend).
+/// LayerNorm over each token's channels stands in for the authors' GroupNorm(8).
 #[derive(Module, Debug)]
 struct ConvBlock {
     first: Linear,
@@ -513,40 +523,35 @@ struct ConvBlock {
     second_norm: LayerNorm,
     kernel: usize,
     #[module(skip)]
-    mish: MishForm,
+    mish: KernelForm,
+    #[module(skip)]
+    im2col: KernelForm,
 }
 
 impl ConvBlock {
-    fn new(width: usize, kernel: usize, mish: MishForm, device: &Device) -> Self {
+    fn new(width: usize, config: &UnetConfig, device: &Device) -> Self {
+        let kernel = config.conv_kernel;
         ConvBlock {
             first: linear(kernel * width, width, device),
             first_norm: LayerNormConfig::new(width).init(device),
             second: linear(kernel * width, width, device),
             second_norm: LayerNormConfig::new(width).init(device),
             kernel,
-            mish,
+            mish: config.mish,
+            im2col: config.im2col,
         }
     }
 
     /// `x [B, L, w]`, `time [B, 1, w]` -> `[B, L, w]`.
     fn forward(&self, x: Tensor<3>, time: Tensor<3>) -> Tensor<3> {
-        let conv = |x, linear| temporal_conv(x, linear, self.kernel);
-        let h = self.mish.apply(self.first_norm.forward(conv(x.clone(), &self.first)));
+        // `[B, L, w] -> [B, L, k w] -> Linear -> [B, L, w']`.
+        let conv =
+            |x, linear: &Linear| linear.forward(temporal_im2col(x, self.kernel, self.im2col));
+        let h = mish(self.first_norm.forward(conv(x.clone(), &self.first)), self.mish);
         let h = h + time; // [B, L, w]
-        let h = self.mish.apply(self.second_norm.forward(conv(h, &self.second)));
+        let h = mish(self.second_norm.forward(conv(h, &self.second)), self.mish);
         x + h
     }
-}
-
-/// `[B, L, w] -> [B, L, k w]` (each token next to its `k - 1` neighbours, zeros past the ends)
-/// `-> Linear -> [B, L, w']`.
-fn temporal_conv(x: Tensor<3>, linear: &Linear, kernel: usize) -> Tensor<3> {
-    let [batch, len, width] = x.dims();
-    let pad = kernel / 2;
-    let zeros = Tensor::<3>::zeros([batch, pad, width], &x.device());
-    let padded = Tensor::cat(vec![zeros.clone(), x, zeros], 1); // [B, L + 2 pad, w]
-    let windows = (0..kernel).map(|k| padded.clone().narrow(1, k, len)).collect();
-    linear.forward(Tensor::cat(windows, 2)) // [B, L, w']
 }
 
 /// A pre-LN transformer layer: `x + Attn(LN(x))`, then `x + FF(LN(x))`.
@@ -559,10 +564,13 @@ struct TransformerLayer {
     ff_in: Linear,
     ff_out: Linear,
     heads: usize,
+    #[module(skip)]
+    attention: KernelForm,
 }
 
 impl TransformerLayer {
-    fn new(width: usize, heads: usize, ff_mult: usize, device: &Device) -> Self {
+    fn new(width: usize, config: &UnetConfig, device: &Device) -> Self {
+        let (heads, ff_mult) = (config.heads, config.ff_mult);
         TransformerLayer {
             attn_norm: LayerNormConfig::new(width).init(device),
             qkv: linear(width, 3 * width, device),
@@ -571,23 +579,15 @@ impl TransformerLayer {
             ff_in: linear(width, ff_mult * width, device),
             ff_out: linear(ff_mult * width, width, device),
             heads,
+            attention: config.attention,
         }
     }
 
     /// `[B, L, w] -> [B, L, w]`.
     fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let [batch, len, width] = x.dims();
-        let heads = self.heads;
-        let head_dim = width / heads;
-
-        // Multi-head self-attention, scale 1/sqrt(head_dim) (the attention op's default).
+        // Multi-head self-attention, scale 1/sqrt(w / heads) (the attention op's default).
         let qkv = self.qkv.forward(self.attn_norm.forward(x.clone())); // [B, L, 3w]
-        let qkv = qkv.reshape([batch, len, 3, heads, head_dim]).permute([2, 0, 3, 1, 4]); // [3, B, heads, L, hd]
-        let q = qkv.clone().narrow(0, 0, 1).squeeze_dim::<4>(0); // [B, heads, L, hd]
-        let k = qkv.clone().narrow(0, 1, 1).squeeze_dim::<4>(0);
-        let v = qkv.narrow(0, 2, 1).squeeze_dim::<4>(0);
-        let context = attention(q, k, v, None, None, AttentionModuleOptions::default()); // [B, heads, L, hd]
-        let context = context.swap_dims(1, 2).reshape([batch, len, width]); // [B, L, w]
+        let context = multi_head_attention(qkv, self.heads, self.attention); // [B, L, w]
         let x = x + self.attn_out.forward(context);
 
         // Feed-forward.

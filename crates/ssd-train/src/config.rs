@@ -85,7 +85,17 @@ pub struct ModelConfig {
     /// pass forward and backward on flex, the same function rounded differently: faster, but a
     /// run leaves the bit-identical path of one with burn's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub mish: Option<ssd_model::MishForm>,
+    pub mish: Option<ssd_model::KernelForm>,
+    /// Which im2col the temporal convolutions compute: `"burn"` (burn's composition; unset) or
+    /// `"fused"` (one pass forward and backward on flex: the same values forward, the gradient's
+    /// terms summed in another order, so a run leaves the bit-identical path of one with burn's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub im2col: Option<ssd_model::KernelForm>,
+    /// Which self-attention the transformer layers compute: `"burn"` (burn's attention op on
+    /// permuted views; unset) or `"fused"` (one pass per row forward and backward on flex, the
+    /// same function rounded differently).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub attention: Option<ssd_model::KernelForm>,
 }
 
 impl Default for ModelConfig {
@@ -101,6 +111,8 @@ impl Default for ModelConfig {
             conv_blocks: None,
             conv_kernel: None,
             mish: None,
+            im2col: None,
+            attention: None,
         }
     }
 }
@@ -118,6 +130,8 @@ impl ModelConfig {
         c.conv_blocks = self.conv_blocks.unwrap_or(c.conv_blocks);
         c.conv_kernel = self.conv_kernel.unwrap_or(c.conv_kernel);
         c.mish = self.mish.unwrap_or(c.mish);
+        c.im2col = self.im2col.unwrap_or(c.im2col);
+        c.attention = self.attention.unwrap_or(c.attention);
         Ok(c)
     }
 }
@@ -985,13 +999,19 @@ follower = "plan-actions"
     }
 
     #[test]
-    fn the_mish_form_reaches_the_network_and_bad_forms_are_named() {
+    fn the_kernel_forms_reach_the_network_and_bad_forms_are_named() {
         let path = Path::new("x.toml");
         let c = ExperimentConfig::parse(GOOD, path).unwrap();
-        assert_eq!(c.model.unet_config().unwrap().mish, ssd_model::MishForm::Burn);
+        assert_eq!(c.model.unet_config().unwrap().mish, ssd_model::KernelForm::Burn);
         let fused = c.resolve(None, &["model.mish=fused".into()], path).unwrap();
-        assert_eq!(fused.model.unet_config().unwrap().mish, ssd_model::MishForm::Fused);
+        assert_eq!(fused.model.unet_config().unwrap().mish, ssd_model::KernelForm::Fused);
         let e = c.resolve(None, &["model.mish=fast".into()], path).unwrap_err().to_string();
+        assert!(e.contains("fast") && e.contains("fused"), "{e}");
+        let sets = ["model.im2col=\"fused\"".into(), "model.attention=\"fused\"".into()];
+        let unet = c.resolve(None, &sets, path).unwrap().model.unet_config().unwrap();
+        assert_eq!((unet.im2col, unet.attention), (ssd_model::KernelForm::Fused, ssd_model::KernelForm::Fused));
+        assert_eq!(unet.mish, ssd_model::KernelForm::Burn);
+        let e = c.resolve(None, &["model.attention=fast".into()], path).unwrap_err().to_string();
         assert!(e.contains("fast") && e.contains("fused"), "{e}");
     }
 
