@@ -1009,7 +1009,10 @@ follower = "plan-actions"
         assert!(e.contains("fast") && e.contains("fused"), "{e}");
         let sets = ["model.im2col=\"fused\"".into(), "model.attention=\"fused\"".into()];
         let unet = c.resolve(None, &sets, path).unwrap().model.unet_config().unwrap();
-        assert_eq!((unet.im2col, unet.attention), (ssd_model::KernelForm::Fused, ssd_model::KernelForm::Fused));
+        assert_eq!(
+            (unet.im2col, unet.attention),
+            (ssd_model::KernelForm::Fused, ssd_model::KernelForm::Fused)
+        );
         assert_eq!(unet.mish, ssd_model::KernelForm::Burn);
         let e = c.resolve(None, &["model.attention=fast".into()], path).unwrap_err().to_string();
         assert!(e.contains("fast") && e.contains("fused"), "{e}");
