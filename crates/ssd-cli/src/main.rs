@@ -31,10 +31,10 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Prepare an experiment (config, dataset), train SSD on it (Algorithm 1) into a run folder,
-    /// resumably, and evaluate the result on both Maze2D protocols.
+    /// resumably, and evaluate the result (Maze2D: both protocols; Fetch: its task).
     Train(commands::train::Args),
-    /// Plan with a run's newest checkpoint on Maze2D (single-task and Multi2D) and report D4RL's
-    /// normalised score.
+    /// Plan with a run's newest checkpoint and report its scores: on Maze2D (single-task and
+    /// Multi2D) D4RL's normalised score, on Fetch success, discounted return and final distance.
     Eval(commands::eval::Args),
     /// Generate a dataset: `data/<env>.hdf5`, Maze2D by the D4RL procedure in D4RL's layout,
     /// Fetch by GoFAR's (random and scripted-expert episodes) in GoFAR's layout.

@@ -332,6 +332,17 @@ fn ssd_trains_and_evaluates_on_fetch() {
     let t = text(&out);
     assert!(out.status.success(), "{t}");
     assert!(t.contains("fetch-push (2 episodes, v = 0.5, replanning every 1)"), "{t}");
+    // The critic's best of several plans per replanning (loaded from the checkpoint).
+    let args = ["eval", "runs/fetch-push/default", "--episodes", "2"];
+    let out = ssd(dir.path(), &[&args[..], &["--set", "eval.plan_candidates=3"]].concat());
+    let t = text(&out);
+    assert!(out.status.success(), "{t}");
+    assert!(t.contains("replanning every 1, the critic's best of 3): success"), "{t}");
+    let eval: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(run.join("checkpoints/step-00000004/eval.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(eval[0]["candidates"], 3, "{eval}");
     let out = ssd(dir.path(), &["eval", "runs/fetch-push/default", "--multi"]);
     assert_clear_failure(&out, &["--single and --multi are the Maze2D protocols"]);
 

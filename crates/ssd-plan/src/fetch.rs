@@ -53,6 +53,8 @@ pub struct FetchEvalReport {
     pub target_v: f32,
     /// Actions of a plan executed before replanning.
     pub replan_every: usize,
+    /// Plans sampled per replanning, the critic choosing among them (1: the paper's protocol).
+    pub candidates: usize,
     /// The evaluation seed.
     pub seed: u64,
     /// Share of episodes whose achieved goal is within 0.05 of the goal at the last step.
@@ -80,9 +82,15 @@ pub struct FetchEvalReport {
 impl FetchEvalReport {
     /// One line for people.
     pub fn summary(&self) -> String {
+        let chosen = if self.candidates > 1 {
+            format!(", the critic's best of {}", self.candidates)
+        } else {
+            String::new()
+        };
         format!(
-            "{} ({} episodes, v = {}, replanning every {}): success {:.2} ± {:.2}, discounted \
-             return {:.2} ± {:.2}, final distance {:.3} ± {:.3} (s.e.); {} plans in {:.1} s",
+            "{} ({} episodes, v = {}, replanning every {}{chosen}): success {:.2} ± {:.2}, \
+             discounted return {:.2} ± {:.2}, final distance {:.3} ± {:.3} (s.e.); {} plans in \
+             {:.1} s",
             self.env,
             self.episodes,
             self.target_v,
@@ -116,12 +124,15 @@ pub fn evaluate_fetch(
             expected: format!("obs {}, action 4, goal 3", task.obs_dim()),
         });
     }
-    evaluate_fetch_with(planner, obs_dim, task, config)
+    let report = evaluate_fetch_with(planner, obs_dim, task, config)?;
+    Ok(FetchEvalReport { candidates: planner.candidates(), ..report })
 }
 
 /// Evaluates any [`PlanSource`] on `task` by the same protocol as [`evaluate_fetch`]: its plans
 /// are conditioned on the first `obs_dim` observation dims and the goal, and their actions
 /// (4 each) are executed from the first.
+/// The report counts one plan per replanning (a source's choice among its own candidates is
+/// its own).
 pub fn evaluate_fetch_with(
     source: &dyn PlanSource,
     obs_dim: usize,
@@ -156,6 +167,7 @@ pub fn evaluate_fetch_with(
         episodes: n,
         target_v: config.target_v,
         replan_every: config.replan_every,
+        candidates: 1,
         seed: config.seed,
         success,
         success_stderr,

@@ -333,35 +333,40 @@ pub fn record_is_complete(
 ) -> Result<bool, ReproduceError> {
     let config = grid.config(spec)?;
     let several = config.eval.plan_candidates.unwrap_or(1) > 1;
-    let maze = matches!(config.env_kind(), EnvKind::Maze2d(_));
     let planner = spec.method == Method::Ssd;
-    Ok(record.one_plan.is_some() || !(maze && several && planner))
+    Ok(record.one_plan.is_some() || !(several && planner))
 }
 
-/// Maze2D where `config` plans with several candidates: its main evaluation with one plan per
+/// Where `config` plans with several candidates: its main evaluation with one plan per
 /// replanning (the paper's protocol), on the newest checkpoint; `None` otherwise.
 fn one_plan_point(
     spec: &RunSpec,
     config: &ExperimentConfig,
     stop: &AtomicBool,
 ) -> Result<Option<SweepPoint>, ReproduceError> {
-    let env = config.env_kind();
-    if !matches!(env, EnvKind::Maze2d(_)) || config.eval.plan_candidates.unwrap_or(1) <= 1 {
+    if config.eval.plan_candidates.unwrap_or(1) <= 1 {
         return Ok(None);
     }
     let checkpoint = latest_checkpoint(&RunDir::create(&spec.dir)?)?;
     let mut one = config.clone();
     one.eval.plan_candidates = Some(1);
-    let planner = MazePlanner::load(&checkpoint, &one)?;
-    let (v, seed) = (config.eval.target_v, config.train.seed);
-    let tasks = [MazeTask::SingleGoal, MazeTask::MultiGoal];
-    cached(&spec.one_plan_path(), stop, || {
-        let reports =
-            planner.evaluate(&tasks, config.eval.episodes, v, planner.replan_every, seed)?;
-        for r in &reports {
-            tracing::info!("one plan: {}", r.summary());
+    let (v, seed, episodes) = (config.eval.target_v, config.train.seed, config.eval.episodes);
+    cached(&spec.one_plan_path(), stop, || match config.env_kind() {
+        EnvKind::Maze2d(_) => {
+            let planner = MazePlanner::load(&checkpoint, &one)?;
+            let tasks = [MazeTask::SingleGoal, MazeTask::MultiGoal];
+            let reports = planner.evaluate(&tasks, episodes, v, planner.replan_every, seed)?;
+            for r in &reports {
+                tracing::info!("one plan: {}", r.summary());
+            }
+            Ok(EvalFile { point: maze_point(v, &reports), reports: json(&reports) })
         }
-        Ok(EvalFile { point: maze_point(v, &reports), reports: json(&reports) })
+        EnvKind::Fetch(task) => {
+            let report =
+                evaluate_fetch_checkpoint(&checkpoint, &one, task, episodes, Some(v), None, seed)?;
+            tracing::info!("one plan: {}", report.summary());
+            Ok(EvalFile { point: fetch_point(v, &report), reports: json([&report]) })
+        }
     })
     .map(Some)
 }

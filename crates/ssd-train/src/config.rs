@@ -163,9 +163,9 @@ pub struct EvalSection {
     /// evaluating); Fetch: `plan-actions` (the plan's own actions, the paper's).
     #[serde(default)]
     pub follower: FollowerKind,
-    /// Maze2D: plans sampled per replanning, the episode following the one whose last step the
-    /// critic values most toward the goal (ours, not in the paper; unset or 1: one plan, the
-    /// paper).
+    /// Plans sampled per replanning, the episode following the one whose last step the critic
+    /// values most toward the goal (ours, not in the paper; unset or 1: one plan, the paper).
+    /// Maze2D and Fetch.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plan_candidates: Option<usize>,
     /// Maze2D: classifier guidance of the sampling by the critic (Diffuser-HER, Diffuser-AM:
@@ -752,14 +752,13 @@ impl ExperimentConfig {
     fn check_fetch(&self, task: FetchTask, path: &Path) -> Result<(), TrainError> {
         let (config, env, d) = (self, self.env_kind(), &self.dataset);
         let bad = |message: String| Err(TrainError::Config { path: path.into(), message });
-        if config.eval.plan_candidates.is_some()
-            || config.eval.plan_once
+        if config.eval.plan_once
             || config.eval.guide.is_some()
             || config.eval.critic_heads.is_some()
         {
             return bad(format!(
-                "eval.plan_candidates, eval.plan_once, eval.guide and eval.critic_heads are \
-                 Maze2D options; {env} follows one plan made every step"
+                "eval.plan_once, eval.guide and eval.critic_heads are Maze2D options; {env} \
+                 follows one plan made every step"
             ));
         }
         let c = config.fetch_collect_config(task, path)?;

@@ -88,11 +88,9 @@ impl MazePlanner {
         let follower = follower_from_config(config, None, &device)?;
         let candidates = config.eval.plan_candidates.unwrap_or(1).max(1);
         let guide = config.eval.guide;
-        let critic = if candidates > 1 || guide.is_some() {
-            Some(crate::run::load_critic(checkpoint, config, shape, &device)?)
-        } else {
-            None
-        };
+        let critic = (candidates > 1 || guide.is_some())
+            .then(|| crate::run::load_critic(checkpoint, config, shape, &device))
+            .transpose()?;
         let replan_every = config.eval.replan_every(EnvKind::Maze2d(layout), shape.horizon);
         Ok(MazePlanner {
             model,
@@ -209,7 +207,8 @@ pub fn load_planner(
 
 /// Evaluates the planning network of the checkpoint folder `checkpoint` of a Fetch run of
 /// `config` on `task`, with `episodes` episodes, the target value `target_v` (None: the
-/// config's) and `replan_every` (None: the config's, by default 1). [`write_reports`] saves the
+/// config's) and `replan_every` (None: the config's, by default 1), choosing among the
+/// config's `eval.plan_candidates` by its critic. [`write_reports`] saves the
 /// report.
 pub fn evaluate_fetch_checkpoint(
     checkpoint: &std::path::Path,
@@ -220,8 +219,12 @@ pub fn evaluate_fetch_checkpoint(
     replan_every: Option<usize>,
     seed: u64,
 ) -> Result<FetchEvalReport, TrainError> {
-    let (model, diffusion, normalizers, _) = load_planner(checkpoint, config)?;
+    let (model, diffusion, normalizers, device) = load_planner(checkpoint, config)?;
     let horizon = model.shape().horizon;
+    let candidates = config.eval.plan_candidates.unwrap_or(1).max(1);
+    let critic = (candidates > 1)
+        .then(|| crate::run::load_critic(checkpoint, config, model.shape(), &device))
+        .transpose()?;
     let eval = FetchEvalConfig {
         episodes,
         target_v: target_v.unwrap_or(config.eval.target_v),
@@ -230,8 +233,9 @@ pub fn evaluate_fetch_checkpoint(
             .max(1),
         seed,
     };
-    let planner =
-        Planner::new(&model, &diffusion, &normalizers).with_slices(config.eval.data_parallel);
+    let planner = Planner::new(&model, &diffusion, &normalizers)
+        .with_candidates(candidates, critic.as_ref())?
+        .with_slices(config.eval.data_parallel);
     Ok(evaluate_fetch(&planner, task, eval)?)
 }
 

@@ -211,13 +211,13 @@ fn evaluate_during_training(
     use crate::config::EnvKind;
     let shape = *ssd.diffusion.shape();
     let replan_every = config.eval.replan_every(env, shape.horizon);
+    let candidates = config.eval.plan_candidates.unwrap_or(1);
     let planner = ssd_plan::Planner::new(ssd.ema.model(), &ssd.diffusion, &ssd.normalizers)
-        .with_slices(config.eval.data_parallel);
+        .with_slices(config.eval.data_parallel)
+        .with_candidates(candidates, Some(&ssd.critic))?;
     match env {
         EnvKind::Maze2d(layout) => {
             let follower = follower.expect("a follower is fitted for Maze2D");
-            let candidates = config.eval.plan_candidates.unwrap_or(1);
-            let planner = planner.with_candidates(candidates, Some(&ssd.critic))?;
             let planner = match config.eval.guide {
                 Some(guide) => planner.with_guide(guide, &ssd.critic),
                 None => planner,
