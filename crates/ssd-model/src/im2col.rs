@@ -60,26 +60,27 @@ fn contiguous_f32(x: &FlexTensor) -> (FlexTensor, [usize; 3]) {
     (x, dims)
 }
 
-/// The source token of output block `j` at row `t`, if inside `0..len`.
-fn source(t: usize, j: usize, pad: usize, len: usize) -> Option<usize> {
-    (t + j).checked_sub(pad).filter(|&s| s < len)
+/// Every tap of a sequence of `len` tokens under a `kernel`-wide window (padding `kernel / 2`)
+/// that reads a token inside `0..len`: `(b, s)`, output block `b = t * kernel + j` (token `t`,
+/// offset `j`) and its source token `s`. The forward copies along these pairs, the backward adds
+/// back along them.
+fn taps(len: usize, kernel: usize) -> impl Iterator<Item = (usize, usize)> {
+    let pad = kernel / 2;
+    (0..len * kernel).filter_map(move |b| {
+        (b / kernel + b % kernel).checked_sub(pad).filter(|&s| s < len).map(|s| (b, s))
+    })
 }
 
 impl Im2colBackend for Flex {
     fn fused_im2col(x: FlexTensor, kernel: usize) -> FlexTensor {
         let (x, [batch, len, width]) = contiguous_f32(&x);
         let src = x.as_slice::<f32>().expect("contiguous");
-        let (pad, row) = (kernel / 2, kernel * width);
+        let row = kernel * width;
         let mut out = vec![0f32; batch * len * row];
         if len * width > 0 {
             out.par_chunks_mut(len * row).zip(src.par_chunks(len * width)).for_each(|(o, s)| {
-                for t in 0..len {
-                    for j in 0..kernel {
-                        if let Some(s_t) = source(t, j, pad, len) {
-                            let at = t * row + j * width;
-                            o[at..at + width].copy_from_slice(&s[s_t * width..(s_t + 1) * width]);
-                        }
-                    }
+                for (b, s_t) in taps(len, kernel) {
+                    o[b * width..][..width].copy_from_slice(&s[s_t * width..][..width]);
                 }
             });
         }
@@ -89,18 +90,13 @@ impl Im2colBackend for Flex {
     fn fused_im2col_backward(grad: FlexTensor, kernel: usize) -> FlexTensor {
         let (grad, [batch, len, row]) = contiguous_f32(&grad);
         let g = grad.as_slice::<f32>().expect("contiguous");
-        let (pad, width) = (kernel / 2, row / kernel);
+        let width = row / kernel;
         let mut out = vec![0f32; batch * len * width];
         if len * width > 0 {
             out.par_chunks_mut(len * width).zip(g.par_chunks(len * row)).for_each(|(o, g)| {
-                for t in 0..len {
-                    for j in 0..kernel {
-                        if let Some(s_t) = source(t, j, pad, len) {
-                            let at = t * row + j * width;
-                            let dst = &mut o[s_t * width..(s_t + 1) * width];
-                            dst.iter_mut().zip(&g[at..at + width]).for_each(|(d, v)| *d += v);
-                        }
-                    }
+                for (b, s_t) in taps(len, kernel) {
+                    let dst = &mut o[s_t * width..][..width];
+                    dst.iter_mut().zip(&g[b * width..][..width]).for_each(|(d, v)| *d += v);
                 }
             });
         }
