@@ -324,8 +324,9 @@ fn a_resumed_run_matches_an_uninterrupted_one() {
         ],
     );
     assert!(!other.status.success() && text(&other).contains("another config"), "{}", text(&other));
-    // Step 3 was logged after the checkpoint at step 2: resuming redoes it from there.
-    train(&["--name", "split", "--resume", "--set", "train.steps=6"]);
+    // Step 3 was logged after the checkpoint at step 2: resuming redoes it from there. The
+    // evaluation settings may change on resume: they never touch the trained weights.
+    train(&["--name", "split", "--resume", "--set", "train.steps=6", "--set", "eval.target_v=0.5"]);
 
     let (whole, split) = (metrics(dir.path(), "whole"), metrics(dir.path(), "split"));
     assert_eq!(whole.len(), 6);

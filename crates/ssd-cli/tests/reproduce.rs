@@ -141,6 +141,43 @@ fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
     assert_eq!(r["one_plan"], one_plan);
     assert_eq!(std::fs::read_to_string(results.join("tables.tex")).unwrap(), tex);
 
+    // A profile whose evaluation settings changed: its complete runs are evaluated again from
+    // their checkpoints, not retrained, reusing the evaluations it leaves as they were; back to
+    // the settings before, the same tables again.
+    let edited = dir.path().join("configs-edited");
+    std::fs::create_dir(&edited).unwrap();
+    for entry in std::fs::read_dir(configs).unwrap() {
+        let path = entry.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let text = match path.file_name().unwrap().to_str().unwrap() {
+            "fetch-push.toml" => {
+                text.replace("eval.plan_candidates = 2", "eval.plan_candidates = 3")
+            }
+            _ => text,
+        };
+        std::fs::write(edited.join(path.file_name().unwrap()), text).unwrap();
+    }
+    let push = dir.path().join("runs/fetch-push/smoke-seed0");
+    let before = |f: &str| std::fs::read(push.join(f)).unwrap();
+    let (metrics, one_plan) = (before("metrics.jsonl"), before("eval/one-plan.json"));
+    let edited_flags: Vec<&str> =
+        flags.iter().map(|&f| if f == configs { edited.to_str().unwrap() } else { f }).collect();
+    let changed = ssd(dir.path(), &edited_flags);
+    let t = text(&changed);
+    assert!(changed.status.success(), "{t}");
+    assert!(t.contains("82 complete, 2 to do"), "{t}");
+    let log = String::from_utf8(before("reproduce.log")).unwrap();
+    assert!(log.contains("evaluating again") && log.contains("its training kept"), "{log}");
+    let main: serde_json::Value =
+        serde_json::from_str(&String::from_utf8(before("eval/main.json")).unwrap()).unwrap();
+    assert_eq!(main["reports"][0]["candidates"], 3, "{main}");
+    assert_eq!(before("metrics.jsonl"), metrics, "not retrained");
+    assert_eq!(before("eval/one-plan.json"), one_plan, "one plan: reused");
+    assert!(String::from_utf8(before("config.toml")).unwrap().contains("plan_candidates = 3"));
+    let back = ssd(dir.path(), &flags);
+    assert!(text(&back).contains("82 complete, 2 to do"), "{}", text(&back));
+    assert_eq!(std::fs::read_to_string(results.join("tables.tex")).unwrap(), tex);
+
     // The complete runs are kept beside the tables without their checkpoints, so that a fresh
     // clone (no run folders) resumes the grid from the committed results: nothing to do again.
     let kept = results.join("runs/maze2d-umaze/smoke-seed0");

@@ -1,7 +1,8 @@
 //! One task of the grid: a run trained (resuming its last checkpoint), evaluated at the config's
 //! target value, over the paper's target values and (where it plans with several candidates)
-//! with one plan, and recorded. Evaluations already on disk are reused, so a task can be run
-//! again after any failure.
+//! with one plan, and recorded. Evaluations already on disk are reused where they were made as
+//! the config makes them now, so a task can be run again after any failure, and a complete run
+//! whose `[eval]` settings changed is evaluated again from its checkpoint, not retrained.
 
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -12,7 +13,7 @@ use ssd_baselines::train::run_fetch;
 use ssd_baselines::{FetchConfig, FetchMethod};
 use ssd_env::MazeTask;
 use ssd_plan::FetchEvalConfig;
-use ssd_train::config::{EnvKind, ExperimentConfig};
+use ssd_train::config::{EnvKind, EvalSection, ExperimentConfig};
 use ssd_train::eval::{MazePlanner, evaluate_fetch_checkpoint, write_reports};
 use ssd_train::experiment;
 use ssd_train::progress::Progress;
@@ -23,11 +24,91 @@ use crate::grid::{
     Grid, Method, RunRecord, RunSpec, SweepPoint, fetch_point, maze_point, sweep_values,
 };
 
-/// One evaluation's file: its metrics and the full reports.
+/// One evaluation's file: its metrics, the full reports and the evaluation settings it was
+/// made with.
 #[derive(serde::Serialize, serde::Deserialize)]
 struct EvalFile {
     point: SweepPoint,
     reports: serde_json::Value,
+    /// [`other_settings`] of the config it was made with (files from before it was recorded
+    /// have none and are judged by their reports' [`Protocol`] alone).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    settings: Option<EvalSection>,
+}
+
+/// What each report of an evaluation names about how it was made; a file whose reports name
+/// another protocol than the config's now is evaluated again.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+struct Protocol {
+    episodes: usize,
+    target_v: f32,
+    replan_every: usize,
+    candidates: usize,
+    seed: u64,
+}
+
+impl Protocol {
+    /// The protocol of `config`'s evaluation at `target_v` over `episodes`.
+    fn of(config: &ExperimentConfig, target_v: f32, episodes: usize) -> Protocol {
+        Protocol {
+            episodes,
+            target_v,
+            replan_every: config.eval.replan_every(config.env_kind(), config.sampler.horizon),
+            candidates: config.eval.plan_candidates.unwrap_or(1).max(1),
+            seed: config.train.seed,
+        }
+    }
+
+    fn matches(&self, report: &serde_json::Value) -> bool {
+        serde_json::from_value::<Protocol>(report.clone()).is_ok_and(|r| {
+            (r.target_v - self.target_v).abs() < 1e-6
+                && Protocol { target_v: self.target_v, ..r } == *self
+        })
+    }
+}
+
+/// `config`'s evaluation settings beyond the [`Protocol`], those of training-time evaluations
+/// (the learning curve, the evaluation at the end) and the data parallelism (the same plans up
+/// to rounding): what else makes a grid's evaluation, e.g. the follower, the guide or the
+/// critic heads.
+fn other_settings(config: &ExperimentConfig) -> EvalSection {
+    EvalSection {
+        episodes: 0,
+        target_v: 0.0,
+        at_end: false,
+        replan_every: None,
+        every: 0,
+        every_episodes: None,
+        plan_candidates: None,
+        data_parallel: 1,
+        ..config.eval.clone()
+    }
+}
+
+/// One evaluation a complete run holds: its file, the config it is made with and what that
+/// makes of it.
+struct Planned {
+    path: std::path::PathBuf,
+    config: ExperimentConfig,
+    protocol: Protocol,
+}
+
+impl Planned {
+    fn new(path: std::path::PathBuf, config: &ExperimentConfig, v: f32, episodes: usize) -> Self {
+        Planned { path, protocol: Protocol::of(config, v, episodes), config: config.clone() }
+    }
+
+    /// Whether its file exists and was made as planned.
+    fn is_current(&self) -> bool {
+        let Ok(text) = std::fs::read_to_string(&self.path) else { return false };
+        serde_json::from_str::<EvalFile>(&text).is_ok_and(|file| self.made(&file))
+    }
+
+    fn made(&self, file: &EvalFile) -> bool {
+        let reports = file.reports.as_array().map(Vec::as_slice).unwrap_or_default();
+        let settings = file.settings.as_ref().is_none_or(|s| *s == other_settings(&self.config));
+        settings && !reports.is_empty() && reports.iter().all(|r| self.protocol.matches(r))
+    }
 }
 
 /// Generates the datasets `pending` runs need and lack (before any task starts, so that
@@ -78,14 +159,9 @@ pub fn run_task(
     progress: &dyn Progress,
 ) -> Result<(), ReproduceError> {
     let config = grid.config(spec)?;
-    if let Some(mut record) = spec.record()? {
-        // A record from before the one-plan evaluation existed gets it now.
-        if record.one_plan.is_none()
-            && spec.method == Method::Ssd
-            && let Some(point) = one_plan_point(spec, &config, stop)?
-        {
-            record.one_plan = Some(point);
-            write_reports(&spec.record_path(), &record)?;
+    if let Some(record) = spec.record()? {
+        if !is_done(grid, spec)? {
+            return evaluate_again(grid, spec, (&config, record), (holder, stop));
         }
         tracing::info!("{} is complete", spec.dir.display());
         return Ok(());
@@ -118,7 +194,7 @@ pub fn run_task(
         main,
         episodes: config.eval.episodes,
         sweep,
-        one_plan: one_plan_point(spec, &config, stop)?,
+        one_plan: one_plan_point(grid, spec, &config, stop)?,
         train_seconds,
         eval_seconds: started.elapsed().as_secs_f64(),
     };
@@ -126,6 +202,55 @@ pub fn run_task(
     drop(writer);
     tracing::info!("{} is complete", spec.dir.display());
     Ok(())
+}
+
+/// A complete run whose evaluations were made otherwise than its config asks now (its
+/// `[eval]` settings changed since, or it predates its one-plan evaluation): evaluated again
+/// from its last checkpoint, where the evaluations already made as planned are reused; its
+/// training and the record's training time are kept. A run trained with other settings than
+/// the config's is an error: it needs new training, not new evaluations.
+fn evaluate_again(
+    grid: &Grid,
+    spec: &RunSpec,
+    (config, record): (&ExperimentConfig, RunRecord),
+    (holder, stop): (&str, &AtomicBool),
+) -> Result<(), ReproduceError> {
+    let run = RunDir::create(&spec.dir)?;
+    let writer = run.lock(holder)?;
+    ensure_trained_with(&run, config)?;
+    let started = Instant::now();
+    let (main, sweep) = evaluate(grid, spec, (config, &run), stop)?;
+    let one_plan = one_plan_point(grid, spec, config, stop)?;
+    let eval_seconds = started.elapsed().as_secs_f64();
+    let episodes = config.eval.episodes;
+    let record = RunRecord { main, sweep, one_plan, episodes, eval_seconds, ..record };
+    // The run's config names the settings its evaluations were made with (a kept copy too).
+    let path = run.config_path();
+    std::fs::write(&path, config.to_toml()).map_err(crate::error::io(&path))?;
+    write_reports(&spec.record_path(), &record)?;
+    drop(writer);
+    tracing::info!("{} is complete (evaluated again, its training kept)", spec.dir.display());
+    Ok(())
+}
+
+/// An error unless `run` was trained with `config` up to its evaluation settings.
+fn ensure_trained_with(run: &RunDir, config: &ExperimentConfig) -> Result<(), ReproduceError> {
+    let path = run.config_path();
+    let text = std::fs::read_to_string(&path).map_err(crate::error::io(&path))?;
+    let same = ExperimentConfig::parse(&text, &path).is_ok_and(|mut saved| {
+        saved.eval = config.eval.clone();
+        saved.to_toml() == config.to_toml()
+    });
+    if same {
+        return Ok(());
+    }
+    Err(ReproduceError::File {
+        path,
+        message: "the run was trained with another config than the grid's now (beyond its \
+                  [eval] settings) and its evaluations differ too; move its folder away to \
+                  train it anew"
+            .into(),
+    })
 }
 
 /// A Fetch baseline's run: trained on the experiment's dataset with the profile's settings
@@ -244,6 +369,28 @@ fn write_one_shot_record(
     Ok(())
 }
 
+/// The evaluations `spec`'s complete run holds with `config`: the main one, the sweep over the
+/// paper's target values (SSD's, with `grid.sweep`) and, where the config plans with several
+/// candidates, the main one with one plan per replanning (the paper's protocol).
+fn planned(
+    grid: &Grid,
+    spec: &RunSpec,
+    config: &ExperimentConfig,
+) -> (Planned, Vec<Planned>, Option<Planned>) {
+    let (episodes, v) = (config.eval.episodes, config.eval.target_v);
+    let main = Planned::new(spec.eval_path(None), config, v, episodes);
+    let swept = grid.sweep && spec.method == Method::Ssd;
+    let values = if swept { sweep_values(config.env_kind()) } else { Vec::new() };
+    let n = grid.sweep_episodes.unwrap_or(episodes);
+    let sweep = values.iter().map(|&v| Planned::new(spec.eval_path(Some(v)), config, v, n));
+    let one_plan = (config.eval.plan_candidates.unwrap_or(1) > 1).then(|| {
+        let mut one = config.clone();
+        one.eval.plan_candidates = Some(1);
+        Planned::new(spec.one_plan_path(), &one, v, episodes)
+    });
+    (main, sweep.collect(), one_plan)
+}
+
 /// The run's main evaluation and its sweep over the paper's target values (none without
 /// `grid.sweep`, nor for a baseline, which has no target value); Maze2D also keeps a few
 /// sampled plans for the figure.
@@ -254,53 +401,57 @@ fn evaluate(
     stop: &AtomicBool,
 ) -> Result<(SweepPoint, Vec<SweepPoint>), ReproduceError> {
     let checkpoint = latest_checkpoint(run)?;
-    let (episodes, seed) = (config.eval.episodes, config.train.seed);
-    let sweep_episodes = grid.sweep_episodes.unwrap_or(episodes);
-    let env = config.env_kind();
-    let swept = grid.sweep && spec.method == Method::Ssd;
-    let values = if swept { sweep_values(env) } else { Vec::new() };
-    let planner = match env {
+    let (main, sweep, _) = planned(grid, spec, config);
+    let planner = match config.env_kind() {
         EnvKind::Maze2d(_) => Some(MazePlanner::load(&checkpoint, config)?),
         EnvKind::Fetch(_) => None,
     };
-    let eval = |v: Option<f32>, n: usize| -> Result<SweepPoint, ReproduceError> {
-        cached(&spec.eval_path(v), stop, || {
-            let target_v = v.unwrap_or(config.eval.target_v);
-            match (env, &planner) {
-                (EnvKind::Fetch(task), _) => {
-                    let report = evaluate_fetch_checkpoint(
-                        &checkpoint,
-                        config,
-                        task,
-                        n,
-                        Some(target_v),
-                        None,
-                        seed,
-                    )?;
-                    tracing::info!("{}", report.summary());
-                    Ok(EvalFile { point: fetch_point(target_v, &report), reports: json([&report]) })
-                }
-                (EnvKind::Maze2d(_), planner) => {
-                    let planner = planner.as_ref().expect("loaded for Maze2D");
-                    let tasks = [MazeTask::SingleGoal, MazeTask::MultiGoal];
-                    let reports =
-                        planner.evaluate(&tasks, n, target_v, planner.replan_every, seed)?;
-                    for r in &reports {
-                        tracing::info!("{}", r.summary());
-                    }
-                    Ok(EvalFile { point: maze_point(target_v, &reports), reports: json(&reports) })
-                }
-            }
-        })
-    };
-    let main = eval(None, episodes)?;
-    let sweep = values.iter().map(|&v| eval(Some(v), sweep_episodes)).collect::<Result<_, _>>()?;
+    let eval = |p: &Planned| cached(p, stop, || evaluate_one(&checkpoint, p, planner.as_ref()));
+    let main = eval(&main)?;
+    let sweep = sweep.iter().map(eval).collect::<Result<_, _>>()?;
     if let Some(planner) = &planner {
         // Sampled plans for the figure: Multi2D starts and goals at the main target value.
+        let seed = config.train.seed;
         let plans = planner.first_plans(MazeTask::MultiGoal, 6, config.eval.target_v, seed)?;
         write_reports(&spec.dir.join("eval").join("plans.json"), &plans)?;
     }
     Ok((main, sweep))
+}
+
+/// `planned`'s evaluation of `checkpoint`; Maze2D's by `planner` where it was loaded with the
+/// same config.
+fn evaluate_one(
+    checkpoint: &Path,
+    planned: &Planned,
+    planner: Option<&MazePlanner>,
+) -> Result<EvalFile, ReproduceError> {
+    let (config, p) = (&planned.config, &planned.protocol);
+    let (point, reports) = match config.env_kind() {
+        EnvKind::Fetch(task) => {
+            let (v, n) = (Some(p.target_v), p.episodes);
+            let report = evaluate_fetch_checkpoint(checkpoint, config, task, n, v, None, p.seed)?;
+            tracing::info!("{}", report.summary());
+            (fetch_point(p.target_v, &report), json([&report]))
+        }
+        EnvKind::Maze2d(_) => {
+            let loaded;
+            let planner = match planner {
+                Some(planner) => planner,
+                None => {
+                    loaded = MazePlanner::load(checkpoint, config)?;
+                    &loaded
+                }
+            };
+            let tasks = [MazeTask::SingleGoal, MazeTask::MultiGoal];
+            let reports =
+                planner.evaluate(&tasks, p.episodes, p.target_v, planner.replan_every, p.seed)?;
+            for r in &reports {
+                tracing::info!("{}", r.summary());
+            }
+            (maze_point(p.target_v, &reports), json(&reports))
+        }
+    };
+    Ok(EvalFile { point, reports, settings: Some(other_settings(config)) })
 }
 
 fn json(reports: impl serde::Serialize) -> serde_json::Value {
@@ -315,11 +466,14 @@ fn latest_checkpoint(run: &RunDir) -> Result<std::path::PathBuf, ReproduceError>
 }
 
 /// Whether a run is complete: its record written, with the one-plan evaluation where its
-/// config needs one (SSD's, planning with several candidates; records from before that
-/// evaluation existed get it as a task).
+/// config needs one (SSD's, planning with several candidates), and every evaluation it holds
+/// made with the config's evaluation settings now (a record from before the one-plan
+/// evaluation existed, or one whose `[eval]` settings changed since, gets them as a task).
 pub fn is_done(grid: &Grid, spec: &RunSpec) -> Result<bool, ReproduceError> {
     match spec.record()? {
-        Some(record) => record_is_complete(grid, spec, &record),
+        Some(record) => {
+            Ok(record_is_complete(grid, spec, &record)? && evaluations_are_current(grid, spec)?)
+        }
         None => Ok(false),
     }
 }
@@ -337,51 +491,49 @@ pub fn record_is_complete(
     Ok(record.one_plan.is_some() || !(several && planner))
 }
 
+/// Whether every evaluation `spec`'s run holds is on disk as the config makes it now (the
+/// baselines trained and evaluated in one go have none to check).
+fn evaluations_are_current(grid: &Grid, spec: &RunSpec) -> Result<bool, ReproduceError> {
+    if matches!(spec.method, Method::Iql | Method::Fetch(_)) {
+        return Ok(true);
+    }
+    let (main, sweep, one_plan) = planned(grid, spec, &grid.config(spec)?);
+    let sweep_current = sweep.iter().all(Planned::is_current);
+    Ok(main.is_current() && sweep_current && one_plan.as_ref().is_none_or(Planned::is_current))
+}
+
 /// Where `config` plans with several candidates: its main evaluation with one plan per
 /// replanning (the paper's protocol), on the newest checkpoint; `None` otherwise.
 fn one_plan_point(
+    grid: &Grid,
     spec: &RunSpec,
     config: &ExperimentConfig,
     stop: &AtomicBool,
 ) -> Result<Option<SweepPoint>, ReproduceError> {
-    if config.eval.plan_candidates.unwrap_or(1) <= 1 {
-        return Ok(None);
-    }
+    let (_, _, Some(one)) = planned(grid, spec, config) else { return Ok(None) };
     let checkpoint = latest_checkpoint(&RunDir::create(&spec.dir)?)?;
-    let mut one = config.clone();
-    one.eval.plan_candidates = Some(1);
-    let (v, seed, episodes) = (config.eval.target_v, config.train.seed, config.eval.episodes);
-    cached(&spec.one_plan_path(), stop, || match config.env_kind() {
-        EnvKind::Maze2d(_) => {
-            let planner = MazePlanner::load(&checkpoint, &one)?;
-            let tasks = [MazeTask::SingleGoal, MazeTask::MultiGoal];
-            let reports = planner.evaluate(&tasks, episodes, v, planner.replan_every, seed)?;
-            for r in &reports {
-                tracing::info!("one plan: {}", r.summary());
-            }
-            Ok(EvalFile { point: maze_point(v, &reports), reports: json(&reports) })
-        }
-        EnvKind::Fetch(task) => {
-            let report =
-                evaluate_fetch_checkpoint(&checkpoint, &one, task, episodes, Some(v), None, seed)?;
-            tracing::info!("one plan: {}", report.summary());
-            Ok(EvalFile { point: fetch_point(v, &report), reports: json([&report]) })
-        }
-    })
-    .map(Some)
+    cached(&one, stop, || evaluate_one(&checkpoint, &one, None)).map(Some)
 }
 
-/// The point in `path` if an earlier attempt wrote it, else `make`'s, written there; after a
-/// stop request, [`ReproduceError::Stopped`] instead of a new evaluation.
+/// The point in `planned`'s file if an earlier attempt made it as planned, else `make`'s,
+/// written there (replacing a file made with other settings); after a stop request,
+/// [`ReproduceError::Stopped`] instead of a new evaluation.
 fn cached(
-    path: &Path,
+    planned: &Planned,
     stop: &AtomicBool,
     make: impl FnOnce() -> Result<EvalFile, ReproduceError>,
 ) -> Result<SweepPoint, ReproduceError> {
+    let path = &planned.path;
     if let Ok(text) = std::fs::read_to_string(path)
         && let Ok(file) = serde_json::from_str::<EvalFile>(&text)
     {
-        return Ok(file.point);
+        if planned.made(&file) {
+            return Ok(file.point);
+        }
+        tracing::info!(
+            "{}: made with other evaluation settings than the config's now; evaluating again",
+            path.display()
+        );
     }
     if stop.load(Ordering::SeqCst) {
         return Err(ReproduceError::Stopped { before: path.to_path_buf() });
@@ -389,4 +541,70 @@ fn cached(
     let file = make()?;
     write_reports(path, &file)?;
     Ok(file.point)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn push() -> ExperimentConfig {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/fetch-push.toml");
+        ExperimentConfig::load(&path).unwrap().resolve(Some("quick"), &[], &path).unwrap()
+    }
+
+    fn file(report: serde_json::Value, settings: Option<EvalSection>) -> EvalFile {
+        let point = SweepPoint { target_v: 0.7, values: Vec::new() };
+        EvalFile { point, reports: serde_json::json!([report]), settings }
+    }
+
+    #[test]
+    fn an_evaluation_is_reused_only_where_it_was_made_as_the_config_makes_it_now() {
+        let config = push();
+        let planned = Planned::new("main.json".into(), &config, 0.7, 50);
+        // As a report names it (an f32 target value read back as a double).
+        let report = |candidates: usize, replan: usize| {
+            serde_json::json!({ "env": "fetch-push", "episodes": 50, "target_v": 0.699999988079071,
+                "replan_every": replan, "candidates": candidates, "seed": 0, "success": 0.4 })
+        };
+        // A file from before the settings were recorded: judged by its reports.
+        assert!(planned.made(&file(report(1, 1), None)));
+        assert!(!planned.made(&file(report(8, 1), None)), "other candidates");
+        assert!(!planned.made(&file(report(1, 4), None)), "another replanning interval");
+        assert!(!planned.made(&file(serde_json::json!({ "episodes": 50 }), None)), "no protocol");
+        // Training-time evaluations and data parallelism do not make the grid's evaluation.
+        let mut other = config.clone();
+        (other.eval.every, other.eval.at_end, other.eval.data_parallel) = (500, true, 1);
+        assert!(planned.made(&file(report(1, 1), Some(other_settings(&other)))));
+        other.eval.plan_once = true;
+        assert!(!planned.made(&file(report(1, 1), Some(other_settings(&other)))));
+    }
+
+    #[test]
+    fn a_file_made_otherwise_is_evaluated_again_and_replaced() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = push();
+        let planned = Planned::new(dir.path().join("main.json"), &config, 0.7, 50);
+        let stale = file(
+            serde_json::json!({ "episodes": 20, "target_v": 0.7, "replan_every": 1,
+            "candidates": 1, "seed": 0 }),
+            None,
+        );
+        write_reports(&planned.path, &stale).unwrap();
+        let (stop, made) = (AtomicBool::new(false), std::cell::Cell::new(0));
+        let fresh = serde_json::json!({ "episodes": 50, "target_v": 0.7, "replan_every": 1,
+            "candidates": 1, "seed": 0 });
+        let make = || {
+            made.set(made.get() + 1);
+            Ok(file(fresh.clone(), Some(other_settings(&config))))
+        };
+        cached(&planned, &stop, make).unwrap();
+        assert!(planned.is_current());
+        cached(&planned, &stop, make).unwrap();
+        assert_eq!(made.get(), 1, "made once, then reused");
+        // A stop request keeps a stale file from being evaluated again.
+        let other = Planned::new(planned.path.clone(), &config, 0.2, 50);
+        stop.store(true, Ordering::SeqCst);
+        let stopped = cached(&other, &stop, make);
+        assert!(matches!(stopped, Err(ReproduceError::Stopped { .. })));
+    }
 }

@@ -115,8 +115,8 @@ pub fn train(
 }
 
 /// A fresh [`Ssd`] for a run without checkpoints, or (with `resume`) the run's last checkpoint
-/// when the run was started with the same config up to its number of iterations; the config is
-/// saved into the run either way.
+/// when the run was started with the same config up to its number of iterations and its
+/// evaluation settings; the config is saved into the run either way.
 fn start_or_resume(
     config: &ExperimentConfig,
     prepared: &PreparedData,
@@ -132,10 +132,12 @@ fn start_or_resume(
     };
     match (resume, run.latest_checkpoint()?) {
         (true, Some(dir)) => {
-            // Only the number of iterations may change on resume.
+            // Only the number of iterations and the evaluation settings (which never touch
+            // the trained weights) may change on resume.
             let saved = std::fs::read_to_string(&saved_config).unwrap_or_default();
             let same = ExperimentConfig::parse(&saved, &saved_config).is_ok_and(|mut saved| {
                 saved.train.steps = config.train.steps;
+                saved.eval = config.eval.clone();
                 saved.to_toml() == config.to_toml()
             });
             if !same {

@@ -60,7 +60,8 @@ pub struct Args {
     #[arg(long)]
     pub no_sweep: bool,
     /// Override a config field of every run after the profile, e.g. `--set train.backend=wgpu`
-    /// (repeatable; part of the grid: the runs' saved configs must match on resume).
+    /// (repeatable; part of the grid: the runs' saved configs must match on resume; a complete
+    /// run whose `[eval]` settings changed is evaluated again from its checkpoint, not retrained).
     #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
     pub sets: Vec<String>,
     /// Folder of the run folders.

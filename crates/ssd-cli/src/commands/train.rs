@@ -24,7 +24,8 @@ pub struct Args {
     /// Folder of the run folders.
     #[arg(long, default_value = "runs")]
     pub runs: PathBuf,
-    /// Continue the run from its last checkpoint (with the same config).
+    /// Continue the run from its last checkpoint (with the same config; only `train.steps` and
+    /// the `[eval]` settings may differ).
     #[arg(long)]
     pub resume: bool,
     /// Only prepare the dataset, do not train.
