@@ -117,8 +117,9 @@ pub fn main_tables(obs: &[Observation]) -> Vec<Table> {
             "{OURS_NOTE} v: the target value of our main evaluation (the paper's, from its \
              tab:hyperparam, where it differs or we have no value). {AVERAGE_NOTE} The paper \
              prints its averages without error. A row marked \"one plan\" repeats the main \
-             evaluation above it with one plan per replanning (the paper's protocol) where ours \
-             chooses among several; the averages are of the main rows.{extra}"
+             evaluation above it by the paper's protocol, one plan per replanning (on Fetch a new \
+             plan every step), where ours chooses among several or replans less often; the \
+             averages are of the main rows.{extra}"
         )
     };
     vec![

@@ -309,7 +309,7 @@ impl RunSpec {
         self.dir.join("reproduce.json")
     }
 
-    /// Where the main evaluation repeated with one plan per replanning is written.
+    /// Where the main evaluation repeated by the paper's protocol is written.
     pub fn one_plan_path(&self) -> PathBuf {
         self.dir.join("eval").join("one-plan.json")
     }
@@ -376,8 +376,9 @@ pub struct RunRecord {
     pub episodes: usize,
     /// The target-value sweep.
     pub sweep: Vec<SweepPoint>,
-    /// Maze2D where the config plans with several candidates: the main evaluation repeated with
-    /// one plan per replanning, the paper's protocol.
+    /// Where the config evaluates otherwise than the paper (several plan candidates; on Fetch,
+    /// replanning less often than every step): the main evaluation repeated by the paper's
+    /// protocol, one plan per replanning (Fetch: every step).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub one_plan: Option<SweepPoint>,
     /// Seconds the run's last invocation spent in training (with its dataset loading).

@@ -1,6 +1,6 @@
 //! One task of the grid: a run trained (resuming its last checkpoint), evaluated at the config's
-//! target value, over the paper's target values and (where it plans with several candidates)
-//! with one plan, and recorded. Evaluations already on disk are reused where they were made as
+//! target value, over the paper's target values and (where it evaluates otherwise than the
+//! paper) by the paper's protocol, and recorded. Evaluations already on disk are reused where they were made as
 //! the config makes them now, so a task can be run again after any failure, and a complete run
 //! whose `[eval]` settings changed is evaluated again from its checkpoint, not retrained.
 
@@ -370,8 +370,9 @@ fn write_one_shot_record(
 }
 
 /// The evaluations `spec`'s complete run holds with `config`: the main one, the sweep over the
-/// paper's target values (SSD's, with `grid.sweep`) and, where the config plans with several
-/// candidates, the main one with one plan per replanning (the paper's protocol).
+/// paper's target values (SSD's, with `grid.sweep`) and, where the config evaluates otherwise
+/// than the paper (several plan candidates; on Fetch, replanning less often than every step),
+/// the main one by the paper's protocol.
 fn planned(
     grid: &Grid,
     spec: &RunSpec,
@@ -383,12 +384,20 @@ fn planned(
     let values = if swept { sweep_values(config.env_kind()) } else { Vec::new() };
     let n = grid.sweep_episodes.unwrap_or(episodes);
     let sweep = values.iter().map(|&v| Planned::new(spec.eval_path(Some(v)), config, v, n));
-    let one_plan = (config.eval.plan_candidates.unwrap_or(1) > 1).then(|| {
-        let mut one = config.clone();
-        one.eval.plan_candidates = Some(1);
-        Planned::new(spec.one_plan_path(), &one, v, episodes)
-    });
+    let one_plan =
+        paper_protocol(config).map(|paper| Planned::new(spec.one_plan_path(), &paper, v, episodes));
     (main, sweep.collect(), one_plan)
+}
+
+/// `config` evaluated by the paper's protocol: one plan per replanning and, on Fetch, a new
+/// plan every step; `None` where `config` already evaluates so.
+fn paper_protocol(config: &ExperimentConfig) -> Option<ExperimentConfig> {
+    let mut paper = config.clone();
+    paper.eval.plan_candidates = Some(1);
+    if let EnvKind::Fetch(_) = config.env_kind() {
+        paper.eval.replan_every = Some(1);
+    }
+    (Protocol::of(&paper, 0.0, 0) != Protocol::of(config, 0.0, 0)).then_some(paper)
 }
 
 /// The run's main evaluation and its sweep over the paper's target values (none without
@@ -466,7 +475,7 @@ fn latest_checkpoint(run: &RunDir) -> Result<std::path::PathBuf, ReproduceError>
 }
 
 /// Whether a run is complete: its record written, with the one-plan evaluation where its
-/// config needs one (SSD's, planning with several candidates), and every evaluation it holds
+/// config needs one (SSD's, evaluating otherwise than the paper), and every evaluation it holds
 /// made with the config's evaluation settings now (a record from before the one-plan
 /// evaluation existed, or one whose `[eval]` settings changed since, gets them as a task).
 pub fn is_done(grid: &Grid, spec: &RunSpec) -> Result<bool, ReproduceError> {
@@ -486,9 +495,9 @@ pub fn record_is_complete(
     record: &RunRecord,
 ) -> Result<bool, ReproduceError> {
     let config = grid.config(spec)?;
-    let several = config.eval.plan_candidates.unwrap_or(1) > 1;
+    let ours = paper_protocol(&config).is_some();
     let planner = spec.method == Method::Ssd;
-    Ok(record.one_plan.is_some() || !(several && planner))
+    Ok(record.one_plan.is_some() || !(ours && planner))
 }
 
 /// Whether every evaluation `spec`'s run holds is on disk as the config makes it now (the
@@ -502,8 +511,8 @@ fn evaluations_are_current(grid: &Grid, spec: &RunSpec) -> Result<bool, Reproduc
     Ok(main.is_current() && sweep_current && one_plan.as_ref().is_none_or(Planned::is_current))
 }
 
-/// Where `config` plans with several candidates: its main evaluation with one plan per
-/// replanning (the paper's protocol), on the newest checkpoint; `None` otherwise.
+/// Where `config` evaluates otherwise than the paper ([`paper_protocol`]): its main evaluation
+/// by the paper's protocol, on the newest checkpoint; `None` otherwise.
 fn one_plan_point(
     grid: &Grid,
     spec: &RunSpec,
@@ -577,6 +586,24 @@ mod tests {
         assert!(planned.made(&file(report(1, 1), Some(other_settings(&other)))));
         other.eval.plan_once = true;
         assert!(!planned.made(&file(report(1, 1), Some(other_settings(&other)))));
+    }
+
+    #[test]
+    fn the_paper_protocol_is_one_plan_and_on_fetch_a_new_plan_every_step() {
+        let mut config = push();
+        assert!(paper_protocol(&config).is_none(), "the Push profile evaluates as the paper");
+        config.eval.replan_every = Some(4);
+        let paper = paper_protocol(&config).expect("every 4 steps is ours");
+        assert_eq!(Protocol::of(&paper, 0.7, 50).replan_every, 1);
+        config.eval.plan_candidates = Some(8);
+        let paper = Protocol::of(&paper_protocol(&config).unwrap(), 0.7, 50);
+        assert_eq!((paper.candidates, paper.replan_every), (1, 1));
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/maze2d-umaze.toml");
+        let mut maze = ExperimentConfig::load(&path).unwrap().resolve(None, &[], &path).unwrap();
+        maze.eval.plan_candidates = Some(8);
+        let paper = Protocol::of(&paper_protocol(&maze).unwrap(), 0.7, 50);
+        assert_eq!(paper.candidates, 1);
+        assert_eq!(paper.replan_every, Protocol::of(&maze, 0.7, 50).replan_every, "Maze2D's own");
     }
 
     #[test]
