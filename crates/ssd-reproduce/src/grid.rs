@@ -572,13 +572,20 @@ mod tests {
     }
 
     #[test]
-    fn the_paper_profiles_plan_with_the_papers_target_values() {
+    fn the_paper_profiles_plan_with_the_papers_target_values_and_protocol() {
         let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
         for experiment in EXPERIMENTS {
             let path = configs.join(format!("{experiment}.toml"));
             let paper = ExperimentConfig::load(&path).unwrap().resolve(Some("paper"), &[], &path);
             let v = ssd_report::paper_target_v(experiment).unwrap() as f32;
-            assert_eq!(paper.unwrap().eval.target_v, v, "{experiment}");
+            let paper = paper.unwrap();
+            assert_eq!(paper.eval.target_v, v, "{experiment}");
+            // And with the paper's protocol: one plan per replanning, on Fetch every step.
+            assert_eq!(paper.eval.plan_candidates.unwrap_or(1), 1, "{experiment}");
+            if let EnvKind::Fetch(_) = paper.env_kind() {
+                let every = paper.eval.replan_every(paper.env_kind(), paper.sampler.horizon);
+                assert_eq!(every, 1, "{experiment}");
+            }
         }
     }
 

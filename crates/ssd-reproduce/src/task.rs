@@ -556,9 +556,13 @@ fn cached(
 mod tests {
     use super::*;
 
+    /// The Push quick profile evaluated by the paper's protocol: one plan, every step.
     fn push() -> ExperimentConfig {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/fetch-push.toml");
-        ExperimentConfig::load(&path).unwrap().resolve(Some("quick"), &[], &path).unwrap()
+        let mut config =
+            ExperimentConfig::load(&path).unwrap().resolve(Some("quick"), &[], &path).unwrap();
+        (config.eval.plan_candidates, config.eval.replan_every) = (None, Some(1));
+        config
     }
 
     fn file(report: serde_json::Value, settings: Option<EvalSection>) -> EvalFile {
@@ -591,7 +595,7 @@ mod tests {
     #[test]
     fn the_paper_protocol_is_one_plan_and_on_fetch_a_new_plan_every_step() {
         let mut config = push();
-        assert!(paper_protocol(&config).is_none(), "the Push profile evaluates as the paper");
+        assert!(paper_protocol(&config).is_none(), "one plan every step is the paper's");
         config.eval.replan_every = Some(4);
         let paper = paper_protocol(&config).expect("every 4 steps is ours");
         assert_eq!(Protocol::of(&paper, 0.7, 50).replan_every, 1);
