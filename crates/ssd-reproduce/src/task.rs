@@ -160,7 +160,7 @@ pub fn run_task(
 ) -> Result<(), ReproduceError> {
     let config = grid.config(spec)?;
     if let Some(record) = spec.record()? {
-        if !is_done(grid, spec)? {
+        if !done_with(grid, spec, &config, &record) {
             return evaluate_again(grid, spec, (&config, record), (holder, stop));
         }
         tracing::info!("{} is complete", spec.dir.display());
@@ -480,11 +480,14 @@ fn latest_checkpoint(run: &RunDir) -> Result<std::path::PathBuf, ReproduceError>
 /// evaluation existed, or one whose `[eval]` settings changed since, gets them as a task).
 pub fn is_done(grid: &Grid, spec: &RunSpec) -> Result<bool, ReproduceError> {
     match spec.record()? {
-        Some(record) => {
-            Ok(record_is_complete(grid, spec, &record)? && evaluations_are_current(grid, spec)?)
-        }
+        Some(record) => Ok(done_with(grid, spec, &grid.config(spec)?, &record)),
         None => Ok(false),
     }
+}
+
+/// [`is_done`] for `record`, `config` being the one the grid resolves for `spec`.
+fn done_with(grid: &Grid, spec: &RunSpec, config: &ExperimentConfig, record: &RunRecord) -> bool {
+    one_plan_is_there(spec, config, record) && evaluations_are_current(grid, spec, config)
 }
 
 /// Whether `record` completes `spec`'s run: it has the one-plan evaluation where the run's
@@ -494,21 +497,25 @@ pub fn record_is_complete(
     spec: &RunSpec,
     record: &RunRecord,
 ) -> Result<bool, ReproduceError> {
-    let config = grid.config(spec)?;
-    let ours = paper_protocol(&config).is_some();
-    let planner = spec.method == Method::Ssd;
-    Ok(record.one_plan.is_some() || !(ours && planner))
+    Ok(one_plan_is_there(spec, &grid.config(spec)?, record))
+}
+
+/// Whether `record` has the one-plan evaluation where `config` needs one (SSD's, evaluating
+/// otherwise than the paper).
+fn one_plan_is_there(spec: &RunSpec, config: &ExperimentConfig, record: &RunRecord) -> bool {
+    let ours = paper_protocol(config).is_some();
+    record.one_plan.is_some() || !(ours && spec.method == Method::Ssd)
 }
 
 /// Whether every evaluation `spec`'s run holds is on disk as the config makes it now (the
 /// baselines trained and evaluated in one go have none to check).
-fn evaluations_are_current(grid: &Grid, spec: &RunSpec) -> Result<bool, ReproduceError> {
+fn evaluations_are_current(grid: &Grid, spec: &RunSpec, config: &ExperimentConfig) -> bool {
     if matches!(spec.method, Method::Iql | Method::Fetch(_)) {
-        return Ok(true);
+        return true;
     }
-    let (main, sweep, one_plan) = planned(grid, spec, &grid.config(spec)?);
+    let (main, sweep, one_plan) = planned(grid, spec, config);
     let sweep_current = sweep.iter().all(Planned::is_current);
-    Ok(main.is_current() && sweep_current && one_plan.as_ref().is_none_or(Planned::is_current))
+    main.is_current() && sweep_current && one_plan.as_ref().is_none_or(Planned::is_current)
 }
 
 /// Where `config` evaluates otherwise than the paper ([`paper_protocol`]): its main evaluation
