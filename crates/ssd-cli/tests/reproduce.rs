@@ -162,6 +162,22 @@ fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
     let (metrics, one_plan) = (before("metrics.jsonl"), before("eval/one-plan.json"));
     let edited_flags: Vec<&str> =
         flags.iter().map(|&f| if f == configs { edited.to_str().unwrap() } else { f }).collect();
+    // Until they are evaluated again, their records are stale: collecting leaves them out
+    // rather than tabulating them beside the new protocol's.
+    let stale = ssd(dir.path(), &[&edited_flags[..], &["--collect"]].concat());
+    let t = text(&stale);
+    assert!(!stale.status.success(), "{t}");
+    assert!(t.contains("2 run(s) of the grid are not complete"), "{t}");
+    assert!(t.contains("fetch-push/smoke-seed0") && t.contains("fetch-push/smoke-seed1"), "{t}");
+    let obs: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(results.join("observations.json")).unwrap())
+            .unwrap();
+    let push_ssd = obs
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|o| o["experiment"] == "fetch-push" && o["method"] == "ssd");
+    assert_eq!(push_ssd.count(), 0, "no stale Push record tabulated");
     let changed = ssd(dir.path(), &edited_flags);
     let t = text(&changed);
     assert!(changed.status.success(), "{t}");

@@ -8,6 +8,7 @@ use ssd_train::eval::{SampledPlan, write_reports};
 
 use crate::error::{ReproduceError, io};
 use crate::grid::{Grid, Method, RunRecord, RunSpec, learning_curve};
+use crate::task::done_record;
 
 /// A sampled plan as the figures draw it.
 pub fn plan_path(p: SampledPlan) -> PlanPath {
@@ -45,7 +46,7 @@ pub fn collect(
 ) -> Result<Collected, ReproduceError> {
     let configs = results.join("configs");
     std::fs::create_dir_all(&configs).map_err(io(&configs))?;
-    let g = gather(runs, &configs)?;
+    let g = gather(grid, runs, &configs)?;
     if g.records.is_empty() {
         return Err(ReproduceError::NothingComplete { grid: grid.describe() });
     }
@@ -85,11 +86,12 @@ pub fn collect(
 }
 
 /// Reads every complete run's record, learning curve, config (copied into `configs`) and, once
-/// per experiment, its sampled plans.
-fn gather(runs: &[RunSpec], configs: &Path) -> Result<Gathered, ReproduceError> {
+/// per experiment, its sampled plans. A run whose record the grid would remake
+/// ([`done_record`]) counts as missing.
+fn gather(grid: &Grid, runs: &[RunSpec], configs: &Path) -> Result<Gathered, ReproduceError> {
     let mut g = Gathered::default();
     for spec in runs {
-        let Some(record) = spec.record()? else {
+        let Some(record) = done_record(grid, spec)? else {
             g.missing.push(spec.dir.clone());
             continue;
         };

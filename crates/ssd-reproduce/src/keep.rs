@@ -15,7 +15,7 @@ use ssd_train::config::ExperimentConfig;
 
 use crate::error::{ReproduceError, io};
 use crate::grid::{Grid, RunSpec};
-use crate::task::record_is_complete;
+use crate::task::{done_record, record_is_complete};
 
 /// The kept copy's folder of `spec`'s run under the tables' folder `results`.
 pub fn kept_dir(results: &Path, spec: &RunSpec) -> PathBuf {
@@ -23,12 +23,13 @@ pub fn kept_dir(results: &Path, spec: &RunSpec) -> PathBuf {
 }
 
 /// Copies each complete run of `runs` (its files, not its checkpoints) to its kept folder under
-/// `results`; how many it kept. A run without a `config.toml` of its own (the baselines trained
+/// `results`; how many it kept. A run whose record the grid would remake is not complete, and
+/// its earlier kept copy (if any) stays as it was. A run without a `config.toml` of its own (the baselines trained
 /// in one go) is kept with the config the grid resolves for it.
 pub fn keep(grid: &Grid, runs: &[RunSpec], results: &Path) -> Result<usize, ReproduceError> {
     let mut kept = 0;
     for spec in runs {
-        if spec.record()?.is_none() {
+        if done_record(grid, spec)?.is_none() {
             continue;
         }
         let to = kept_dir(results, spec);

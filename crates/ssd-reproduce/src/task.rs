@@ -479,10 +479,16 @@ fn latest_checkpoint(run: &RunDir) -> Result<std::path::PathBuf, ReproduceError>
 /// made with the config's evaluation settings now (a record from before the one-plan
 /// evaluation existed, or one whose `[eval]` settings changed since, gets them as a task).
 pub fn is_done(grid: &Grid, spec: &RunSpec) -> Result<bool, ReproduceError> {
-    match spec.record()? {
-        Some(record) => Ok(done_with(grid, spec, &grid.config(spec)?, &record)),
-        None => Ok(false),
-    }
+    Ok(done_record(grid, spec)?.is_some())
+}
+
+/// `spec`'s record where its run is [`is_done`]; `None` for a run without one or whose record
+/// the grid would remake (made with other evaluation settings, or lacking its one-plan
+/// evaluation), so that tables never mix a stale record with current ones.
+pub fn done_record(grid: &Grid, spec: &RunSpec) -> Result<Option<RunRecord>, ReproduceError> {
+    let Some(record) = spec.record()? else { return Ok(None) };
+    let done = done_with(grid, spec, &grid.config(spec)?, &record);
+    Ok(done.then_some(record))
 }
 
 /// [`is_done`] for `record`, `config` being the one the grid resolves for `spec`.
