@@ -324,9 +324,19 @@ fn a_resumed_run_matches_an_uninterrupted_one() {
         ],
     );
     assert!(!other.status.success() && text(&other).contains("another config"), "{}", text(&other));
+    // Each checkpoint records its iterations' wall-clock time, summed over the resumes.
+    let split_dir = dir.path().join("runs/maze2d-umaze/split/checkpoints");
+    let seconds = |step: &str| -> f64 {
+        let state = std::fs::read_to_string(split_dir.join(step).join("state.json")).unwrap();
+        let state: serde_json::Value = serde_json::from_str(&state).unwrap();
+        state["train_seconds"].as_f64().unwrap_or_else(|| panic!("no train_seconds: {state}"))
+    };
+    let first = seconds("step-00000003");
+    assert!(first > 0.0);
     // Step 3 was logged after the checkpoint at step 2: resuming redoes it from there. The
     // evaluation settings may change on resume: they never touch the trained weights.
     train(&["--name", "split", "--resume", "--set", "train.steps=6", "--set", "eval.target_v=0.5"]);
+    assert!(seconds("step-00000006") > first, "the time before the resume is counted");
 
     let (whole, split) = (metrics(dir.path(), "whole"), metrics(dir.path(), "split"));
     assert_eq!(whole.len(), 6);

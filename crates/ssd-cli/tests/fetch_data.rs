@@ -343,6 +343,48 @@ fn ssd_trains_and_evaluates_on_fetch() {
     )
     .unwrap();
     assert_eq!(eval[0]["candidates"], 3, "{eval}");
+    // A critic fitted alone on the run's batches is the run's critic (its next actions come
+    // from the dataset): choosing the candidates by its heads evaluates the same episodes.
+    let fit = |extra: &[&str]| {
+        let args = ["diagnose", "critic-fit", "fetch-push", "--config", "push.toml"];
+        let out = ssd(dir.path(), &[&args[..], &["--every", "2"], extra].concat());
+        assert!(out.status.success(), "{}", text(&out));
+        text(&out)
+    };
+    let t = fit(&["--out", "fit"]);
+    assert!(t.contains("critic-only fit of fetch-push (4 updates") && t.contains("inputs raw"));
+    assert_eq!(
+        t.lines().filter(|l| matches!(l.split_whitespace().next(), Some("2" | "4"))).count(),
+        2,
+        "{t}"
+    );
+    let points: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("fit/fit.json")).unwrap())
+            .unwrap();
+    assert_eq!(points[1]["updates"], 4, "{points}");
+    let heads = ["--set", "eval.critic_heads=fit/critic.bpk", "--out", "by-fit.json"];
+    let out = ssd(dir.path(), &[&args[..], &["--set", "eval.plan_candidates=3"], &heads].concat());
+    assert!(out.status.success(), "{}", text(&out));
+    let by_fit: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("by-fit.json")).unwrap())
+            .unwrap();
+    for key in ["success", "returns", "final_distances", "plans"] {
+        assert_eq!(by_fit[0][key], eval[0][key], "{key}: {by_fit} against {eval}");
+    }
+    // A critic fitted with normalised inputs chooses with them.
+    let t = fit(&["--out", "fit-n", "--set", "critic.normalize_inputs=true"]);
+    assert!(t.contains("inputs normalised") && t.contains("critic.normalize_inputs=true"), "{t}");
+    let heads = [
+        "--set",
+        "eval.critic_heads=fit-n/critic.bpk",
+        "--set",
+        "critic.normalize_inputs=true",
+        "--out",
+        "by-fit-n.json",
+    ];
+    let out = ssd(dir.path(), &[&args[..], &["--set", "eval.plan_candidates=3"], &heads].concat());
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(dir.path().join("by-fit-n.json").is_file());
     let out = ssd(dir.path(), &["eval", "runs/fetch-push/default", "--multi"]);
     assert_clear_failure(&out, &["--single and --multi are the Maze2D protocols"]);
 

@@ -12,6 +12,7 @@ use ssd_train::TrainError;
 use ssd_train::config::{EnvKind, ExperimentConfig};
 use ssd_train::diagnose::{
     CriticFit, GoalProfile, ValueProfile, check_plans, fit_critic, sample_states,
+    train_critic_alone,
 };
 use ssd_train::eval::{load_planner, sample_first_plans};
 use ssd_train::experiment;
@@ -259,17 +260,64 @@ pub struct CriticFitOptions {
     pub out: Option<PathBuf>,
 }
 
-/// Trains a fresh critic alone on a Maze2D experiment (Algorithm 1's critic step on its
-/// sampler, no diffusion model) and profiles its value every few updates, a line each to `out`;
-/// the final profile's table, JSON and figure as [`diagnose_run`]'s.
+/// Trains a fresh critic alone (Algorithm 1's critic step on the experiment's sampler, no
+/// diffusion model) and writes its online heads to `<out>/critic.bpk`, for `ssd eval RUN --set
+/// eval.critic_heads=...` to choose a run's plan candidates by. On Maze2D it profiles the value
+/// every few updates, a line each to `out`, and writes the final profile's table, JSON and
+/// figure as [`diagnose_run`]'s; on Fetch (no maze to profile) a line of its TD loss and mean Q
+/// every few updates, and the lines to `fit.json`.
 pub fn critic_fit(
     (config, config_path): (&ExperimentConfig, &Path),
     args: &CriticFitOptions,
     out: &mut dyn FnMut(String),
 ) -> Result<(), ReproduceError> {
-    let grid = maze_grid(config)?;
     let prepared = experiment::prepare_dataset(config, config_path, &())?;
     let updates = args.updates.unwrap_or(config.train.steps * config.critic.updates_per_step);
+    say!(
+        out,
+        "critic-only fit of {} ({} updates, batch {}, gamma {}, tau {} every {}, heads {:?}, \
+         inputs {})",
+        config.env,
+        updates,
+        config.sampler.batch_size,
+        config.critic.gamma,
+        config.critic.tau,
+        config.critic.target_every,
+        config.critic.target_heads,
+        if config.critic.normalize_inputs { "normalised" } else { "raw" },
+    );
+    let folder = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(config.env.name()).join("critic-fit"));
+    let heads = folder.join("critic.bpk");
+    match config.env_kind() {
+        EnvKind::Maze2d(_) => maze_critic_fit(config, &prepared, (updates, args), &folder, out)?,
+        EnvKind::Fetch(_) => fetch_critic_fit(config, &prepared, (updates, args), &folder, out)?,
+    }
+    let scaling = match config.critic.normalize_inputs {
+        true => " --set critic.normalize_inputs=true",
+        false => "",
+    };
+    say!(
+        out,
+        "wrote {0} (the online heads, as a checkpoint's critic.bpk: `ssd eval RUN --set \
+         eval.critic_heads={0}{scaling}` chooses a run's plan candidates by this critic)",
+        heads.display()
+    );
+    Ok(())
+}
+
+/// [`critic_fit`] on Maze2D: the value profile toward the maze's cells as it trains; the heads
+/// to `<folder>/critic.bpk`.
+fn maze_critic_fit(
+    config: &ExperimentConfig,
+    prepared: &ssd_train::datasets::PreparedData,
+    (updates, args): (usize, &CriticFitOptions),
+    folder: &Path,
+    out: &mut dyn FnMut(String),
+) -> Result<(), ReproduceError> {
+    let grid = maze_grid(config)?;
     let fit = CriticFit {
         grid: &grid,
         goal_cells: goal_cells(&grid),
@@ -279,20 +327,9 @@ pub fn critic_fit(
     };
     say!(
         out,
-        "critic-only fit of {} ({} updates, batch {}, gamma {}, tau {} every {}, heads {:?})",
-        config.env,
-        updates,
-        config.sampler.batch_size,
-        config.critic.gamma,
-        config.critic.tau,
-        config.critic.target_every,
-        config.critic.target_heads,
-    );
-    say!(
-        out,
         "updates  td loss   Q mean  rank corr (all goals)  reach (all)  rank corr (G)  reach (G)    s"
     );
-    let (critic, profile) = fit_critic(config, &prepared, &fit, |p| {
+    let (critic, profile) = fit_critic(config, prepared, &fit, |p| {
         say!(
             out,
             "{:7}  {:7.5}  {:7.4}  {:21.3}  {:11.2}  {:13.3}  {:>4}/{:<4}  {:5.0}",
@@ -307,21 +344,31 @@ pub fn critic_fit(
             p.seconds
         );
     })?;
-    let folder = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("runs").join(config.env.name()).join("critic-fit"));
     let title = format!("{}, critic alone, {updates} updates", config.env);
-    report(config, (&grid, &profile), (&title, &folder), out)?;
-    let heads = folder.join("critic.bpk");
-    ssd_train::run::save_critic_heads(&critic, &heads)?;
-    say!(
-        out,
-        "wrote {0} (the online heads, as a checkpoint's critic.bpk: `ssd eval RUN --set \
-         eval.critic_heads={0}` chooses a run's plan candidates by this critic)",
-        heads.display()
-    );
-    Ok(())
+    report(config, (&grid, &profile), (&title, folder), out)?;
+    Ok(ssd_train::run::save_critic_heads(&critic, &folder.join("critic.bpk"))?)
+}
+
+/// [`critic_fit`] on Fetch: its TD loss and mean Q as it trains, in `fit.json` too; the heads
+/// to `<folder>/critic.bpk`.
+fn fetch_critic_fit(
+    config: &ExperimentConfig,
+    prepared: &ssd_train::datasets::PreparedData,
+    (updates, args): (usize, &CriticFitOptions),
+    folder: &Path,
+    out: &mut dyn FnMut(String),
+) -> Result<(), ReproduceError> {
+    say!(out, "updates  td loss   Q mean      s");
+    let mut points = Vec::new();
+    let critic = train_critic_alone(config, prepared, (updates, args.every), |_, p| {
+        say!(out, "{:7}  {:7.5}  {:7.4}  {:5.0}", p.updates, p.td_loss, p.q_mean, p.seconds);
+        points.push(p.clone());
+        Ok(())
+    })?;
+    std::fs::create_dir_all(folder).map_err(io(folder))?;
+    let json = folder.join("fit.json");
+    std::fs::write(&json, pretty(&points)).map_err(io(&json))?;
+    Ok(ssd_train::run::save_critic_heads(&critic, &folder.join("critic.bpk"))?)
 }
 
 /// The maze of a Maze2D config (the diagnostics are Maze2D's for now).

@@ -180,9 +180,10 @@ pub fn run_task(
         experiment::prepare_dataset(&config, &spec.config_path, progress).map_err(training)?;
     let run = RunDir::create(&spec.dir)?;
     let writer = run.lock(holder)?;
-    experiment::train(&config, &prepared, (&run, true), stop, progress).map_err(training)?;
+    let summary =
+        experiment::train(&config, &prepared, (&run, true), stop, progress).map_err(training)?;
     drop(prepared);
-    let train_seconds = started.elapsed().as_secs_f64();
+    let train_seconds = started.elapsed().as_secs_f64() + trained_before(spec, &summary);
     let started = Instant::now();
     let (main, sweep) = evaluate(grid, spec, (&config, &run), stop)?;
     let record = RunRecord {
@@ -489,6 +490,22 @@ pub fn done_record(grid: &Grid, spec: &RunSpec) -> Result<Option<RunRecord>, Rep
     let Some(record) = spec.record()? else { return Ok(None) };
     let done = done_with(grid, spec, &grid.config(spec)?, &record);
     Ok(done.then_some(record))
+}
+
+/// The seconds of `spec`'s training before the call that `summary` ends (a resumed run's
+/// earlier calls); 0, with a warning, where its checkpoint did not record them.
+fn trained_before(spec: &RunSpec, summary: &ssd_train::trainer::TrainSummary) -> f64 {
+    match summary.total_seconds {
+        Some(total) => total - summary.seconds,
+        None => {
+            tracing::warn!(
+                "{}: resumed from a checkpoint that did not record its training time; the \
+                 record counts this call's only",
+                spec.dir.display()
+            );
+            0.0
+        }
+    }
 }
 
 /// [`is_done`] for `record`, `config` being the one the grid resolves for `spec`.

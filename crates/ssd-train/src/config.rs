@@ -184,9 +184,10 @@ pub struct EvalSection {
     /// `replan_every` waypoints (SSD).
     #[serde(default)]
     pub plan_once: bool,
-    /// Maze2D: choose candidates (and guide) by the critic heads in this file instead of the
+    /// Choose candidates (and, on Maze2D, guide) by the critic heads in this file instead of the
     /// checkpoint's `critic.bpk`, e.g. a critic fitted alone under other settings by `ssd
-    /// diagnose critic-fit` (its `critic.bpk`; the same `critic.hidden`). Unset: the run's own.
+    /// diagnose critic-fit` (its `critic.bpk`; the same `critic.hidden`, and the
+    /// `critic.normalize_inputs` it was fitted with). Unset: the run's own.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub critic_heads: Option<std::path::PathBuf>,
 }
@@ -752,13 +753,10 @@ impl ExperimentConfig {
     fn check_fetch(&self, task: FetchTask, path: &Path) -> Result<(), TrainError> {
         let (config, env, d) = (self, self.env_kind(), &self.dataset);
         let bad = |message: String| Err(TrainError::Config { path: path.into(), message });
-        if config.eval.plan_once
-            || config.eval.guide.is_some()
-            || config.eval.critic_heads.is_some()
-        {
+        if config.eval.plan_once || config.eval.guide.is_some() {
             return bad(format!(
-                "eval.plan_once, eval.guide and eval.critic_heads are Maze2D options; {env} \
-                 follows one plan made every step"
+                "eval.plan_once and eval.guide are Maze2D options; {env} follows the plans it \
+                 makes every eval.replan_every steps"
             ));
         }
         let c = config.fetch_collect_config(task, path)?;

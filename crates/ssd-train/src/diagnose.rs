@@ -261,6 +261,57 @@ pub fn fit_critic(
     fit: &CriticFit,
     mut on_point: impl FnMut(&CriticFitPoint),
 ) -> Result<(Critic, ValueProfile), TrainError> {
+    let sampled = sample_states(&prepared.store, fit.grid, fit.states, config.sampler.seed);
+    let view = (&sampled.0[..], &sampled.1[..], &sampled.2[..]);
+    let mut profile = None;
+    let critic = train_critic_alone(config, prepared, (fit.updates, fit.every), |critic, p| {
+        let now = profile.insert(value_profile(critic, fit.grid, view, &fit.goal_cells)?);
+        let first = &now.goals[0];
+        on_point(&CriticFitPoint {
+            updates: p.updates,
+            td_loss: p.td_loss,
+            q_mean: p.q_mean,
+            seconds: p.seconds,
+            mean_rank_correlation: now.mean_rank_correlation,
+            mean_reach_fraction: now.mean_reach_fraction,
+            goal_rank_correlation: first.rank_correlation,
+            goal_reach: (first.reach, first.max_distance),
+        });
+        Ok(())
+    })?;
+    let profile = match profile {
+        Some(p) => p,
+        None => value_profile(&critic, fit.grid, view, &fit.goal_cells)?,
+    };
+    Ok((critic, profile))
+}
+
+/// Where a critic trained alone stands.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CriticProgress {
+    /// Critic updates done.
+    pub updates: usize,
+    /// Mean TD loss over the updates since the previous point.
+    pub td_loss: f64,
+    /// Mean Q of the batches since the previous point.
+    pub q_mean: f64,
+    /// Seconds since the fit started.
+    pub seconds: f64,
+}
+
+/// Trains a fresh critic of `config` (seeded as Algorithm 1 seeds it, its inputs scaled as the
+/// config asks) alone on the prepared dataset by the config's sampler, on any environment:
+/// `updates` updates on the batches Algorithm 1's critic steps draw, in its order, with
+/// `on_point` called every `every` of them and after the last. With next actions from the
+/// dataset Algorithm 1's critic does not depend on the diffusion model, so this trains the
+/// critic a run trains, minutes where the run takes tens; its online heads can then choose a
+/// run's plan candidates (`eval.critic_heads`).
+pub fn train_critic_alone(
+    config: &ExperimentConfig,
+    prepared: &crate::datasets::PreparedData,
+    (updates, every): (usize, usize),
+    mut on_point: impl FnMut(&Critic, &CriticProgress) -> Result<(), TrainError>,
+) -> Result<Critic, TrainError> {
     if config.critic.next_action == NextActionSource::Policy {
         return Err(TrainError::Config {
             path: "critic.next_action".into(),
@@ -280,40 +331,30 @@ pub fn fit_critic(
     crate::algorithm::scale_critic_inputs(&mut critic, &prepared.normalizers())?;
     let sampler = WindowSampler::new(store, config.sampler.clone())
         .map_err(|e| TrainError::Config { path: "sampler".into(), message: e.to_string() })?;
-    let sampled = sample_states(store, fit.grid, fit.states, config.sampler.seed);
-    let view = (&sampled.0[..], &sampled.1[..], &sampled.2[..]);
     let mut rng = ChaCha8Rng::seed_from_u64(config.train.seed);
     let (start, mut sums, mut since) = (Instant::now(), (0.0, 0.0), 0usize);
-    let mut profile = None;
-    // The batches Algorithm 1's critic steps draw, in its order: with next actions from the
-    // dataset its critic does not depend on the diffusion model, so this is the same critic.
     let n = config.critic.updates_per_step;
     let indices = (0..).flat_map(|step| critic_batch_indices(step, n));
-    for (update, index) in (1..=fit.updates).zip(indices) {
+    for (update, index) in (1..=updates).zip(indices) {
         let metrics = critic.update(&critic_batch(&sampler.sample(index)), &mut rng)?;
+        if !metrics.td_loss.is_finite() {
+            let value = metrics.td_loss;
+            return Err(TrainError::NonFinite { what: "critic loss", value, step: update });
+        }
         sums = (sums.0 + metrics.td_loss as f64, sums.1 + metrics.q_mean as f64);
         since += 1;
-        if update % fit.every.max(1) == 0 || update == fit.updates {
-            let p = profile.insert(value_profile(&critic, fit.grid, view, &fit.goal_cells)?);
-            let first = &p.goals[0];
-            on_point(&CriticFitPoint {
+        if update % every.max(1) == 0 || update == updates {
+            let progress = CriticProgress {
                 updates: update,
                 td_loss: sums.0 / since as f64,
                 q_mean: sums.1 / since as f64,
                 seconds: start.elapsed().as_secs_f64(),
-                mean_rank_correlation: p.mean_rank_correlation,
-                mean_reach_fraction: p.mean_reach_fraction,
-                goal_rank_correlation: first.rank_correlation,
-                goal_reach: (first.reach, first.max_distance),
-            });
+            };
+            on_point(&critic, &progress)?;
             (sums, since) = ((0.0, 0.0), 0);
         }
     }
-    let profile = match profile {
-        Some(p) => p,
-        None => value_profile(&critic, fit.grid, view, &fit.goal_cells)?,
-    };
-    Ok((critic, profile))
+    Ok(critic)
 }
 
 /// How sampled plans sit in the maze.

@@ -49,6 +49,10 @@ pub struct CheckpointState {
     pub act_normalizer: Normalizer,
     /// Goal normaliser.
     pub goal_normalizer: Normalizer,
+    /// Wall-clock seconds of the iterations up to this checkpoint, summed over every resume
+    /// (`None`: written before this was recorded, or resumed from such a checkpoint).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub train_seconds: Option<f64>,
 }
 
 impl CheckpointState {
@@ -180,8 +184,13 @@ impl RunDir {
         Ok(())
     }
 
-    /// Writes a checkpoint of `ssd` at its current iteration; returns its folder.
-    pub fn save_checkpoint(&self, ssd: &Ssd) -> Result<PathBuf, TrainError> {
+    /// Writes a checkpoint of `ssd` at its current iteration, `train_seconds` its iterations'
+    /// wall-clock time over every resume (where known); returns its folder.
+    pub fn save_checkpoint(
+        &self,
+        ssd: &Ssd,
+        train_seconds: Option<f64>,
+    ) -> Result<PathBuf, TrainError> {
         let name = format!("step-{:08}", ssd.step);
         let dir = self.root.join("checkpoints");
         let tmp = dir.join(format!(".tmp-{name}"));
@@ -217,6 +226,7 @@ impl RunDir {
             obs_normalizer: n.obs.clone(),
             act_normalizer: n.act.clone(),
             goal_normalizer: n.goal.clone(),
+            train_seconds,
         };
         let state_path = tmp.join("state.json");
         let json = serde_json::to_string_pretty(&state).expect("plain data serialises");

@@ -10,7 +10,7 @@ use crate::algorithm::{Ssd, StepMetrics};
 use crate::config::ExperimentConfig;
 use crate::datasets::PreparedData;
 use crate::error::TrainError;
-use crate::run::{RunDir, load_checkpoint};
+use crate::run::{CheckpointState, RunDir, load_checkpoint};
 
 /// Checkpoints kept in a run folder (the newest ones).
 pub const KEEP_CHECKPOINTS: usize = 3;
@@ -24,6 +24,9 @@ pub struct TrainSummary {
     pub new_steps: usize,
     /// Wall-clock seconds of this call's iterations.
     pub seconds: f64,
+    /// Wall-clock seconds of all the run's iterations, over every resume (`None` where the
+    /// checkpoint it resumed from did not record them).
+    pub total_seconds: Option<f64>,
     /// The last metrics.
     pub last: Option<StepMetrics>,
     /// Whether `on_step` stopped the run before `config.train.steps` (after a checkpoint of the
@@ -73,6 +76,11 @@ pub fn train(
     let sampler = WindowSampler::new(&prepared.store, config.sampler.clone()).map_err(|e| {
         TrainError::Run { path: run.root().to_path_buf(), message: format!("sampler: {e}") }
     })?;
+    // The training time before this call: that of the checkpoint it resumes from.
+    let before = match run.latest_checkpoint()? {
+        Some(dir) if resume => CheckpointState::read(&dir)?.train_seconds,
+        _ => Some(0.0),
+    };
     let mut ssd = start_or_resume(config, prepared, run, resume, &device)?;
     let mut metrics = MetricsLog::open(run, resume.then_some(ssd.step))?;
     let (start_step, started) = (ssd.step, Instant::now());
@@ -101,7 +109,8 @@ pub fn train(
         if m.step.is_multiple_of(config.train.checkpoint_every) || end || stop {
             // Metrics up to here are on disk before the checkpoint that covers them.
             metrics.flush();
-            run.save_checkpoint(&ssd)?;
+            let seconds = before.map(|b| b + started.elapsed().as_secs_f64());
+            run.save_checkpoint(&ssd, seconds)?;
             run.prune_checkpoints(KEEP_CHECKPOINTS)?;
         }
         last = Some(m);
@@ -111,7 +120,9 @@ pub fn train(
         }
     }
     let (steps, seconds) = (ssd.step, started.elapsed().as_secs_f64());
-    Ok(TrainSummary { steps, new_steps: steps - start_step, seconds, last, stopped })
+    let total_seconds = before.map(|b| b + seconds);
+    let new_steps = steps - start_step;
+    Ok(TrainSummary { steps, new_steps, seconds, total_seconds, last, stopped })
 }
 
 /// A fresh [`Ssd`] for a run without checkpoints, or (with `resume`) the run's last checkpoint

@@ -19,9 +19,11 @@ pub enum Command {
     /// many end nearer the goal (figures of a dozen). Written to <RUN>/diagnostics/.
     Run(RunArgs),
     /// Train a fresh critic alone (Algorithm 1's critic step on the experiment's sampler, no
-    /// diffusion model; minutes, where a run takes tens) and profile its value every few updates:
-    /// the experiment behind the critic's settings, e.g. `ssd diagnose critic-fit maze2d-large
-    /// --set critic.gamma=0.99`.
+    /// diffusion model; minutes, where a run takes tens), on Maze2D profiling its value every few
+    /// updates (on Fetch its TD loss and mean Q), and write its heads to <OUT>/critic.bpk: the
+    /// experiment behind the critic's settings, e.g. `ssd diagnose critic-fit maze2d-large --set
+    /// critic.gamma=0.99`; `ssd eval RUN --set eval.critic_heads=<OUT>/critic.bpk` then chooses
+    /// the run's plan candidates by it.
     CriticFit(FitArgs),
     /// A Fetch run's newest checkpoint planning along the scripted expert's episodes: the
     /// expert acts, and at each step the run plans from the same state and goal; prints the
@@ -86,7 +88,7 @@ pub struct RunArgs {
 /// Flags of `ssd diagnose critic-fit`.
 #[derive(Debug, clap::Args)]
 pub struct FitArgs {
-    /// The Maze2D experiment and its config.
+    /// The experiment (Maze2D or Fetch) and its config.
     #[command(flatten)]
     pub experiment: super::ExperimentArgs,
     /// Critic updates (default: the config's train.steps times critic.updates_per_step).
@@ -98,7 +100,7 @@ pub struct FitArgs {
     /// Dataset states sampled for each profile.
     #[arg(long, default_value_t = 8_000)]
     pub states: usize,
-    /// Where to write the final profile and figure (default: runs/<env>/critic-fit).
+    /// Where to write the heads, the final profile and figure (default: runs/<env>/critic-fit).
     #[arg(long)]
     pub out: Option<PathBuf>,
 }
