@@ -20,6 +20,7 @@ pub struct Planner<'a> {
     normalizers: &'a Normalizers,
     critic: Option<&'a Critic>,
     candidates: usize,
+    choice_step: Option<usize>,
     slices: usize,
     guide: Option<(ClassifierGuide, &'a Critic)>,
 }
@@ -32,7 +33,8 @@ impl<'a> Planner<'a> {
         normalizers: &'a Normalizers,
     ) -> Self {
         let (critic, guide) = (None, None);
-        Planner { model, diffusion, normalizers, critic, candidates: 1, slices: 1, guide }
+        let (candidates, choice_step, slices) = (1, None, 1);
+        Planner { model, diffusion, normalizers, critic, candidates, choice_step, slices, guide }
     }
 
     /// `candidates` plans per replanning, the episode following the one whose last step
@@ -48,6 +50,14 @@ impl<'a> Planner<'a> {
             return Err(PlanError::NeedsCritic { candidates });
         }
         Ok(Planner { critic, candidates, ..self })
+    }
+
+    /// The critic chooses among the candidates by its value of their step `step` (`0..=h`;
+    /// `None` or beyond the plan: the last step `h`, where the goal is inpainted if the model
+    /// inpaints one). Ours: where a plan is followed for `R` steps before the next, step `R` is
+    /// the state it leaves the episode in.
+    pub fn with_choice_step(self, step: Option<usize>) -> Self {
+        Planner { choice_step: step, ..self }
     }
 
     /// Each batched sampling call cut into `slices` data-parallel slices (1: none).
@@ -122,7 +132,9 @@ impl<'a> Planner<'a> {
         let k = self.candidates;
         match self.critic {
             Some(critic) if k > 1 => {
-                choose_by_critic(x, goals, k, self.normalizers, &self.shape(), critic)
+                let shape = self.shape();
+                let step = self.choice_step.unwrap_or(shape.horizon).min(shape.horizon);
+                choose_by_critic(x, goals, (k, step), self.normalizers, &shape, critic)
             }
             _ => Ok((0..goals.len()).map(|row| row * k).collect()),
         }
@@ -211,12 +223,12 @@ fn guide_gradient(
 }
 
 /// For each episode (whose `k` candidate plans are consecutive rows of the sampled, normalised
-/// `x`, its raw goal in `goals`), the row of the candidate whose last step `(s_h, a_h)` has the
-/// highest critic value toward the goal.
+/// `x`, its raw goal in `goals`), the row of the candidate whose step `step` `(s_t, a_t)` has
+/// the highest critic value toward the goal.
 fn choose_by_critic(
     x: &[f32],
     goals: &[Vec<f32>],
-    k: usize,
+    (k, step): (usize, usize),
     normalizers: &Normalizers,
     shape: &TrajectoryShape,
     critic: &Critic,
@@ -225,9 +237,9 @@ fn choose_by_critic(
     let rows = goals.len() * k;
     let (mut s, mut a, mut g) = (Vec::new(), Vec::new(), Vec::new());
     for row in 0..rows {
-        let last = &x[(row * tokens + tokens - 1) * width..][..width];
-        s.extend_from_slice(&last[..obs_dim]);
-        a.extend_from_slice(&last[obs_dim..]);
+        let token = &x[(row * tokens + step) * width..][..width];
+        s.extend_from_slice(&token[..obs_dim]);
+        a.extend_from_slice(&token[obs_dim..]);
         g.extend_from_slice(&goals[row / k]);
     }
     normalizers.obs.unnormalize(&mut s);
@@ -261,7 +273,7 @@ mod tests {
     }
 
     #[test]
-    fn the_critic_picks_the_best_last_step_of_each_episode() {
+    fn the_critic_picks_the_best_step_t_of_each_episode_by_default_the_last() {
         let (critic, shape, n) = fixture(3);
         // Two episodes with three candidates each, in normalised units.
         let (k, tokens, width) = (3, shape.tokens(), shape.token_dim());
@@ -269,25 +281,37 @@ mod tests {
         let x: Vec<f32> = (0..goals.len() * k * tokens * width)
             .map(|i| ((i * 37 % 19) as f32 / 9.5) - 1.0)
             .collect();
-        let chosen = choose_by_critic(&x, &goals, k, &n, &shape, &critic).unwrap();
-        // The same values computed directly from the raw last steps.
-        let q: Vec<f32> = (0..goals.len() * k)
-            .map(|row| {
-                let last = &x[(row * tokens + tokens - 1) * width..][..width];
-                let (mut s, mut a) = (last[..4].to_vec(), last[4..].to_vec());
-                n.obs.unnormalize(&mut s);
-                n.act.unnormalize(&mut a);
-                critic.value(&s, &a, &goals[row / k]).unwrap()[0]
-            })
-            .collect();
-        for (e, &row) in chosen.iter().enumerate() {
-            assert!((e * k..(e + 1) * k).contains(&row), "{chosen:?}");
-            assert!((e * k..(e + 1) * k).all(|r| q[r] <= q[row]), "{q:?} {chosen:?}");
+        // The best candidate by the values computed directly from the raw steps t.
+        let best_at = |t: usize| -> Vec<usize> {
+            let q: Vec<f32> = (0..goals.len() * k)
+                .map(|row| {
+                    let token = &x[(row * tokens + t) * width..][..width];
+                    let (mut s, mut a) = (token[..4].to_vec(), token[4..].to_vec());
+                    n.obs.unnormalize(&mut s);
+                    n.act.unnormalize(&mut a);
+                    critic.value(&s, &a, &goals[row / k]).unwrap()[0]
+                })
+                .collect();
+            (0..goals.len())
+                .map(|e| (e * k..(e + 1) * k).max_by(|&p, &r| q[p].total_cmp(&q[r])).unwrap())
+                .collect()
+        };
+        let mut choices = Vec::new();
+        for t in 0..tokens {
+            let chosen = choose_by_critic(&x, &goals, (k, t), &n, &shape, &critic).unwrap();
+            assert_eq!(chosen, best_at(t), "step {t}");
+            choices.push(chosen);
         }
-        let best: Vec<usize> = (0..goals.len())
-            .map(|e| (e * k..(e + 1) * k).max_by(|&p, &r| q[p].total_cmp(&q[r])).unwrap())
-            .collect();
-        assert_eq!(chosen, best);
+        assert!(choices.iter().any(|c| c != &choices[0]), "the steps choose differently");
+        // The planner values the last step unless told otherwise.
+        let device = ssd_model::BackendKind::Flex.device().unwrap();
+        let model = ssd_model::UnetPreset::Tiny.config().init(&shape, &device).unwrap();
+        let diffusion = Diffusion::new(ssd_model::DiffusionConfig::default(), shape).unwrap();
+        let planner = Planner::new(&model, &diffusion, &n).with_candidates(k, Some(&critic));
+        let planner = planner.unwrap();
+        assert_eq!(planner.choose(&x, &goals).unwrap(), best_at(3));
+        assert_eq!(planner.with_choice_step(Some(1)).choose(&x, &goals).unwrap(), best_at(1));
+        assert_eq!(planner.with_choice_step(Some(9)).choose(&x, &goals).unwrap(), best_at(3));
     }
 
     #[test]

@@ -168,6 +168,11 @@ pub struct EvalSection {
     /// Maze2D and Fetch.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plan_candidates: Option<usize>,
+    /// The plan step `t` (`0..=h`) whose `(s_t, a_t)` the critic values to choose among the
+    /// candidates (ours); unset: the last step `h`, where a model inpainting the goal has put
+    /// it. Setting it to `replan_every` values the state each plan leaves the episode in.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub candidate_step: Option<usize>,
     /// Maze2D: classifier guidance of the sampling by the critic (Diffuser-HER, Diffuser-AM:
     /// `{ scale = 0.1, steps = 2, stop_below = 2 }`, Diffuser's); unset: none (SSD, Diffuser).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -231,6 +236,7 @@ impl Default for EvalSection {
             every_episodes: None,
             follower: FollowerKind::Waypoint,
             plan_candidates: None,
+            candidate_step: None,
             guide: None,
             inverse_dynamics: Default::default(),
             data_parallel: 1,
@@ -640,6 +646,15 @@ impl ExperimentConfig {
                 heads.display()
             ));
         }
+        if let Some(t) = config.eval.candidate_step
+            && t > config.sampler.horizon
+        {
+            return bad(format!(
+                "eval.candidate_step = {t} is beyond the plan: its steps are 0..={} \
+                 (sampler.horizon)",
+                config.sampler.horizon
+            ));
+        }
         if let Some(r) = config.eval.replan_every
             && !(1..=config.sampler.horizon).contains(&r)
         {
@@ -980,6 +995,7 @@ follower = "plan-actions"
             ("eval.every_episodes=0", "eval.episodes and eval.every_episodes"),
             ("critic.chain_steps=0", "chain_steps must be at least 1"),
             ("critic.chain_steps=999", "it must be at most sampler.horizon"),
+            ("eval.candidate_step=999", "eval.candidate_step = 999 is beyond the plan"),
             (
                 "eval.critic_heads=no/such/critic.bpk",
                 "eval.critic_heads = no/such/critic.bpk is not",
@@ -993,6 +1009,9 @@ follower = "plan-actions"
         }
         let ok = c.resolve(None, &["eval.every_episodes=10".into()], path).unwrap();
         assert_eq!(ok.eval.every_episodes, Some(10));
+        let h = c.sampler.horizon;
+        let ok = c.resolve(None, &[format!("eval.candidate_step={h}")], path).unwrap();
+        assert_eq!(ok.eval.candidate_step, Some(h), "the last step is a step of the plan");
     }
 
     #[test]

@@ -69,6 +69,7 @@ pub struct MazePlanner {
     critic: Option<ssd_critic::Critic>,
     layout: MazeLayout,
     candidates: usize,
+    candidate_step: Option<usize>,
     slices: usize,
     guide: Option<ssd_model::ClassifierGuide>,
     /// The config's waypoints per plan (`eval.replan_every`, by default h / 2).
@@ -100,6 +101,7 @@ impl MazePlanner {
             critic,
             layout,
             candidates,
+            candidate_step: config.eval.candidate_step,
             slices: config.eval.data_parallel,
             guide,
             replan_every,
@@ -110,6 +112,7 @@ impl MazePlanner {
     pub fn planner(&self) -> Result<Planner<'_>, TrainError> {
         let planner = Planner::new(&self.model, &self.diffusion, &self.normalizers)
             .with_candidates(self.candidates, self.critic.as_ref())?
+            .with_choice_step(self.candidate_step)
             .with_slices(self.slices);
         Ok(self.guided(planner))
     }
@@ -235,6 +238,7 @@ pub fn evaluate_fetch_checkpoint(
     };
     let planner = Planner::new(&model, &diffusion, &normalizers)
         .with_candidates(candidates, critic.as_ref())?
+        .with_choice_step(config.eval.candidate_step)
         .with_slices(config.eval.data_parallel);
     Ok(evaluate_fetch(&planner, task, eval)?)
 }

@@ -227,7 +227,8 @@ fn evaluate_during_training(
     let candidates = config.eval.plan_candidates.unwrap_or(1);
     let planner = ssd_plan::Planner::new(ssd.ema.model(), &ssd.diffusion, &ssd.normalizers)
         .with_slices(config.eval.data_parallel)
-        .with_candidates(candidates, Some(&ssd.critic))?;
+        .with_candidates(candidates, Some(&ssd.critic))?
+        .with_choice_step(config.eval.candidate_step);
     match env {
         EnvKind::Maze2d(layout) => {
             let follower = follower.expect("a follower is fitted for Maze2D");
