@@ -12,7 +12,7 @@ use ssd_train::datasets::{PreparedData, maze2d_dataset, prepare_data};
 use ssd_train::eval::{MazePlanner, evaluate_checkpoint};
 use ssd_train::experiment;
 use ssd_train::progress::Progress;
-use ssd_train::run::{RunDir, load_critic};
+use ssd_train::run::{CheckpointState, RunDir, load_critic};
 use ssd_train::trainer::train;
 
 /// The tiny experiment of `tests/cli.rs`: seconds per run.
@@ -68,9 +68,15 @@ fn a_resumed_run_ends_exactly_as_an_uninterrupted_one() {
     // The planning network byte for byte (burn's .bpk files of the optimiser states order
     // their headers differently each time; the metrics below, every loss after the resume,
     // show that those states carried over).
-    for file in ["ema.safetensors", "state.json"] {
-        assert!(read(&last(&whole).join(file)) == read(&last(&split).join(file)), "{file} differs");
-    }
+    let ema = "ema.safetensors";
+    assert!(read(&last(&whole).join(ema)) == read(&last(&split).join(ema)), "{ema} differs");
+    // The checkpoint's state but for its wall-clock time, which covers both calls.
+    let state = |run: &RunDir| CheckpointState::read(&last(run)).unwrap();
+    let (mut w, mut s) = (state(&whole), state(&split));
+    let (ws, ss) = (w.train_seconds.take().unwrap(), s.train_seconds.take().unwrap());
+    assert_eq!(serde_json::to_string(&w).unwrap(), serde_json::to_string(&s).unwrap());
+    assert!(ss > first.seconds && ws > 0.0, "{ss} s after the resume, {} before", first.seconds);
+    assert!(rest.total_seconds.is_some_and(|t| t >= ss), "the summary counts both calls");
     assert_eq!(metrics(&whole), metrics(&split));
     assert_eq!(metrics(&whole).len(), 6);
 }
