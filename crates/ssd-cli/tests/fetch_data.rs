@@ -371,6 +371,12 @@ fn ssd_trains_and_evaluates_on_fetch() {
     for key in ["success", "returns", "final_distances", "plans"] {
         assert_eq!(by_fit[0][key], eval[0][key], "{key}: {by_fit} against {eval}");
     }
+    // The heads are read on Fetch: a file that holds none is a clear error.
+    std::fs::write(dir.path().join("bad.bpk"), "not a critic").unwrap();
+    let bad = ["--set", "eval.plan_candidates=3", "--set", "eval.critic_heads=bad.bpk"];
+    let out = ssd(dir.path(), &[&args[..], &bad].concat());
+    assert!(!out.status.success() && text(&out).contains("bad.bpk"), "{}", text(&out));
+    assert!(!text(&out).contains("panicked"), "{}", text(&out));
     // A critic fitted with normalised inputs chooses with them.
     let t = fit(&["--out", "fit-n", "--set", "critic.normalize_inputs=true"]);
     assert!(t.contains("inputs normalised") && t.contains("critic.normalize_inputs=true"), "{t}");
