@@ -194,6 +194,39 @@ fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
     assert!(text(&back).contains("82 complete, 2 to do"), "{}", text(&back));
     assert_eq!(std::fs::read_to_string(results.join("tables.tex")).unwrap(), tex);
 
+    // A profile whose training settings changed: its runs' records are stale (not tabulated),
+    // and the grid names the setting and asks for the folders to be moved away rather than
+    // tabulating or overwriting what was trained before.
+    let retrain = dir.path().join("configs-retrain");
+    std::fs::create_dir(&retrain).unwrap();
+    for entry in std::fs::read_dir(configs).unwrap() {
+        let path = entry.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let text = match path.file_name().unwrap().to_str().unwrap() {
+            "fetch-push.toml" => text.replace(
+                "eval.plan_candidates = 2",
+                "eval.plan_candidates = 2\ncritic.normalize_inputs = true",
+            ),
+            _ => text,
+        };
+        std::fs::write(retrain.join(path.file_name().unwrap()), text).unwrap();
+    }
+    let retrain_flags: Vec<&str> =
+        flags.iter().map(|&f| if f == configs { retrain.to_str().unwrap() } else { f }).collect();
+    let stale = ssd(dir.path(), &[&retrain_flags[..], &["--collect"]].concat());
+    let t = text(&stale);
+    assert!(!stale.status.success() && t.contains("2 run(s) of the grid are not complete"), "{t}");
+    assert!(t.contains("fetch-push/smoke-seed0") && t.contains("fetch-push/smoke-seed1"), "{t}");
+    let refused = ssd(dir.path(), &retrain_flags);
+    let t = text(&refused);
+    assert!(!refused.status.success() && t.contains("smoke-seed0 failed"), "{t}");
+    let log = String::from_utf8(before("reproduce.log")).unwrap();
+    assert!(log.contains("critic.normalize_inputs") && log.contains("train it anew"), "{log}");
+    assert_eq!(before("metrics.jsonl"), metrics, "the trained run is left as it was");
+    let back = ssd(dir.path(), &flags);
+    assert!(text(&back).contains("84 complete, 0 to do"), "{}", text(&back));
+    assert_eq!(std::fs::read_to_string(results.join("tables.tex")).unwrap(), tex);
+
     // The complete runs are kept beside the tables without their checkpoints, so that a fresh
     // clone (no run folders) resumes the grid from the committed results: nothing to do again.
     let kept = results.join("runs/maze2d-umaze/smoke-seed0");

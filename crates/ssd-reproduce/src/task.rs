@@ -218,7 +218,7 @@ fn evaluate_again(
 ) -> Result<(), ReproduceError> {
     let run = RunDir::create(&spec.dir)?;
     let writer = run.lock(holder)?;
-    ensure_trained_with(&run, config)?;
+    ensure_trained_with(spec, config)?;
     let started = Instant::now();
     let (main, sweep) = evaluate(grid, spec, (config, &run), stop)?;
     let one_plan = one_plan_point(grid, spec, config, stop)?;
@@ -234,23 +234,21 @@ fn evaluate_again(
     Ok(())
 }
 
-/// An error unless `run` was trained with `config` up to its evaluation settings.
-fn ensure_trained_with(run: &RunDir, config: &ExperimentConfig) -> Result<(), ReproduceError> {
-    let path = run.config_path();
-    let text = std::fs::read_to_string(&path).map_err(crate::error::io(&path))?;
-    let same = ExperimentConfig::parse(&text, &path).is_ok_and(|mut saved| {
-        saved.eval = config.eval.clone();
-        saved.to_toml() == config.to_toml()
-    });
-    if same {
+/// An error unless `spec`'s run was trained with `config` up to its evaluation settings,
+/// naming the settings that differ.
+fn ensure_trained_with(spec: &RunSpec, config: &ExperimentConfig) -> Result<(), ReproduceError> {
+    let differences = training_differences(spec, config)?;
+    if differences.is_empty() {
         return Ok(());
     }
     Err(ReproduceError::File {
-        path,
-        message: "the run was trained with another config than the grid's now (beyond its \
-                  [eval] settings) and its evaluations differ too; move its folder away to \
-                  train it anew"
-            .into(),
+        path: spec.dir.join("config.toml"),
+        message: format!(
+            "the run was trained with other settings than the grid's config now ({}); its \
+             record is not tabulated. Move its folder away to train it anew, or restore the \
+             settings it was trained with",
+            differences.join(", ")
+        ),
     })
 }
 
@@ -475,7 +473,9 @@ fn latest_checkpoint(run: &RunDir) -> Result<std::path::PathBuf, ReproduceError>
     })
 }
 
-/// Whether a run is complete: its record written, with the one-plan evaluation where its
+/// Whether a run is complete: its record written, its network trained with the config's
+/// settings now (a run whose profile changed since, beyond `[eval]` and `[resources]`, is an
+/// error when its task runs: it needs training anew), with the one-plan evaluation where its
 /// config needs one (SSD's, evaluating otherwise than the paper), and every evaluation it holds
 /// made with the config's evaluation settings now (a record from before the one-plan
 /// evaluation existed, or one whose `[eval]` settings changed since, gets them as a task).
@@ -484,7 +484,7 @@ pub fn is_done(grid: &Grid, spec: &RunSpec) -> Result<bool, ReproduceError> {
 }
 
 /// `spec`'s record where its run is [`is_done`]; `None` for a run without one or whose record
-/// the grid would remake (made with other evaluation settings, or lacking its one-plan
+/// the grid would remake (trained or evaluated with other settings, or lacking its one-plan
 /// evaluation), so that tables never mix a stale record with current ones.
 pub fn done_record(grid: &Grid, spec: &RunSpec) -> Result<Option<RunRecord>, ReproduceError> {
     let Some(record) = spec.record()? else { return Ok(None) };
@@ -510,7 +510,28 @@ fn trained_before(spec: &RunSpec, summary: &ssd_train::trainer::TrainSummary) ->
 
 /// [`is_done`] for `record`, `config` being the one the grid resolves for `spec`.
 fn done_with(grid: &Grid, spec: &RunSpec, config: &ExperimentConfig, record: &RunRecord) -> bool {
-    one_plan_is_there(spec, config, record) && evaluations_are_current(grid, spec, config)
+    let trained_as_config = training_differences(spec, config).is_ok_and(|d| d.is_empty());
+    trained_as_config
+        && one_plan_is_there(spec, config, record)
+        && evaluations_are_current(grid, spec, config)
+}
+
+/// The settings (dotted keys) by which `spec`'s run was trained otherwise than `config` now,
+/// read from the run's `config.toml`: a profile changed since the run was trained (beyond its
+/// `[eval]` and `[resources]`). Empty for a run trained as `config` says, and for a baseline
+/// trained in one go, which keeps no config of its own.
+fn training_differences(
+    spec: &RunSpec,
+    config: &ExperimentConfig,
+) -> Result<Vec<String>, ReproduceError> {
+    let path = spec.dir.join("config.toml");
+    if matches!(spec.method, Method::Iql | Method::Fetch(_)) && !path.exists() {
+        return Ok(Vec::new());
+    }
+    let text = std::fs::read_to_string(&path).map_err(crate::error::io(&path))?;
+    let saved = ExperimentConfig::parse(&text, &path)
+        .map_err(|e| ReproduceError::File { path: path.clone(), message: e.to_string() })?;
+    Ok(saved.training_differences(config))
 }
 
 /// Whether `record` completes `spec`'s run: it has the one-plan evaluation where the run's

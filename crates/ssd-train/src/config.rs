@@ -568,6 +568,22 @@ impl ExperimentConfig {
         toml::to_string(self).expect("configs serialise")
     }
 
+    /// The settings by which a run trained with `self` differs from one trained with `other`,
+    /// as dotted keys (`critic.normalize_inputs`): every setting but the evaluation's and the
+    /// scheduler's (`[eval]`, `[resources]`), which never touch the trained weights. Empty
+    /// when the two train alike.
+    pub fn training_differences(&self, other: &ExperimentConfig) -> Vec<String> {
+        let table = |config: &ExperimentConfig| {
+            let mut table = toml::Table::try_from(config).expect("configs serialise");
+            table.remove("eval");
+            table.remove("resources");
+            table
+        };
+        let mut keys = Vec::new();
+        differing_keys("", &table(self), &table(other), &mut keys);
+        keys
+    }
+
     /// Parses config text; `path` is only used in errors.
     pub fn parse(text: &str, path: &Path) -> Result<Self, TrainError> {
         let config: ExperimentConfig = toml::from_str(text)
@@ -863,6 +879,24 @@ impl ExperimentConfig {
     }
 }
 
+/// The dotted keys under `prefix` whose values differ between `a` and `b` (present in one only
+/// included), in order.
+fn differing_keys(prefix: &str, a: &toml::Table, b: &toml::Table, keys: &mut Vec<String>) {
+    let mut names: Vec<&String> = a.keys().chain(b.keys()).collect();
+    names.sort();
+    names.dedup();
+    for name in names {
+        let key = if prefix.is_empty() { name.clone() } else { format!("{prefix}.{name}") };
+        match (a.get(name), b.get(name)) {
+            (Some(toml::Value::Table(x)), Some(toml::Value::Table(y))) => {
+                differing_keys(&key, x, y, keys)
+            }
+            (x, y) if x == y => {}
+            _ => keys.push(key),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1052,5 +1086,18 @@ follower = "plan-actions"
     fn negative_noise_is_rejected() {
         let bad = GOOD.replace("0.5", "-1.0");
         assert!(ExperimentConfig::parse(&bad, Path::new("x.toml")).is_err());
+    }
+
+    #[test]
+    fn training_differences_name_the_settings_that_touch_the_weights() {
+        let path = Path::new("x.toml");
+        let c = ExperimentConfig::parse(GOOD, path).unwrap();
+        assert!(c.training_differences(&c).is_empty());
+        let eval_only = ["eval.episodes=7".into(), "resources.cpus=9".into()];
+        let e = c.resolve(None, &eval_only, path).unwrap();
+        assert!(c.training_differences(&e).is_empty(), "{:?}", c.training_differences(&e));
+        let sets = ["critic.normalize_inputs=true".into(), "train.steps=123".into()];
+        let t = c.resolve(None, &sets, path).unwrap();
+        assert_eq!(c.training_differences(&t), ["critic.normalize_inputs", "train.steps"]);
     }
 }
