@@ -22,6 +22,21 @@ fn configs() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs").canonicalize().unwrap()
 }
 
+/// A copy of the `configs` folder in `to` whose Push smoke profile has `with` in place of its
+/// `eval.plan_candidates = 2` line.
+fn push_edited(configs: &str, to: &Path, with: &str) -> PathBuf {
+    std::fs::create_dir(to).unwrap();
+    for entry in std::fs::read_dir(configs).unwrap() {
+        let path = entry.unwrap().path();
+        let mut text = std::fs::read_to_string(&path).unwrap();
+        if path.file_name().unwrap() == "fetch-push.toml" {
+            text = text.replace("eval.plan_candidates = 2", with);
+        }
+        std::fs::write(to.join(path.file_name().unwrap()), text).unwrap();
+    }
+    to.to_path_buf()
+}
+
 #[test]
 fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
     let dir = tempfile::tempdir().unwrap();
@@ -144,19 +159,8 @@ fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
     // A profile whose evaluation settings changed: its complete runs are evaluated again from
     // their checkpoints, not retrained, reusing the evaluations it leaves as they were; back to
     // the settings before, the same tables again.
-    let edited = dir.path().join("configs-edited");
-    std::fs::create_dir(&edited).unwrap();
-    for entry in std::fs::read_dir(configs).unwrap() {
-        let path = entry.unwrap().path();
-        let text = std::fs::read_to_string(&path).unwrap();
-        let text = match path.file_name().unwrap().to_str().unwrap() {
-            "fetch-push.toml" => {
-                text.replace("eval.plan_candidates = 2", "eval.plan_candidates = 3")
-            }
-            _ => text,
-        };
-        std::fs::write(edited.join(path.file_name().unwrap()), text).unwrap();
-    }
+    let edited =
+        push_edited(configs, &dir.path().join("configs-edited"), "eval.plan_candidates = 3");
     let push = dir.path().join("runs/fetch-push/smoke-seed0");
     let before = |f: &str| std::fs::read(push.join(f)).unwrap();
     let (metrics, one_plan) = (before("metrics.jsonl"), before("eval/one-plan.json"));
@@ -197,20 +201,11 @@ fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
     // A profile whose training settings changed: its runs' records are stale (not tabulated),
     // and the grid names the setting and asks for the folders to be moved away rather than
     // tabulating or overwriting what was trained before.
-    let retrain = dir.path().join("configs-retrain");
-    std::fs::create_dir(&retrain).unwrap();
-    for entry in std::fs::read_dir(configs).unwrap() {
-        let path = entry.unwrap().path();
-        let text = std::fs::read_to_string(&path).unwrap();
-        let text = match path.file_name().unwrap().to_str().unwrap() {
-            "fetch-push.toml" => text.replace(
-                "eval.plan_candidates = 2",
-                "eval.plan_candidates = 2\ncritic.normalize_inputs = true",
-            ),
-            _ => text,
-        };
-        std::fs::write(retrain.join(path.file_name().unwrap()), text).unwrap();
-    }
+    let retrain = push_edited(
+        configs,
+        &dir.path().join("configs-retrain"),
+        "eval.plan_candidates = 2\ncritic.normalize_inputs = true",
+    );
     let retrain_flags: Vec<&str> =
         flags.iter().map(|&f| if f == configs { retrain.to_str().unwrap() } else { f }).collect();
     let stale = ssd(dir.path(), &[&retrain_flags[..], &["--collect"]].concat());
