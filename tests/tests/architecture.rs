@@ -9,11 +9,12 @@ use std::path::Path;
 const PROGRAM_ONLY: [&str; 5] = ["clap", "indicatif", "anyhow", "mimalloc", "libmimalloc-sys"];
 
 /// The `ssd-*` crates each crate may depend on (normal dependencies), as drawn in ARCHITECTURE.md.
-const ALLOWED: [(&str, &[&str]); 11] = [
+const ALLOWED: [(&str, &[&str]); 12] = [
+    ("ssd-kernels", &[]),
     ("ssd-env", &[]),
     ("ssd-data", &[]),
-    ("ssd-model", &[]),
-    ("ssd-critic", &[]),
+    ("ssd-model", &["ssd-kernels"]),
+    ("ssd-critic", &["ssd-kernels"]),
     ("ssd-report", &[]),
     ("ssd-plan", &["ssd-env", "ssd-data", "ssd-model", "ssd-critic"]),
     ("ssd-train", &["ssd-env", "ssd-data", "ssd-model", "ssd-critic", "ssd-plan"]),

@@ -47,14 +47,23 @@ pub struct ModelBenchArgs {
     /// The transformer layers' self-attention (`model.attention`): burn's or the fused form.
     #[serde(default)]
     pub attention: KernelForm,
+    /// The transformer layers' exact GELU (`model.gelu`): burn's or the fused form.
+    #[serde(default)]
+    pub gelu: KernelForm,
+    /// The critic heads' Mish in the SSD iteration (`critic.mish`): burn's or the fused form.
+    #[serde(default)]
+    pub critic_mish: KernelForm,
 }
 
-/// The forms of the networks' fusable ops in a benchmark case (`model.mish`, `model.im2col`).
+/// The forms of the networks' fusable ops in a benchmark case (`model.mish`, `model.im2col`,
+/// `model.attention`, `model.gelu`, `critic.mish`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub(crate) struct Kernels {
     pub mish: KernelForm,
     pub im2col: KernelForm,
     pub attention: KernelForm,
+    pub gelu: KernelForm,
+    pub critic_mish: KernelForm,
 }
 
 impl ModelBenchArgs {
@@ -64,13 +73,20 @@ impl ModelBenchArgs {
             mish: self.mish,
             im2col: self.im2col,
             attention: self.attention,
+            gelu: self.gelu,
             ..preset.config()
         }
     }
 
     /// The forms of the fusable ops.
     pub(crate) fn kernels(&self) -> Kernels {
-        Kernels { mish: self.mish, im2col: self.im2col, attention: self.attention }
+        Kernels {
+            mish: self.mish,
+            im2col: self.im2col,
+            attention: self.attention,
+            gelu: self.gelu,
+            critic_mish: self.critic_mish,
+        }
     }
 
     /// What the SSD-iteration cases run with: slices, backend, kernel forms.
@@ -91,14 +107,16 @@ pub(crate) fn slices(n: usize) -> String {
     if n > 1 { format!(", {n} data-parallel slices") } else { String::new() }
 }
 
-/// [`slices`], then `", fused Mish"`, `", fused im2col"` and `", fused attention"` where the
-/// networks use them, for a row's name.
+/// [`slices`], then `", fused Mish"`, `", fused im2col"`, `", fused attention"`,
+/// `", fused GELU"` and `", fused critic Mish"` where the networks use them, for a row's name.
 pub(crate) fn variant(n: usize, kernels: Kernels) -> String {
     let fused = |form, what| if form == KernelForm::Fused { what } else { "" };
     let (mish, im2col) =
         (fused(kernels.mish, ", fused Mish"), fused(kernels.im2col, ", fused im2col"));
     let attention = fused(kernels.attention, ", fused attention");
-    format!("{}{mish}{im2col}{attention}", slices(n))
+    let gelu = fused(kernels.gelu, ", fused GELU");
+    let critic = fused(kernels.critic_mish, ", fused critic Mish");
+    format!("{}{mish}{im2col}{attention}{gelu}{critic}", slices(n))
 }
 
 #[derive(Debug, Serialize)]
@@ -344,6 +362,8 @@ pub(crate) fn bench_ssd(
     config.model.mish = Some(kernels.mish);
     config.model.im2col = Some(kernels.im2col);
     config.model.attention = Some(kernels.attention);
+    config.model.gelu = Some(kernels.gelu);
+    config.critic.mish = kernels.critic_mish;
     let collect =
         Maze2dCollectConfig { n_samples: samples, ..Maze2dCollectConfig::d4rl(MazeLayout::Umaze) };
     let data = maze2d_dataset(collect_maze2d(&collect, usize::MAX, |_| {})?);

@@ -100,6 +100,15 @@ pub struct Args {
     /// forward and backward on flex; `model.attention`).
     #[arg(long, default_value = "burn")]
     pub attention: ssd_model::KernelForm,
+    /// The diffusion networks' exact GELU in the model and compare suites: `burn` (burn's, what
+    /// every score so far was trained with) or `fused` (one pass forward and backward on flex;
+    /// `model.gelu`).
+    #[arg(long, default_value = "burn")]
+    pub gelu: ssd_model::KernelForm,
+    /// The critic heads' Mish in the SSD-iteration cases: `burn` (what every score so far was
+    /// trained with) or `fused` (`critic.mish`).
+    #[arg(long, default_value = "burn")]
+    pub critic_mish: ssd_model::KernelForm,
     /// Where the PyTorch reference runs: `cpu`, or `cuda` (its first GPU).
     #[arg(long, default_value = "cpu", value_parser = ["cpu", "cuda"])]
     pub torch_device: String,
@@ -125,6 +134,8 @@ impl Args {
             mish: self.mish,
             im2col: self.im2col,
             attention: self.attention,
+            gelu: self.gelu,
+            critic_mish: self.critic_mish,
         })
     }
 
@@ -314,7 +325,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.suite == Suite::Model {
         let model_args = args.model_args()?;
         let command = format!(
-            "cargo xtask bench -- --suite model --presets {} --repeats {} --train-steps {} --train-batch {} --plan-batches {} --data-parallel {} --backend {} --mish {} --im2col {} --attention {}",
+            "cargo xtask bench -- --suite model --presets {} --repeats {} --train-steps {} --train-batch {} --plan-batches {} --data-parallel {} --backend {} --mish {} --im2col {} --attention {} --gelu {} --critic-mish {}",
             args.presets.join(","),
             args.repeats,
             args.train_steps,
@@ -324,7 +335,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             args.backend,
             args.mish,
             args.im2col,
-            args.attention
+            args.attention,
+            args.gelu,
+            args.critic_mish
         );
         let md = crate::model::run(&model_args, command, &args.out)?;
         print!("\n{md}");
@@ -359,7 +372,8 @@ fn compare_command(args: &Args) -> String {
         format!(
             "cargo xtask bench -- --suite compare --presets {} --repeats {} --train-steps {} \
              --train-batch {} --plan-batches {} --ssd-profiles {} --eval-episodes {} \
-             --data-parallel {} --backend {} --torch-device {} --mish {} --im2col {} --attention {}",
+             --data-parallel {} --backend {} --torch-device {} --mish {} --im2col {} --attention {} \
+             --gelu {} --critic-mish {}",
             args.presets.join(","),
             args.repeats,
             args.train_steps,
@@ -372,7 +386,9 @@ fn compare_command(args: &Args) -> String {
             args.torch_device,
             args.mish,
             args.im2col,
-            args.attention
+            args.attention,
+            args.gelu,
+            args.critic_mish
         )
     }
 }

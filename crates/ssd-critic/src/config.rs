@@ -1,6 +1,7 @@
 //! The critic's options, with the paper's values as defaults.
 
 use serde::{Deserialize, Serialize};
+use ssd_kernels::KernelForm;
 
 use crate::error::CriticError;
 
@@ -105,6 +106,15 @@ pub struct CriticConfig {
     /// dataset's, so `n > 1` needs `next_action = "dataset"`.
     #[serde(default = "one")]
     pub chain_steps: usize,
+    /// Which Mish the heads compute between their layers: burn's composition (the default) or
+    /// the fused one-pass form of ssd-kernels (flex; the same function rounded differently, so
+    /// a run leaves the bit-identical path of one with burn's).
+    #[serde(default, skip_serializing_if = "is_burn")]
+    pub mish: KernelForm,
+}
+
+fn is_burn(form: &KernelForm) -> bool {
+    *form == KernelForm::Burn
 }
 
 fn one() -> usize {
@@ -126,6 +136,7 @@ impl Default for CriticConfig {
             updates_per_step: 1,
             normalize_inputs: false,
             chain_steps: 1,
+            mish: KernelForm::Burn,
         }
     }
 }

@@ -153,7 +153,9 @@ impl Critic {
         } else {
             online.valid().to_device(device).train()
         };
+        let online = online.with_mish(config.mish);
         let target = target.map(|t| t.valid().to_device(device)).unwrap_or_else(|| online.valid());
+        let target = target.with_mish(config.mish);
         let optim = optim.unwrap_or_else(|| AdamConfig::new().init());
         Critic { config, dims, device: device.clone(), online, target, optim, steps, scaling: None }
     }

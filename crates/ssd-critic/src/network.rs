@@ -2,16 +2,19 @@
 
 use burn::module::{Module, Param};
 use burn::nn::{Linear, LinearConfig};
-use burn::tensor::activation::mish;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use ssd_kernels::{KernelForm, mish};
 
 /// A multilayer perceptron with Mish between its layers: the network of the Q heads, and of
-/// the inverse dynamics model and the benchmarks.
+/// the inverse dynamics model and the benchmarks. Its Mish is burn's composition unless
+/// [`Mlp::with_mish`] chooses the fused form.
 #[derive(Module, Debug)]
 pub struct Mlp {
     layers: Vec<Linear>,
+    #[module(skip)]
+    mish: KernelForm,
 }
 
 impl Mlp {
@@ -36,7 +39,7 @@ impl Mlp {
                 }
             })
             .collect();
-        Mlp { layers }
+        Mlp { layers, mish: KernelForm::Burn }
     }
 
     /// Layers of the given widths with burn's own initialisation (for a caller that redraws the
@@ -44,7 +47,12 @@ impl Mlp {
     pub fn new(widths: &[usize], device: &Device) -> Self {
         let layers =
             widths.windows(2).map(|w| LinearConfig::new(w[0], w[1]).init(device)).collect();
-        Mlp { layers }
+        Mlp { layers, mish: KernelForm::Burn }
+    }
+
+    /// The same network computing its Mish in `form` (the weights untouched).
+    pub fn with_mish(self, form: KernelForm) -> Self {
+        Mlp { mish: form, ..self }
     }
 
     /// `x [B, widths[0]] -> [B, widths.last()]`.
@@ -53,7 +61,7 @@ impl Mlp {
         for (i, layer) in self.layers.iter().enumerate() {
             x = layer.forward(x); // [B, width]
             if i < last {
-                x = mish(x);
+                x = mish(x, self.mish);
             }
         }
         x
@@ -91,6 +99,11 @@ impl TwinQ {
         }
     }
 
+    /// Both heads computing their Mish in `form` (the weights untouched).
+    pub fn with_mish(self, form: KernelForm) -> Self {
+        TwinQ { q1: self.q1.with_mish(form), q2: self.q2.with_mish(form) }
+    }
+
     /// `(Q1, Q2)` of `[s | a | g]` rows `[B, S + A + G]`, each `[B, 1]`.
     pub fn forward(&self, x: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
         (self.q1.forward(x.clone()), self.q2.forward(x))
@@ -100,5 +113,35 @@ impl TwinQ {
     pub fn min(&self, x: Tensor<2>) -> Tensor<2> {
         let (q1, q2) = self.forward(x);
         q1.min_pair(q2)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn values(t: Tensor<2>) -> Vec<f32> {
+        t.into_data().try_to_vec::<f32>().unwrap()
+    }
+
+    #[test]
+    fn the_fused_mish_gives_the_heads_burns_values_and_gradients() {
+        let device = Device::flex().autodiff();
+        let rows: Vec<f32> = (0..4 * 8).map(|i| ((i * 37 % 23) as f32 - 11.0) * 0.3).collect();
+        let x = Tensor::<2>::from_data(TensorData::new(rows, [4, 8]), &device);
+        let burns = TwinQ::new(8, &[32, 32], 7, &device);
+        let fused = TwinQ::new(8, &[32, 32], 7, &device).with_mish(KernelForm::Fused);
+        let (a, b) = (burns.min(x.clone()), fused.min(x));
+        for (p, q) in values(a.clone().detach()).iter().zip(values(b.clone().detach())) {
+            assert!((p - q).abs() < 1e-5, "Q {p} vs {q}");
+        }
+        let (ga, gb) = (a.sum().backward(), b.sum().backward());
+        let first = |heads: &TwinQ| heads.q1.layers()[0].weight.val();
+        let (wa, wb) = (first(&burns).grad(&ga).unwrap(), first(&fused).grad(&gb).unwrap());
+        let (wa, wb) = (values(wa), values(wb));
+        assert!(wa.iter().any(|g| *g != 0.0), "the first layer has a gradient");
+        for (p, q) in wa.iter().zip(&wb) {
+            assert!((p - q).abs() < 1e-4 * (1.0 + q.abs()), "gradient {p} vs {q}");
+        }
     }
 }

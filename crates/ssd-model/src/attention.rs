@@ -25,7 +25,7 @@ use burn_flex::FlexTensor;
 use rayon::prelude::*;
 
 use crate::KernelForm;
-use crate::kernel::on_flex;
+use ssd_kernels::on_flex;
 
 /// Self-attention of `qkv [B, L, 3w]` (queries, keys, values along the channels) with `heads`
 /// heads, `-> [B, L, w]` (heads side by side along the channels).

@@ -20,7 +20,7 @@ use burn_flex::FlexTensor;
 use rayon::prelude::*;
 
 use crate::KernelForm;
-use crate::kernel::on_flex;
+use ssd_kernels::on_flex;
 
 /// `x [B, L, w] -> [B, L, kernel w]`: row `t` holds tokens `t - kernel / 2 ..= t + kernel / 2`
 /// of `x` side by side, zeros where they fall outside `0..L` (an odd `kernel`).

@@ -13,8 +13,9 @@
 //! - [`checkpoint`]: safetensors files with the config and normaliser in the header;
 //! - [`reinitialize`]: seeded, backend-independent initial weights;
 //! - [`KernelForm`]: burn's composition of an op or our fused kernel on flex, for Mish
-//!   ([`fused_mish`]), the temporal convolution's im2col ([`temporal_im2col`]) and multi-head
-//!   self-attention ([`multi_head_attention`]);
+//!   ([`fused_mish`]) and the exact GELU ([`fused_gelu`], both from ssd-kernels), the temporal
+//!   convolution's im2col ([`temporal_im2col`]) and multi-head self-attention
+//!   ([`multi_head_attention`]);
 //! - [`BackendKind`]: `flex` (default, pure-Rust CPU), `ndarray`, `wgpu` (feature `wgpu`),
 //!   `cuda` (feature `cuda`).
 //!
@@ -75,8 +76,6 @@ mod ema;
 mod error;
 mod im2col;
 mod init;
-mod kernel;
-mod mish;
 mod unet;
 
 pub use attention::{AttentionBackend, multi_head_attention};
@@ -89,8 +88,10 @@ pub use ema::{Ema, EmaConfig};
 pub use error::ModelError;
 pub use im2col::{Im2colBackend, temporal_im2col};
 pub use init::reinitialize;
-pub use kernel::KernelForm;
-pub use mish::{MishBackend, fused_mish, mish};
+pub use ssd_kernels::{
+    Activation, ActivationBackend, KernelForm, UnknownKernelForm, fused_gelu, fused_mish, gelu,
+    mish,
+};
 pub use unet::{
     ConditionPromptedUnet, PositionalEmbedding, TrajectoryShape, UnetConfig, UnetPreset,
 };

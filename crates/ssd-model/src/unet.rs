@@ -30,12 +30,11 @@
 
 use burn::module::{Module, Param};
 use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
-use burn::tensor::activation::gelu;
 use burn::tensor::{Device, Distribution, Tensor};
 use serde::{Deserialize, Serialize};
 
 use crate::error::ModelError;
-use crate::{KernelForm, mish, multi_head_attention, temporal_im2col};
+use crate::{KernelForm, gelu, mish, multi_head_attention, temporal_im2col};
 
 /// The sizes of the data the model generates: fixed by the environment and the horizon.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -103,6 +102,7 @@ impl UnetPreset {
                 conv_blocks: 1,
                 conv_kernel: 5,
                 mish: KernelForm::Burn,
+                gelu: KernelForm::Burn,
                 im2col: KernelForm::Burn,
                 attention: KernelForm::Burn,
             },
@@ -116,6 +116,7 @@ impl UnetPreset {
                 conv_blocks: 1,
                 conv_kernel: 5,
                 mish: KernelForm::Burn,
+                gelu: KernelForm::Burn,
                 im2col: KernelForm::Burn,
                 attention: KernelForm::Burn,
             },
@@ -129,6 +130,7 @@ impl UnetPreset {
                 conv_blocks: 1,
                 conv_kernel: 5,
                 mish: KernelForm::Burn,
+                gelu: KernelForm::Burn,
                 im2col: KernelForm::Burn,
                 attention: KernelForm::Burn,
             },
@@ -188,6 +190,11 @@ pub struct UnetConfig {
     /// rounded differently: see [`KernelForm`]).
     #[serde(default)]
     pub mish: KernelForm,
+    /// Which exact GELU the transformer layers' feed-forward computes: burn's or the fused
+    /// one-pass form (flex; the same function within 1e-6, rounded differently: see
+    /// [`crate::fused_gelu`]).
+    #[serde(default)]
+    pub gelu: KernelForm,
     /// Which im2col the temporal blocks compute: burn's composition or the fused one-pass form
     /// (flex; exact forward, its backward summed in another order: see [`temporal_im2col`]).
     #[serde(default)]
@@ -566,6 +573,8 @@ struct TransformerLayer {
     heads: usize,
     #[module(skip)]
     attention: KernelForm,
+    #[module(skip)]
+    gelu: KernelForm,
 }
 
 impl TransformerLayer {
@@ -580,6 +589,7 @@ impl TransformerLayer {
             ff_out: linear(ff_mult * width, width, device),
             heads,
             attention: config.attention,
+            gelu: config.gelu,
         }
     }
 
@@ -591,7 +601,8 @@ impl TransformerLayer {
         let x = x + self.attn_out.forward(context);
 
         // Feed-forward.
-        let hidden = gelu(self.ff_in.forward(self.ff_norm.forward(x.clone()))); // [B, L, ff w]
+        let hidden = self.ff_in.forward(self.ff_norm.forward(x.clone()));
+        let hidden = gelu(hidden, self.gelu); // [B, L, ff w]
         x + self.ff_out.forward(hidden)
     }
 }

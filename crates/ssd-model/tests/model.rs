@@ -433,14 +433,14 @@ fn mismatched_batches_are_named_errors() {
 #[test]
 fn the_fused_kernels_compute_the_same_network_and_gradients_as_burns() {
     // The small preset: Mish in the time embedding and in every temporal block, whose
-    // convolutions run on the im2col, and attention in every stage.
+    // convolutions run on the im2col, attention and the GELU in every stage.
     use ssd_model::KernelForm::{Burn, Fused};
     let shape = maze_shape(8);
     let device = BackendKind::Flex.device().unwrap().autodiff();
     let diffusion = Diffusion::new(DiffusionConfig::default(), shape).unwrap();
-    let run = |(mish, im2col, attention)| {
+    let run = |[mish, im2col, attention, gelu]: [ssd_model::KernelForm; 4]| {
         let config =
-            ssd_model::UnetConfig { mish, im2col, attention, ..UnetPreset::Small.config() };
+            ssd_model::UnetConfig { mish, im2col, attention, gelu, ..UnetPreset::Small.config() };
         let model = reinitialize(config.init(&shape, &device).unwrap(), 3);
         let (x, c) = batch(&shape, 3, &device);
         let out = values(forward(&model, x.clone(), &c, 11.0));
@@ -448,12 +448,17 @@ fn the_fused_kernels_compute_the_same_network_and_gradients_as_burns() {
         let grads = GradientsParams::from_grads(loss.backward(), &model);
         (out, flat(&model, &grads))
     };
-    let (burn_out, burn_grads) = run((Burn, Burn, Burn));
-    let forms =
-        [(Fused, Burn, Burn), (Burn, Fused, Burn), (Burn, Burn, Fused), (Fused, Fused, Fused)];
-    for (mish, im2col, attention) in forms {
-        let (fused_out, fused_grads) = run((mish, im2col, attention));
-        let what = format!("mish {mish}, im2col {im2col}, attention {attention}");
+    let (burn_out, burn_grads) = run([Burn; 4]);
+    let forms = [
+        [Fused, Burn, Burn, Burn],
+        [Burn, Fused, Burn, Burn],
+        [Burn, Burn, Fused, Burn],
+        [Burn, Burn, Burn, Fused],
+        [Fused; 4],
+    ];
+    for [mish, im2col, attention, gelu] in forms {
+        let (fused_out, fused_grads) = run([mish, im2col, attention, gelu]);
+        let what = format!("mish {mish}, im2col {im2col}, attention {attention}, gelu {gelu}");
         for (a, b) in fused_out.iter().zip(&burn_out) {
             assert!((a - b).abs() < 1e-4, "{what}: output {a} vs burn's {b}");
         }

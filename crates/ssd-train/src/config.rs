@@ -86,6 +86,11 @@ pub struct ModelConfig {
     /// run leaves the bit-identical path of one with burn's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mish: Option<ssd_model::KernelForm>,
+    /// Which exact GELU the transformer layers compute: `"burn"` (burn's; unset) or `"fused"`
+    /// (one pass forward and backward on flex, the same function within 1e-6, rounded
+    /// differently).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gelu: Option<ssd_model::KernelForm>,
     /// Which im2col the temporal convolutions compute: `"burn"` (burn's composition; unset) or
     /// `"fused"` (one pass forward and backward on flex: the same values forward, the gradient's
     /// terms summed in another order, so a run leaves the bit-identical path of one with burn's).
@@ -111,6 +116,7 @@ impl Default for ModelConfig {
             conv_blocks: None,
             conv_kernel: None,
             mish: None,
+            gelu: None,
             im2col: None,
             attention: None,
         }
@@ -130,6 +136,7 @@ impl ModelConfig {
         c.conv_blocks = self.conv_blocks.unwrap_or(c.conv_blocks);
         c.conv_kernel = self.conv_kernel.unwrap_or(c.conv_kernel);
         c.mish = self.mish.unwrap_or(c.mish);
+        c.gelu = self.gelu.unwrap_or(c.gelu);
         c.im2col = self.im2col.unwrap_or(c.im2col);
         c.attention = self.attention.unwrap_or(c.attention);
         Ok(c)
@@ -1065,6 +1072,14 @@ follower = "plan-actions"
         );
         assert_eq!(unet.mish, ssd_model::KernelForm::Burn);
         let e = c.resolve(None, &["model.attention=fast".into()], path).unwrap_err().to_string();
+        assert!(e.contains("fast") && e.contains("fused"), "{e}");
+        let sets = ["model.gelu=fused".into(), "critic.mish=fused".into()];
+        let both = c.resolve(None, &sets, path).unwrap();
+        assert_eq!(both.model.unet_config().unwrap().gelu, ssd_model::KernelForm::Fused);
+        assert_eq!(both.critic.mish, ssd_model::KernelForm::Fused);
+        assert_eq!(c.critic.mish, ssd_model::KernelForm::Burn, "burn's unless a config says");
+        assert!(!c.to_toml().contains("mish"), "the defaults are not written out");
+        let e = c.resolve(None, &["critic.mish=fast".into()], path).unwrap_err().to_string();
         assert!(e.contains("fast") && e.contains("fused"), "{e}");
     }
 
