@@ -78,7 +78,9 @@ pub struct CriticMetrics {
     pub in_window: f32,
 }
 
-/// The goal-conditioned critic of the paper (Section 3.2).
+/// The goal-conditioned critic of the paper (Section 3.2). A clone shares the weights until
+/// either is updated (burn's tensors are immutable values).
+#[derive(Clone)]
 pub struct Critic {
     config: CriticConfig,
     dims: CriticDims,

@@ -235,3 +235,46 @@ fn a_fixed_seed_tiny_run_gives_its_pinned_numbers() {
         assert!((got - want).abs() <= tolerance, "{name}: {got} against the pinned {want}");
     }
 }
+
+#[test]
+fn the_critic_half_run_ahead_gives_the_same_numbers_bit_for_bit() {
+    // Two critic updates per iteration, the second on the iteration's own batch, and the
+    // conservative term, which draws from the iteration's random stream before the diffusion
+    // step does: the stream must pass from one thread to the other where it stopped.
+    let (config, prepared) = setup();
+    let path = Path::new("tiny.toml");
+    let sets = |ahead: bool| {
+        [
+            "critic.updates_per_step=2".to_string(),
+            "critic.conservative={ n_actions = 4, weight = 0.5, action_bound = 1.0 }".into(),
+            format!("train.critic_ahead={ahead}"),
+        ]
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let mut runs = Vec::new();
+    for ahead in [true, false] {
+        let config = config.resolve(None, &sets(ahead), path).unwrap();
+        assert_eq!(config.train.critic_ahead, ahead);
+        let run = RunDir::create(dir.path().join(format!("ahead-{ahead}"))).unwrap();
+        train(&config, &prepared, &run, false, |_| ControlFlow::Continue(())).unwrap();
+        runs.push(run);
+    }
+    let (ahead, serial) = (&runs[0], &runs[1]);
+    assert_eq!(metrics(ahead), metrics(serial), "every loss and value of every iteration");
+    assert!(metrics(ahead).iter().all(|m| m["critic_penalty"].as_f64().unwrap() > 0.0));
+    let last = |run: &RunDir| run.latest_checkpoint().unwrap().unwrap();
+    let ema = "ema.safetensors";
+    assert!(read(&last(ahead).join(ema)) == read(&last(serial).join(ema)), "{ema} differs");
+    let shape = ssd_model::TrajectoryShape {
+        obs_dim: 4,
+        action_dim: 2,
+        goal_dim: 2,
+        horizon: config.sampler.horizon,
+    };
+    let device = config.train.backend.device().unwrap();
+    let critic = |run: &RunDir| {
+        let critic = load_critic(&last(run), &config, shape, &device).unwrap();
+        critic.value(&[0.5, 0.5, 0.1, -0.1], &[0.3, -0.2], &[1.0, 1.0]).unwrap()
+    };
+    assert_eq!(critic(ahead), critic(serial), "the critic's weights");
+}
