@@ -78,9 +78,7 @@ pub struct CriticMetrics {
     pub in_window: f32,
 }
 
-/// The goal-conditioned critic of the paper (Section 3.2). A clone shares the weights until
-/// either is updated (burn's tensors are immutable values).
-#[derive(Clone)]
+/// The goal-conditioned critic of the paper (Section 3.2).
 pub struct Critic {
     config: CriticConfig,
     dims: CriticDims,

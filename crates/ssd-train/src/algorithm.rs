@@ -18,12 +18,6 @@
 //! `ssd-critic` and `ssd-model`. Each iteration draws its randomness from a ChaCha8 stream keyed
 //! by (seed, iteration), so a run resumed at iteration `i` continues exactly as an uninterrupted
 //! one.
-//!
-//! Each iteration has a critic half (sample, critic step, the diffusion batch's values) and a
-//! diffusion half (diffusion step, EMA). The critic half of iteration `i + 1` needs the critic of
-//! iteration `i` and nothing of its diffusion half (unless `a' ~ pi_theta`), so by default it runs
-//! on a thread of its own beside that diffusion half ([`Ssd::train_step`],
-//! `train.critic_ahead`): the same numbers, bit for bit, in less time.
 
 use burn::optim::{AdamConfig, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
@@ -93,9 +87,6 @@ pub struct Ssd {
     pub normalizers: Normalizers,
     config: ExperimentConfig,
     device: Device,
-    /// The next iteration's critic half, where it ran ahead (never saved: a resumed run
-    /// computes it again, to the same numbers).
-    ahead: Option<CriticAhead>,
 }
 
 impl Ssd {
@@ -128,7 +119,6 @@ impl Ssd {
             normalizers,
             config: config.clone(),
             device: device.clone(),
-            ahead: None,
         })
     }
 
@@ -140,76 +130,48 @@ impl Ssd {
     /// One iteration of Algorithm 1 on the sampler's batch number `self.step`.
     pub fn train_step(&mut self, sampler: &WindowSampler) -> Result<StepMetrics, TrainError> {
         let step = self.step + 1;
+        let mut rng = ChaCha8Rng::seed_from_u64(self.config.train.seed);
+        rng.set_stream(step as u64);
 
-        // Sample x_{t:t+h} and g', train the critic on y(x, g'), and value the diffusion
-        // model's batch: the iteration's critic half, done ahead during the previous
-        // iteration's diffusion step where it could be (the same numbers).
-        let phase = match self.ahead.take() {
-            Some(Ok(phase)) if phase.step == step && phase.from == self.critic.steps() => phase,
-            Some(Err(e)) => return Err(e),
-            _ => {
-                let policy = self.policy();
-                critic_half(self.critic.clone(), &self.config, sampler, step, policy.as_ref())?
+        // Sample sub-trajectories x_{t:t+h} and relabelled goals g' (PAD applied by the sampler).
+        let batch = sampler.sample(self.step as u64);
+
+        // Train the critic on y(x, g'), with a' ~ pi_theta at s_{t+1} where the config asks;
+        // with critic.updates_per_step = n, first n - 1 updates on batches of their own.
+        // critic.updates_per_step = 0 trains no critic (Diffuser).
+        let n = self.config.critic.updates_per_step;
+        for index in critic_batch_indices(self.step, n).take(n.saturating_sub(1)) {
+            self.critic_step(&sampler.sample(index), &mut rng, step)?;
+        }
+        let critic = match n {
+            0 => CriticMetrics::default(),
+            _ => self.critic_step(&batch, &mut rng, step)?,
+        };
+
+        // Train the diffusion model on x conditioned on (g', Q(s_t, a_t, g')): the critic's
+        // batch (the paper), or one of its own with the authors' goals.
+        let own;
+        let batch = match sampler.config().diffusion_goals {
+            DiffusionGoals::Relabelled => &batch,
+            DiffusionGoals::LastAndDesired
+            | DiffusionGoals::InWindowAndDesired
+            | DiffusionGoals::Last => {
+                own = sampler.sample_diffusion(self.step as u64);
+                &own
             }
         };
-        let CriticHalf { critic: updated, metrics, batch, value, mut rng, .. } = phase;
-        self.critic = updated;
-
-        // Train the diffusion model on x conditioned on (g', Q(s_t, a_t, g')), then the EMA of
-        // its weights; beside it, where that needs nothing of this step, the next critic half.
-        let diffusion_loss = if self.runs_ahead() {
-            let (critic, config) = (self.critic.clone(), self.config.clone());
-            let (loss, next) = std::thread::scope(|s| {
-                let next = s.spawn(move || critic_half(critic, &config, sampler, step + 1, None));
-                let loss = self.diffusion_step(&batch, &value, &mut rng, step);
-                (loss, next.join().expect("the critic half does not panic"))
-            });
-            self.ahead = Some(next);
-            loss?
-        } else {
-            self.diffusion_step(&batch, &value, &mut rng, step)?
+        // Without a critic (diffusion.prompts = "none", checked) the model takes no value.
+        let value = match n {
+            0 => vec![0.0; batch.batch_size],
+            _ => self.condition_values(batch)?,
         };
-        self.step = step;
-        Ok(step_metrics(step, diffusion_loss, metrics, &value))
-    }
-
-    /// Whether the next iteration's critic half may run beside this one's diffusion step: it
-    /// trains a critic (not Diffuser) whose target takes the dataset's next action, not the
-    /// model's, and `train.critic_ahead` allows it.
-    fn runs_ahead(&self) -> bool {
-        let critic = &self.config.critic;
-        self.config.train.critic_ahead
-            && critic.updates_per_step > 0
-            && critic.next_action == NextActionSource::Dataset
-    }
-
-    /// The planning network that samples `a' ~ pi_theta` for the critic's target, where the
-    /// config asks for it (`critic.next_action = "policy"`).
-    fn policy(&self) -> Option<Policy<'_>> {
-        (self.config.critic.next_action == NextActionSource::Policy).then(|| Policy {
-            model: self.ema.model(),
-            diffusion: &self.diffusion,
-            normalizers: &self.normalizers,
-            target_v: self.config.eval.target_v,
-            data_parallel: self.config.train.data_parallel,
-        })
-    }
-
-    /// The diffusion step on `batch` conditioned on `value`, then the EMA; its loss.
-    fn diffusion_step(
-        &mut self,
-        batch: &Batch,
-        value: &[f32],
-        rng: &mut ChaCha8Rng,
-        step: usize,
-    ) -> Result<f32, TrainError> {
         let train_device = self.device.clone().autodiff();
-        let (x0, conditions) = diffusion_inputs(batch, value, &self.normalizers, &train_device)?;
+        let (x0, conditions) = diffusion_inputs(batch, &value, &self.normalizers, &train_device)?;
         let (diffusion_loss, grads) = self.diffusion.loss_and_grads(
             &self.model,
             x0,
             &conditions,
-            rng,
+            &mut rng,
             self.config.train.data_parallel,
         )?;
         if !diffusion_loss.is_finite() {
@@ -221,129 +183,62 @@ impl Ssd {
         }
         let model = self.model.clone();
         self.model = self.model_optim.step(self.config.train.learning_rate_at(step), model, grads);
+
+        // EMA of the diffusion weights.
         self.ema.update(step, &self.model);
-        Ok(diffusion_loss)
+        self.step = step;
+        Ok(step_metrics(step, diffusion_loss, critic, &value))
     }
-}
 
-/// The critic half of iteration `step` of Algorithm 1, done: the critic after its update(s)
-/// and what they measured, the diffusion model's batch and its conditioning values, and the
-/// iteration's random stream where the critic left it.
-struct CriticHalf {
-    /// The iteration (counted from 1).
-    step: usize,
-    /// The critic's update count it started from.
-    from: usize,
-    critic: Critic,
-    metrics: CriticMetrics,
-    batch: Batch,
-    value: Vec<f32>,
-    rng: ChaCha8Rng,
-}
-
-/// What an iteration's critic half hands on, or why it failed (surfaced at that iteration).
-type CriticAhead = Result<CriticHalf, TrainError>;
-
-/// Iteration `step`'s critic half from `critic`: the critic's update(s) on the sampler's
-/// batch (with `critic.updates_per_step = n`, first `n - 1` updates on batches of their own;
-/// with `a' ~ pi_theta` from `policy` where the config asks), then the diffusion model's batch
-/// (the critic's, the paper's; or one of its own with the authors' goals) and its values.
-fn critic_half(
-    mut critic: Critic,
-    config: &ExperimentConfig,
-    sampler: &WindowSampler,
-    step: usize,
-    policy: Option<&Policy<'_>>,
-) -> Result<CriticHalf, TrainError> {
-    let mut rng = ChaCha8Rng::seed_from_u64(config.train.seed);
-    rng.set_stream(step as u64);
-    let from = critic.steps();
-    let batch = sampler.sample(step as u64 - 1);
-    let n = config.critic.updates_per_step;
-    for index in critic_batch_indices(step - 1, n).take(n.saturating_sub(1)) {
-        critic_step(&mut critic, &sampler.sample(index), policy, &mut rng, step)?;
+    /// The value each window of `batch` conditions the diffusion model on: `min(Q1, Q2)` at its
+    /// goal, of the step(s) `train.condition_value` names.
+    fn condition_values(&self, batch: &Batch) -> Result<Vec<f32>, TrainError> {
+        let (s, a) = match self.config.train.condition_value {
+            ConditionValue::FirstStep => first_steps(batch),
+            ConditionValue::LastStep => last_steps(batch),
+            ConditionValue::WindowMean => {
+                let goal_dim = batch.goals.len() / batch.batch_size.max(1);
+                let goals: Vec<f32> = batch
+                    .goals
+                    .chunks_exact(goal_dim.max(1))
+                    .flat_map(|g| std::iter::repeat_n(g, batch.steps).flatten().copied())
+                    .collect();
+                let q = self.critic.value(&batch.observations, &batch.actions, &goals)?;
+                let steps = batch.steps as f32;
+                return Ok(q
+                    .chunks_exact(batch.steps)
+                    .map(|w| w.iter().sum::<f32>() / steps)
+                    .collect());
+            }
+        };
+        Ok(self.critic.value(&s, &a, &batch.goals)?)
     }
-    let metrics = match n {
-        0 => CriticMetrics::default(),
-        _ => critic_step(&mut critic, &batch, policy, &mut rng, step)?,
-    };
-    let batch = match sampler.config().diffusion_goals {
-        DiffusionGoals::Relabelled => batch,
-        DiffusionGoals::LastAndDesired
-        | DiffusionGoals::InWindowAndDesired
-        | DiffusionGoals::Last => sampler.sample_diffusion(step as u64 - 1),
-    };
-    // Without a critic (diffusion.prompts = "none", checked) the model takes no value.
-    let value = match n {
-        0 => vec![0.0; batch.batch_size],
-        _ => condition_values(&critic, config.train.condition_value, &batch)?,
-    };
-    Ok(CriticHalf { step, from, critic, metrics, batch, value, rng })
-}
 
-/// The value each window of `batch` conditions the diffusion model on: `min(Q1, Q2)` at its
-/// goal, of the step(s) `which` names.
-fn condition_values(
-    critic: &Critic,
-    which: ConditionValue,
-    batch: &Batch,
-) -> Result<Vec<f32>, TrainError> {
-    let (s, a) = match which {
-        ConditionValue::FirstStep => first_steps(batch),
-        ConditionValue::LastStep => last_steps(batch),
-        ConditionValue::WindowMean => {
-            let goal_dim = batch.goals.len() / batch.batch_size.max(1);
-            let goals: Vec<f32> = batch
-                .goals
-                .chunks_exact(goal_dim.max(1))
-                .flat_map(|g| std::iter::repeat_n(g, batch.steps).flatten().copied())
-                .collect();
-            let q = critic.value(&batch.observations, &batch.actions, &goals)?;
-            let steps = batch.steps as f32;
-            return Ok(q
-                .chunks_exact(batch.steps)
-                .map(|w| w.iter().sum::<f32>() / steps)
-                .collect());
+    /// One critic update on `batch`, with a' ~ pi_theta at s_{t+1} where the config asks.
+    fn critic_step(
+        &mut self,
+        batch: &Batch,
+        rng: &mut ChaCha8Rng,
+        step: usize,
+    ) -> Result<CriticMetrics, TrainError> {
+        let mut critic_in = critic_batch(batch);
+        if self.config.critic.next_action == NextActionSource::Policy {
+            critic_in.next_actions =
+                self.policy_actions(&critic_in.next_states, &critic_in.goals, rng)?;
         }
-    };
-    Ok(critic.value(&s, &a, &batch.goals)?)
-}
-
-/// One critic update on `batch`, with a' ~ pi_theta at s_{t+1} where `policy` is given.
-fn critic_step(
-    critic: &mut Critic,
-    batch: &Batch,
-    policy: Option<&Policy<'_>>,
-    rng: &mut ChaCha8Rng,
-    step: usize,
-) -> Result<CriticMetrics, TrainError> {
-    let mut critic_in = critic_batch(batch);
-    if let Some(policy) = policy {
-        critic_in.next_actions = policy.actions(&critic_in.next_states, &critic_in.goals, rng)?;
+        let critic = self.critic.update(&critic_in, rng)?;
+        if !critic.td_loss.is_finite() {
+            return Err(TrainError::NonFinite { what: "critic loss", value: critic.td_loss, step });
+        }
+        Ok(critic)
     }
-    let metrics = critic.update(&critic_in, rng)?;
-    if !metrics.td_loss.is_finite() {
-        return Err(TrainError::NonFinite { what: "critic loss", value: metrics.td_loss, step });
-    }
-    Ok(metrics)
-}
 
-/// `pi_theta`, the planning network (the EMA), as the critic's target samples it.
-struct Policy<'a> {
-    model: &'a ConditionPromptedUnet,
-    diffusion: &'a Diffusion,
-    normalizers: &'a Normalizers,
-    target_v: f32,
-    data_parallel: usize,
-}
-
-impl Policy<'_> {
     /// `a' ~ pi_theta(. | s_{t+1}, g')` for the goal-chaining target (`critic.next_action =
-    /// "policy"`, the paper's Algorithm 1): the first action of a plan that the planning
-    /// network samples from each raw next state toward its raw relabelled goal. The paper does
+    /// "policy"`, the paper's Algorithm 1): the first action of a plan that the planning network
+    /// (the EMA) samples from each raw next state toward its raw relabelled goal. The paper does
     /// not say which value conditions `pi_theta` there; this uses the evaluation's target value
     /// `eval.target_v`, the one the planner acts with. One full sampling chain per iteration.
-    fn actions(
+    fn policy_actions(
         &self,
         next_states: &[f32],
         goals: &[f32],
@@ -351,14 +246,14 @@ impl Policy<'_> {
     ) -> Result<Vec<f32>, TrainError> {
         let shape = *self.diffusion.shape();
         let rows = next_states.len() / shape.obs_dim.max(1);
-        let values = vec![self.target_v; rows];
+        let values = vec![self.config.eval.target_v; rows];
         let (mut states, mut goals) = (next_states.to_vec(), goals.to_vec());
         let x = ssd_plan::sample_plans(
-            self.model,
-            self.diffusion,
-            self.normalizers,
+            self.ema.model(),
+            &self.diffusion,
+            &self.normalizers,
             (&mut states, &mut goals, &values),
-            (rng, self.data_parallel),
+            (rng, self.config.train.data_parallel),
         )?;
         let (tokens, width) = (shape.tokens(), shape.token_dim());
         let mut actions: Vec<f32> = (0..rows)

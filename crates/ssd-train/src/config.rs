@@ -310,21 +310,6 @@ pub struct TrainConfig {
     /// The learning rate after `decay_at` iterations (set both or neither).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub late_learning_rate: Option<f64>,
-    /// Run each iteration's critic half (its update and the next diffusion batch's values) on a
-    /// thread of its own beside the previous iteration's diffusion step (ours; the default).
-    /// The same numbers bit for bit as one after the other, only sooner: where the critic's
-    /// target samples the model (`critic.next_action = "policy"`) it cannot run ahead, and
-    /// `false` turns it off.
-    #[serde(default = "yes", skip_serializing_if = "is_yes")]
-    pub critic_ahead: bool,
-}
-
-fn yes() -> bool {
-    true
-}
-
-fn is_yes(b: &bool) -> bool {
-    *b
 }
 
 impl TrainConfig {
@@ -394,7 +379,6 @@ impl Default for TrainConfig {
             condition_value: ConditionValue::FirstStep,
             decay_at: None,
             late_learning_rate: None,
-            critic_ahead: true,
         }
     }
 }
