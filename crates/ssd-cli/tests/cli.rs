@@ -324,6 +324,7 @@ fn a_resumed_run_matches_an_uninterrupted_one() {
         ],
     );
     assert!(!other.status.success() && text(&other).contains("another config"), "{}", text(&other));
+    assert!(text(&other).contains("(critic.gamma)"), "the setting is named: {}", text(&other));
     // Each checkpoint records its iterations' wall-clock time, summed over the resumes.
     let split_dir = dir.path().join("runs/maze2d-umaze/split/checkpoints");
     let seconds = |step: &str| -> f64 {

@@ -143,20 +143,24 @@ fn start_or_resume(
     };
     match (resume, run.latest_checkpoint()?) {
         (true, Some(dir)) => {
-            // Only the number of iterations and the evaluation settings (which never touch
-            // the trained weights) may change on resume.
+            // Only the number of iterations and the settings that never touch the trained
+            // weights (evaluation, a cluster's resources) may change on resume.
             let saved = std::fs::read_to_string(&saved_config).unwrap_or_default();
-            let same = ExperimentConfig::parse(&saved, &saved_config).is_ok_and(|mut saved| {
-                saved.train.steps = config.train.steps;
-                saved.eval = config.eval.clone();
-                saved.to_toml() == config.to_toml()
-            });
-            if !same {
+            let differences = match ExperimentConfig::parse(&saved, &saved_config) {
+                Ok(mut saved) => {
+                    saved.train.steps = config.train.steps;
+                    saved.training_differences(config)
+                }
+                Err(e) => vec![format!("its config.toml does not parse: {e}")],
+            };
+            if !differences.is_empty() {
                 return Err(TrainError::Run {
                     path: saved_config,
-                    message: "the run was started with another config; resume with the same \
-                              profile and --set flags, or start a new run with --name"
-                        .into(),
+                    message: format!(
+                        "the run was started with another config ({}); resume with the same \
+                         profile and --set flags, or start a new run with --name",
+                        differences.join(", ")
+                    ),
                 });
             }
             tracing::info!("resuming from {}", dir.display());

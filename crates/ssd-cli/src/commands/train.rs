@@ -24,8 +24,8 @@ pub struct Args {
     /// Folder of the run folders.
     #[arg(long, default_value = "runs")]
     pub runs: PathBuf,
-    /// Continue the run from its last checkpoint (with the same config; only `train.steps` and
-    /// the `[eval]` settings may differ).
+    /// Continue the run from its last checkpoint (with the same config; only `train.steps`, the
+    /// `[eval]` and the `[resources]` settings may differ, and an error names any other).
     #[arg(long)]
     pub resume: bool,
     /// Only prepare the dataset, do not train.
