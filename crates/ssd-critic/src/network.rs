@@ -132,9 +132,11 @@ mod tests {
         let burns = TwinQ::new(8, &[32, 32], 7, &device);
         let fused = TwinQ::new(8, &[32, 32], 7, &device).with_mish(KernelForm::Fused);
         let (a, b) = (burns.min(x.clone()), fused.min(x));
-        for (p, q) in values(a.clone().detach()).iter().zip(values(b.clone().detach())) {
+        let (qa, qb) = (values(a.clone().detach()), values(b.clone().detach()));
+        for (p, q) in qa.iter().zip(&qb) {
             assert!((p - q).abs() < 1e-5, "Q {p} vs {q}");
         }
+        assert_ne!(qa, qb, "the fused kernel ran: it rounds differently from burn's");
         let (ga, gb) = (a.sum().backward(), b.sum().backward());
         let first = |heads: &TwinQ| heads.q1.layers()[0].weight.val();
         let (wa, wb) = (first(&burns).grad(&ga).unwrap(), first(&fused).grad(&gb).unwrap());

@@ -466,5 +466,11 @@ fn the_fused_kernels_compute_the_same_network_and_gradients_as_burns() {
         for (a, b) in fused_grads.iter().zip(&burn_grads) {
             assert!((a - b).abs() < 1e-4 * (1.0 + b.abs()), "{what}: gradient {a} vs burn's {b}");
         }
+        // The fused activations ran: their formulas round differently from burn's (the fused
+        // im2col's forward is exact, and on this small case its backward sums alike).
+        if mish == Fused || gelu == Fused {
+            let same = fused_out == burn_out && fused_grads == burn_grads;
+            assert!(!same, "{what}: bit for bit burn's");
+        }
     }
 }
