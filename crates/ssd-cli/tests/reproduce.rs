@@ -92,14 +92,18 @@ fn the_smoke_profile_renders_every_table_and_figure_from_real_runs() {
     assert!(md.contains(columns), "{md}");
     assert!(md.contains("| 113.9 ± 1.8 |"), "the paper's Diffuser, U-Maze: {md}");
     assert!(md.contains("U-Maze (v = 0.7; paper v = 0.2), one plan |"), "{md}");
-    // The smoke Push plans with 2 candidates too: its one-plan evaluation has a row of its own.
+    // The smoke Push and PickAndPlace plan with 2 candidates too: their one-plan evaluations
+    // have rows of their own.
     assert_eq!(
         fetch,
-        (4 * 2 * (8 + 5) + 2) * 3,
-        "(4 tasks x 2 seeds x (SSD's 8 evaluations, one of each Fetch baseline) + Push's 2 \
-         one-plan evaluations) x 3 metrics"
+        (4 * 2 * (8 + 5) + 2 * 2) * 3,
+        "(4 tasks x 2 seeds x (SSD's 8 evaluations, one of each Fetch baseline) + Push's and \
+         PickAndPlace's 2 one-plan evaluations each) x 3 metrics"
     );
-    assert!(md.lines().any(|l| l.contains("Push") && l.contains(", one plan |")), "{md}");
+    for task in ["Push", "PickAndPlace"] {
+        let row = |l: &str| l.contains(task) && l.contains(", one plan |");
+        assert!(md.lines().any(row), "{task}: {md}");
+    }
     let columns =
         "| Environment | SSD: ours | SSD: paper | GCSL: ours | GCSL: paper | WGCSL: ours |";
     assert!(md.contains(columns), "{md}");
