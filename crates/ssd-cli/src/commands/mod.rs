@@ -10,6 +10,7 @@ pub mod train;
 
 use std::path::PathBuf;
 use std::sync::Mutex;
+use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
 use ssd_train::progress::Progress;
@@ -70,31 +71,97 @@ pub fn progress_bar(len: u64, what: &str) -> ProgressBar {
 }
 
 /// The libraries' long work (dataset generation, training, the grid's runs) as progress bars
-/// on stderr, one for each piece of work in turn.
+/// on stderr, one for each piece of work in turn. Where stderr is not a terminal (a log file,
+/// a Slurm job) the bar is hidden, and a log line marks each tenth of the work instead.
 #[derive(Default)]
-pub struct Bars(Mutex<Option<ProgressBar>>);
+pub struct Bars(Mutex<Option<Work>>);
+
+/// One piece of work in progress: its bar, and what its log lines have said so far.
+pub struct Work {
+    bar: ProgressBar,
+    what: String,
+    len: u64,
+    /// Units done at `begin` (a resumed run), left out of the rate.
+    first: u64,
+    start: Instant,
+    /// Tenths of the work the log lines have marked.
+    tenths: u64,
+}
+
+impl Work {
+    /// `len` units of `what` begin with `done` of them done, shown by `bar`.
+    fn new(bar: ProgressBar, what: &str, len: u64, done: u64) -> Self {
+        bar.set_position(done);
+        let tenths = (done.min(len) * 10).checked_div(len).unwrap_or(0);
+        Work { bar, what: what.to_string(), len, first: done, start: Instant::now(), tenths }
+    }
+
+    /// A log line when `done` passes into a new tenth of the work and the bar is hidden.
+    fn log(&mut self, done: u64) {
+        if !self.bar.is_hidden() || self.len == 0 {
+            return;
+        }
+        let tenths = (done.min(self.len) * 10) / self.len;
+        if tenths <= self.tenths {
+            return;
+        }
+        self.tenths = tenths;
+        let secs = self.start.elapsed().as_secs_f64();
+        let rate = done.saturating_sub(self.first) as f64 / secs.max(1e-9);
+        let left = self.len.saturating_sub(done) as f64 / rate.max(1e-9);
+        tracing::info!(
+            "{}: {done}/{} ({}%), {rate:.1}/s, {secs:.0} s so far, ~{left:.0} s to go",
+            self.what,
+            self.len,
+            tenths * 10
+        );
+    }
+}
 
 impl Progress for Bars {
     fn begin(&self, what: &str, len: u64, done: u64) {
-        let bar = progress_bar(len, what);
-        bar.set_position(done);
-        if let Some(old) = self.0.lock().expect("not poisoned").replace(bar) {
-            old.finish_and_clear();
+        let work = Work::new(progress_bar(len, what), what, len, done);
+        if let Some(old) = self.0.lock().expect("not poisoned").replace(work) {
+            old.bar.finish_and_clear();
         }
     }
 
     fn advance(&self, done: u64, note: Option<String>) {
-        if let Some(bar) = &*self.0.lock().expect("not poisoned") {
-            bar.set_position(done);
+        if let Some(work) = &mut *self.0.lock().expect("not poisoned") {
+            work.bar.set_position(done);
             if let Some(note) = note {
-                bar.set_message(note);
+                work.bar.set_message(note);
             }
+            work.log(done);
         }
     }
 
     fn end(&self) {
-        if let Some(bar) = self.0.lock().expect("not poisoned").take() {
-            bar.finish_and_clear();
+        if let Some(work) = self.0.lock().expect("not poisoned").take() {
+            work.bar.finish_and_clear();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hidden_bars_mark_each_tenth_once_and_resume_where_they_began() {
+        let mut work = Work::new(ProgressBar::hidden(), "train", 200, 50);
+        assert_eq!(work.tenths, 2, "a resumed run starts at the tenth it had reached");
+        work.log(55);
+        assert_eq!(work.tenths, 2);
+        work.log(61);
+        assert_eq!(work.tenths, 3);
+        work.log(61);
+        work.log(199);
+        assert_eq!(work.tenths, 9);
+        work.log(250);
+        assert_eq!(work.tenths, 10, "counts past the end mark the last tenth");
+        let mut empty = Work::new(ProgressBar::hidden(), "nothing", 0, 0);
+        empty.log(3);
+        assert_eq!(empty.tenths, 0);
     }
 }
