@@ -77,7 +77,7 @@ pub fn progress_bar(len: u64, what: &str) -> ProgressBar {
 pub struct Bars(Mutex<Option<Work>>);
 
 /// One piece of work in progress: its bar, and what its log lines have said so far.
-pub struct Work {
+struct Work {
     bar: ProgressBar,
     what: String,
     len: u64,
