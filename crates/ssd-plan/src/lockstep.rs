@@ -106,6 +106,7 @@ pub(crate) fn run<P: Protocol>(
     let n = envs.len();
     let mut plans: Vec<Option<(Vec<Item>, usize)>> = vec![None; n];
     let mut planned = 0;
+    let mut pace = Pace::new(steps);
     for t in 0..steps {
         let need: Vec<usize> = (0..n)
             .filter(|&i| {
@@ -134,8 +135,45 @@ pub(crate) fn run<P: Protocol>(
             let reward = env.step(action)?.reward;
             protocol.record(i, t, reward);
         }
+        pace.log(t + 1, n, planned);
     }
     Ok(planned)
+}
+
+/// How far a long evaluation has come: a log line at each tenth of its steps, once it has run
+/// for [`Pace::QUIET`] (short evaluations, as in tests, stay silent).
+struct Pace {
+    steps: usize,
+    started: std::time::Instant,
+    tenths: usize,
+}
+
+impl Pace {
+    const QUIET: std::time::Duration = std::time::Duration::from_secs(5);
+
+    fn new(steps: usize) -> Self {
+        Pace { steps, started: std::time::Instant::now(), tenths: 0 }
+    }
+
+    /// Logs when `done` steps enter a new tenth and the loop has run long enough.
+    fn log(&mut self, done: usize, episodes: usize, planned: usize) {
+        let tenths = (done * 10).checked_div(self.steps).unwrap_or(0);
+        if tenths <= self.tenths {
+            return;
+        }
+        self.tenths = tenths;
+        let secs = self.started.elapsed();
+        if secs >= Self::QUIET {
+            let left =
+                secs.as_secs_f64() * (self.steps - done.min(self.steps)) as f64 / done as f64;
+            tracing::info!(
+                "evaluation: step {done}/{} of {episodes} episodes in lockstep, {planned} plans, \
+                 {:.0} s so far, ~{left:.0} s to go",
+                self.steps,
+                secs.as_secs_f64()
+            );
+        }
+    }
 }
 
 /// New plans for the episodes of `need` from one batched call of `source`.
@@ -156,4 +194,21 @@ fn replan<P: Protocol>(
         plans[i] = Some((items, 0));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Pace;
+
+    #[test]
+    fn pace_marks_each_tenth_of_the_steps_once() {
+        let mut pace = Pace::new(50);
+        for (done, tenths) in [(1, 0), (4, 0), (5, 1), (6, 1), (26, 5), (49, 9), (50, 10)] {
+            pace.log(done, 8, done);
+            assert_eq!(pace.tenths, tenths, "after {done} of 50 steps");
+        }
+        let mut none = Pace::new(0);
+        none.log(1, 1, 0);
+        assert_eq!(none.tenths, 0);
+    }
 }
