@@ -89,6 +89,7 @@ pub fn train(
         let m = ssd.train_step(&sampler)?;
         let stop = on_step(&m).is_break();
         if m.step.is_multiple_of(config.train.log_every) {
+            // The mean rate since this call began (a resumed run: since its resume).
             let rate = (m.step - start_step) as f64 / started.elapsed().as_secs_f64().max(1e-9);
             metrics.write(serde_json::json!({ "metrics": m, "steps_per_s": rate }))?;
         }
