@@ -98,11 +98,8 @@ impl Work {
 
     /// A log line when `done` passes into a new tenth of the work and the bar is hidden.
     fn log(&mut self, done: u64) {
-        if !self.bar.is_hidden() || self.len == 0 {
-            return;
-        }
-        let tenths = (done.min(self.len) * 10) / self.len;
-        if tenths <= self.tenths {
+        let tenths = (done.min(self.len) * 10).checked_div(self.len).unwrap_or(0);
+        if !self.bar.is_hidden() || tenths <= self.tenths {
             return;
         }
         self.tenths = tenths;
