@@ -5,10 +5,12 @@
 //! The fused form evaluates the normal tail `1 - Phi(|x|) = P(t) e^(-x^2 / 2) / 2` with
 //! Abramowitz and Stegun's rational approximation 7.1.26 (`t = 1 / (1 + p |x| / sqrt 2)`, a
 //! polynomial of degree 5 in `t`, absolute error below 1.5e-7 in `erf`), branch-free, so that
-//! the loop over elements vectorizes apart from the one exponential. Its backward
+//! the loop over elements vectorizes, the one exponential included ([`exp_f32`]). Its backward
 //! `Phi(x) + x phi(x)` reuses that exponential for the density `phi`. It is the same function
 //! within 1e-6 of burn's, rounded differently, so a run trained with it leaves the bit-identical
 //! path of one trained with burn's.
+
+use crate::exp::exp_f32;
 
 /// `(Phi(x), phi(x))`, the standard normal's distribution function and density at `x`.
 #[inline(always)]
@@ -19,7 +21,7 @@ fn phi_f32(x: f32) -> (f32, f32) {
     let z = x.abs() * std::f32::consts::FRAC_1_SQRT_2;
     let t = 1.0 / (1.0 + P * z);
     let poly = t * (A[0] + t * (A[1] + t * (A[2] + t * (A[3] + t * A[4]))));
-    let e = (-0.5 * x * x).exp(); // e^(-z^2)
+    let e = exp_f32(-0.5 * x * x); // e^(-z^2)
     let tail = 0.5 * poly * e; // 1 - Phi(|x|)
     let cdf = if x >= 0.0 { 1.0 - tail } else { tail };
     (cdf, e * FRAC_1_SQRT_2PI)

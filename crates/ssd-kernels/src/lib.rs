@@ -7,7 +7,8 @@
 //! (ndarray, wgpu, cuda). A fused kernel computes the same function rounded differently, so a
 //! run trained with it leaves the bit-identical path of one trained with burn's: judge such a
 //! change by a score's mean over training seeds. ssd-model (the diffusion network) and
-//! ssd-critic (the Q heads) take their activations from here.
+//! ssd-critic (the Q heads) take their activations from here, and the fused attention's softmax
+//! its exponential ([`exp_f32`], one that vectorizes).
 //!
 //! # Example
 //!
@@ -35,9 +36,11 @@
 #![deny(missing_docs)]
 
 mod activation;
+mod exp;
 mod form;
 mod gelu;
 mod mish;
 
 pub use activation::{Activation, ActivationBackend, fused_gelu, fused_mish, gelu, mish};
+pub use exp::exp_f32;
 pub use form::{KernelForm, UnknownKernelForm, on_flex};

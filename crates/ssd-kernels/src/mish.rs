@@ -6,19 +6,22 @@
 //!
 //! The fused form uses `tanh(ln(1 + e^x)) = n / (n + 2)` with `n = e^x (e^x + 2)`, and the
 //! derivative `t + x (1 - t^2) sigmoid(x)` with `t = tanh(softplus(x))`; the exponent is capped
-//! at 20, where `t` is 1 in f32. It is the same function, rounded differently, so a run trained
+//! at 20, where `t` is 1 in f32. The exponential is [`exp_f32`], so that the loop over elements
+//! vectorizes. It is the same function, rounded differently, so a run trained
 //! with it leaves the bit-identical path of one trained with burn's.
+
+use crate::exp::exp_f32;
 
 /// Mish at one point, f32 (see the module docs).
 pub(crate) fn mish_f32(x: f32) -> f32 {
-    let e = x.min(20.0).exp();
+    let e = exp_f32(x.min(20.0));
     let n = e * (e + 2.0);
     x * n / (n + 2.0)
 }
 
 /// d Mish / dx at one point, f32.
 pub(crate) fn mish_grad_f32(x: f32) -> f32 {
-    let e = x.min(20.0).exp();
+    let e = exp_f32(x.min(20.0));
     let n = e * (e + 2.0);
     let t = n / (n + 2.0);
     let sigmoid = e / (1.0 + e);

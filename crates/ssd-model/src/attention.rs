@@ -25,7 +25,7 @@ use burn_flex::FlexTensor;
 use rayon::prelude::*;
 
 use crate::KernelForm;
-use ssd_kernels::on_flex;
+use ssd_kernels::{exp_f32, on_flex};
 
 /// Self-attention of `qkv [B, L, 3w]` (queries, keys, values along the channels) with `heads`
 /// heads, `-> [B, L, w]` (heads side by side along the channels).
@@ -140,11 +140,8 @@ impl Heads {
                     axpy(row, self.scale * q, &kt[k * len..(k + 1) * len]); // s_j += s q_k K_jk
                 }
                 let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                let mut sum = 0.0;
-                for s in row.iter_mut() {
-                    *s = (*s - max).exp();
-                    sum += *s;
-                }
+                row.iter_mut().for_each(|s| *s = exp_f32(*s - max));
+                let sum: f32 = row.iter().sum();
                 let inv = 1.0 / sum;
                 row.iter_mut().for_each(|s| *s *= inv);
             }
