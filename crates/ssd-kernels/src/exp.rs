@@ -1,6 +1,6 @@
 //! `e^x` in f32 from adds, multiplies and integer bit operations only, so that a loop over
 //! elements that calls it vectorizes (a call to libm's `expf` keeps such a loop scalar: in
-//! Push's quick iteration the fused activations spent a third of their time in it).
+//! PickAndPlace's quick training the fused activations spent a third of their time in it).
 //!
 //! Cody and Waite's range reduction `x = n ln 2 + r`, `|r| <= ln 2 / 2`, with `ln 2` split in
 //! two parts so that `r` is exact; `e^r` by Cephes' degree-7 polynomial for `expf`; `2^n` built
