@@ -4,6 +4,9 @@
 //! Randomness (diffusion steps, noise) is drawn on the host from a caller-supplied generator, so a
 //! seed gives the same numbers on every backend and thread count.
 
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, OnceLock};
+
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
@@ -715,16 +718,15 @@ fn loss_weights(config: &DiffusionConfig, shape: &TrajectoryShape) -> Vec<f32> {
 /// `f(start, len)` for `slices` consecutive row ranges of a batch of `batch` rows, run at once,
 /// each on its own thread inside a rayon pool of its share of the current pool's threads (so
 /// that burn's parallel ops in one slice do not take the others' cores); results in row order.
+/// The pools live for the process ([`slice_pools`]): a slice's thread keeps its allocator
+/// heap and gemm's packing buffers warm from one call to the next.
 fn in_slices<T: Send>(
     batch: usize,
     slices: usize,
     f: impl Fn(usize, usize) -> T + Sync,
 ) -> Result<Vec<T>, ModelError> {
     let threads = (rayon::current_num_threads() / slices).max(1);
-    let pools = (0..slices)
-        .map(|_| rayon::ThreadPoolBuilder::new().num_threads(threads).build())
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| ModelError::InvalidConfig(format!("a data-parallel slice's threads: {e}")))?;
+    let pools = slice_pools(slices, threads)?;
     Ok(std::thread::scope(|scope| {
         let handles: Vec<_> = pools
             .iter()
@@ -740,6 +742,25 @@ fn in_slices<T: Send>(
             .map(|h| h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
             .collect()
     }))
+}
+
+/// `slices` rayon pools of `threads` threads each, built on first use and kept for the
+/// process (one set per `(slices, threads)`): building them anew for every training step
+/// started cold threads each time. Callers that share a set at once queue on its threads.
+fn slice_pools(slices: usize, threads: usize) -> Result<Arc<Vec<rayon::ThreadPool>>, ModelError> {
+    type Pools = HashMap<(usize, usize), Arc<Vec<rayon::ThreadPool>>>;
+    static POOLS: OnceLock<Mutex<Pools>> = OnceLock::new();
+    let mut pools = POOLS.get_or_init(Mutex::default).lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(set) = pools.get(&(slices, threads)) {
+        return Ok(set.clone());
+    }
+    let set = (0..slices)
+        .map(|_| rayon::ThreadPoolBuilder::new().num_threads(threads).build())
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| ModelError::InvalidConfig(format!("a data-parallel slice's threads: {e}")))?;
+    let set = Arc::new(set);
+    pools.insert((slices, threads), set.clone());
+    Ok(set)
 }
 
 /// Adds the gradients `from` into `into`, parameter by parameter.
