@@ -11,6 +11,7 @@ use ssd_baselines::{FetchConfig, FetchMethod, WgcslAdvantage};
 use ssd_env::{FetchTask, MazeLayout};
 use ssd_plan::FetchEvalConfig;
 use ssd_train::config::EnvKind;
+use ssd_train::progress::Progress;
 
 /// The baselines, one subcommand each.
 #[derive(Debug, clap::Subcommand)]
@@ -177,14 +178,14 @@ fn run_iql(args: IqlArgs) -> anyhow::Result<ExitCode> {
     };
     let prepared = ssd_train::experiment::prepare_dataset(&config, &path, &super::Bars::default())?;
     let episodes = args.episodes.unwrap_or(config.eval.episodes);
-    let bar = super::progress_bar(settings.updates as u64, &format!("iql {}", config.env));
+    let bars = super::Bars::default();
+    bars.begin(&format!("iql {}", config.env), settings.updates as u64, 0);
     let run = run_maze_iql(&prepared.store, layout, (&settings, episodes, args.seed), |u, loss| {
         if u % 100 == 0 {
-            bar.set_position(u as u64);
-            bar.set_message(format!("iql {}: loss {loss:.4}", config.env));
+            bars.advance(u as u64, Some(format!("iql {}: loss {loss:.4}", config.env)));
         }
     });
-    bar.finish_and_clear();
+    bars.end();
     let run = run?;
     println!("iql {}: {} updates in {:.0} s", config.env, settings.updates, run.train_seconds);
     for r in &run.reports {
@@ -221,14 +222,14 @@ fn run_fetch_method(method: FetchMethod, args: FetchArgs) -> anyhow::Result<Exit
         replan_every: 1,
         seed: args.seed,
     };
-    let bar = super::progress_bar(config.updates as u64, &format!("{} {}", method, args.env));
+    // Bars, not a bare bar: where stderr is a log file, a line marks each tenth of the updates.
+    let bars = super::Bars::default();
+    bars.begin(&format!("{} {}", method, args.env), config.updates as u64, 0);
     let run = run_fetch(&data, args.env, (&config, eval), |u, loss| {
-        bar.set_position(u as u64);
-        if u % 500 == 0 {
-            bar.set_message(format!("{} {}: loss {loss:.4}", method, args.env));
-        }
+        let note = (u % 500 == 0).then(|| format!("{} {}: loss {loss:.4}", method, args.env));
+        bars.advance(u as u64, note);
     });
-    bar.finish_and_clear();
+    bars.end();
     let run = run?;
     println!("{}", run.summary());
     println!("{}", run.agreement.summary());
