@@ -7,8 +7,10 @@
 //! op is a composition (a transposed key, two matrix products, the scale, a max, an exponential,
 //! a sum and a division, each with its backward), whose element-wise passes run over the
 //! `[B, heads, L, L]` scores: at the small network's first stage 8 times the size of the
-//! activation. The fused form (flex) computes each head's scores, softmax and context in one
-//! pass per row, keeps the softmax for the backward, and computes the backward in one pass per
+//! activation. The fused form (flex) computes each head's scores and softmax for blocks of 8
+//! query rows at once (a row per vector lane, so that the softmax's max and sum over a row run
+//! in all eight lanes together instead of one element at a time), then the context in one pass
+//! per row, keeps the softmax for the backward, and computes the backward in one pass per
 //! row as well (`dV = P^T dO`, `dS = P (dO V^T - rowsum(P dO V^T))`, `dQ = s dS K`,
 //! `dK = s dS^T Q`), reading the projection and writing its gradient in their `[B, L, 3w]` layout
 //! with no permuted copies. The same function, rounded differently.
@@ -79,6 +81,17 @@ fn contiguous(x: FlexTensor) -> FlexTensor {
     if x.layout().contiguous_offsets().is_some() { x } else { x.to_contiguous() }
 }
 
+/// Rows of one register block: one AVX2 vector of f32.
+const LANES: usize = 8;
+
+/// One value per row of a block of [`LANES`] query rows.
+type Lanes = [f32; LANES];
+
+/// `f` lane by lane.
+fn lanes(f: impl Fn(usize) -> f32) -> Lanes {
+    std::array::from_fn(f)
+}
+
 /// The geometry of one batch row's heads: the `[L, 3w]` projection block, `heads` heads of
 /// `dim` channels, scale `1 / sqrt(dim)`.
 #[derive(Clone, Copy)]
@@ -117,47 +130,16 @@ impl Heads {
         at..at + self.len
     }
 
-    /// Head `h`'s `part` (0 query, 1 key, 2 value) of one batch row, transposed: `[dim, L]`,
-    /// so that the loops over the tokens run along contiguous rows.
-    fn transposed(&self, qkv: &[f32], part: usize, h: usize, t: &mut [f32]) {
-        for i in 0..self.len {
-            for (k, x) in qkv[self.at(part, h, i)].iter().enumerate() {
-                t[k * self.len + i] = *x;
-            }
-        }
-    }
-
-    /// The softmax rows `[heads, L, L]` of one batch row.
-    fn softmax(&self, qkv: &[f32], p: &mut [f32]) {
-        let len = self.len;
-        let mut kt = vec![0f32; self.dim * len];
-        for h in 0..self.heads {
-            self.transposed(qkv, 1, h, &mut kt);
-            for i in 0..len {
-                let row = &mut p[self.p_row(h, i)];
-                row.fill(0.0);
-                for (k, q) in qkv[self.at(0, h, i)].iter().enumerate() {
-                    axpy(row, self.scale * q, &kt[k * len..(k + 1) * len]); // s_j += s q_k K_jk
-                }
-                let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                row.iter_mut().for_each(|s| *s = exp_f32(*s - max));
-                let sum: f32 = row.iter().sum();
-                let inv = 1.0 / sum;
-                row.iter_mut().for_each(|s| *s *= inv);
-            }
-        }
-    }
-
     /// The context `[L, w]` of one batch row from its softmax.
     fn context(&self, qkv: &[f32], p: &[f32], out: &mut [f32]) {
-        let len = self.len;
-        let mut vt = vec![0f32; self.dim * len];
+        let (len, padded) = (self.len, self.padded());
+        let mut vt = vec![0f32; self.dim * padded];
         for h in 0..self.heads {
-            self.transposed(qkv, 2, h, &mut vt);
+            self.transpose(|j| &qkv[self.at(2, h, j)], 1.0, &mut vt);
             for i in 0..len {
                 let prow = &p[self.p_row(h, i)];
                 for (k, o) in out[self.out(h, i)].iter_mut().enumerate() {
-                    *o = dot(prow, &vt[k * len..(k + 1) * len]); // o_k = sum_j P_ij V_jk
+                    *o = dot(prow, &vt[k * padded..][..len]); // o_k = sum_j P_ij V_jk
                 }
             }
         }
@@ -165,12 +147,13 @@ impl Heads {
 
     /// `dqkv [L, 3w]` of one batch row from the context's gradient `d_out [L, w]`.
     fn backward(&self, qkv: &[f32], p: &[f32], d_out: &[f32], d: &mut [f32]) {
-        let (len, dim) = (self.len, self.dim);
-        let [mut kt, mut vt, mut dkt, mut dvt] = std::array::from_fn(|_| vec![0f32; dim * len]);
+        let (len, dim, padded) = (self.len, self.dim, self.padded());
+        let [mut kt, mut vt] = std::array::from_fn(|_| vec![0f32; dim * padded]);
+        let [mut dkt, mut dvt] = std::array::from_fn(|_| vec![0f32; dim * len]);
         let mut ds = vec![0f32; len];
         for h in 0..self.heads {
-            self.transposed(qkv, 1, h, &mut kt);
-            self.transposed(qkv, 2, h, &mut vt);
+            self.transpose(|j| &qkv[self.at(1, h, j)], 1.0, &mut kt);
+            self.transpose(|j| &qkv[self.at(2, h, j)], 1.0, &mut vt);
             dkt.fill(0.0);
             dvt.fill(0.0);
             for i in 0..len {
@@ -179,7 +162,7 @@ impl Heads {
                 // dP_ij = dO_i . V_j; D_i = sum_j P_ij dP_ij; dS_ij = s P_ij (dP_ij - D_i).
                 ds.fill(0.0);
                 for (k, g) in d_o.iter().enumerate() {
-                    axpy(&mut ds, *g, &vt[k * len..(k + 1) * len]);
+                    axpy(&mut ds, *g, &vt[k * padded..][..len]);
                 }
                 let rowsum = dot(prow, &ds);
                 for (s, pij) in ds.iter_mut().zip(prow) {
@@ -190,7 +173,7 @@ impl Heads {
                     let row = k * len..(k + 1) * len;
                     axpy(&mut dvt[row.clone()], d_o[k], prow); // dV_jk += P_ij dO_ik
                     axpy(&mut dkt[row.clone()], q_i[k], &ds); // dK_jk += dS_ij Q_ik
-                    d[self.at(0, h, i).start + k] = dot(&ds, &kt[row]); // dQ_ik = sum_j dS_ij K_jk
+                    d[self.at(0, h, i).start + k] = dot(&ds, &kt[k * padded..][..len]); // dQ_ik = sum_j dS_ij K_jk
                 }
             }
             for j in 0..len {
@@ -198,6 +181,76 @@ impl Heads {
                 for k in 0..dim {
                     d[dk + k] = dkt[k * len + j];
                     d[dv + k] = dvt[k * len + j];
+                }
+            }
+        }
+    }
+
+    /// Tokens rounded up to whole blocks of [`LANES`].
+    fn padded(&self) -> usize {
+        self.len.div_ceil(LANES) * LANES
+    }
+
+    /// Rows of `x(i)` (`dim` channels each, `i < len`) transposed into `t [dim, padded]`
+    /// times `factor`, the padding zero: `t[k padded + i] = factor x(i)_k`.
+    fn transpose<'a>(&self, x: impl Fn(usize) -> &'a [f32], factor: f32, t: &mut [f32]) {
+        let padded = self.padded();
+        t.fill(0.0);
+        for i in 0..self.len {
+            for (k, x) in x(i).iter().enumerate() {
+                t[k * padded + i] = factor * x;
+            }
+        }
+    }
+
+    /// `s_j = sum_k a_ik y_jk` for the block of rows from `i0` (`a_t [dim, padded]`,
+    /// transposed) and every token `j` (`y(j)`: its `dim` channels), the sum in `k`'s order
+    /// from zero.
+    fn products<'a>(&self, a_t: &[f32], i0: usize, y: impl Fn(usize) -> &'a [f32]) -> Vec<Lanes> {
+        let padded = self.padded();
+        (0..self.len)
+            .map(|j| {
+                let mut acc = [0f32; LANES];
+                for (k, b) in y(j).iter().enumerate() {
+                    let a = &a_t[k * padded + i0..][..LANES];
+                    (0..LANES).for_each(|l| acc[l] += a[l] * b);
+                }
+                acc
+            })
+            .collect()
+    }
+
+    /// The softmax over `j` of each lane's scores `s [len]`, in place.
+    fn softmax_lanes(s: &mut [Lanes]) {
+        let mut max = [f32::NEG_INFINITY; LANES];
+        s.iter().for_each(|s| (0..LANES).for_each(|l| max[l] = max[l].max(s[l])));
+        let mut sum = [-0.0f32; LANES];
+        for s in s.iter_mut() {
+            (0..LANES).for_each(|l| s[l] = exp_f32(s[l] - max[l]));
+            (0..LANES).for_each(|l| sum[l] += s[l]);
+        }
+        let inv = lanes(|l| 1.0 / sum[l]);
+        s.iter_mut().for_each(|s| (0..LANES).for_each(|l| s[l] *= inv[l]));
+    }
+
+    /// Head `h`'s softmax rows for the block from `i0`, `[len]` lanes (`q_t`: its queries
+    /// transposed, times the scale).
+    fn softmax_block(&self, qkv: &[f32], q_t: &[f32], h: usize, i0: usize) -> Vec<Lanes> {
+        let mut s = self.products(q_t, i0, |j| &qkv[self.at(1, h, j)]); // s_ij = sum_k s q_ik K_jk
+        Self::softmax_lanes(&mut s);
+        s
+    }
+
+    /// The softmax rows `[heads, L, L]` of one batch row.
+    fn softmax(&self, qkv: &[f32], p: &mut [f32]) {
+        let mut q_t = vec![0f32; self.dim * self.padded()];
+        for h in 0..self.heads {
+            self.transpose(|i| &qkv[self.at(0, h, i)], self.scale, &mut q_t);
+            for i0 in (0..self.len).step_by(LANES) {
+                let s = self.softmax_block(qkv, &q_t, h, i0);
+                for l in 0..(self.len - i0).min(LANES) {
+                    let row = &mut p[self.p_row(h, i0 + l)];
+                    row.iter_mut().zip(&s).for_each(|(p, s)| *p = s[l]);
                 }
             }
         }
