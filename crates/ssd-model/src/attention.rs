@@ -429,8 +429,15 @@ mod tests {
 
     #[test]
     fn the_fused_form_matches_burns_values_and_gradients() {
+        // 7 tokens: one partial block of query rows; 17: two whole blocks and one row.
+        for len in [7, 17] {
+            matches_burns(len);
+        }
+    }
+
+    fn matches_burns(len: usize) {
         let device = BackendKind::Flex.device().unwrap().autodiff();
-        let (batch, len, width, heads) = (3, 7, 8, 2);
+        let (batch, width, heads) = (3, 8, 2);
         let n = batch * len * 3 * width;
         let values: Vec<f32> = (0..n).map(|i| ((i * 37) % 101) as f32 * 0.04 - 2.0).collect();
         let x = || {
