@@ -9,6 +9,7 @@ use burn::tensor::{Device, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use ssd_data::FETCH_GOAL_DIM;
+use ssd_kernels::KernelForm;
 
 use crate::policy::{relu_mlp, xavier_layers};
 
@@ -56,7 +57,8 @@ impl Discriminator {
         for (i, layer) in self.layers.iter().enumerate() {
             x = layer.forward(x);
             if i < last {
-                x = x.tanh();
+                // The fused tanh: libm's scalar tanhf was 39% of GoFAR's training samples.
+                x = ssd_kernels::tanh(x, KernelForm::Fused);
                 hidden.push(x.clone());
             }
         }

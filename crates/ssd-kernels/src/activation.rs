@@ -1,7 +1,7 @@
-//! The fused element-wise activations, Mish and the exact GELU, as one burn backend extension:
+//! The fused element-wise activations, Mish, the exact GELU and tanh, as one burn backend extension:
 //! flex computes an activation (or its backward) in one pass over the elements, and autodiff
 //! records one node per call whose backward is [`ActivationBackend::fused_activation_backward`].
-//! Each activation's maths lives in a module of its own (`mish.rs`, `gelu.rs`). On other
+//! Each activation's maths lives in a module of its own (`mish.rs`, `gelu.rs`, `tanh.rs`). On other
 //! backends than flex (ndarray, wgpu, cuda) the fused form falls back to burn's.
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
@@ -15,6 +15,7 @@ use crate::KernelForm;
 use crate::form::{count_pass, on_flex};
 use crate::gelu::{gelu_f32, gelu_f64, gelu_grad_f32, gelu_grad_f64};
 use crate::mish::{mish_f32, mish_f64, mish_grad_f32, mish_grad_f64};
+use crate::tanh::{tanh_f32, tanh_f64, tanh_grad_f32, tanh_grad_f64};
 
 /// Mish of `x` in `form`.
 pub fn mish<const D: usize>(x: Tensor<D>, form: KernelForm) -> Tensor<D> {
@@ -36,6 +37,16 @@ pub fn fused_gelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
     fused(x, Activation::Gelu)
 }
 
+/// tanh of `x` in `form`.
+pub fn tanh<const D: usize>(x: Tensor<D>, form: KernelForm) -> Tensor<D> {
+    in_form(x, Activation::Tanh, form)
+}
+
+/// The fused tanh (flex; burn's on other backends).
+pub fn fused_tanh<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    fused(x, Activation::Tanh)
+}
+
 /// An element-wise activation that has a fused kernel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Activation {
@@ -43,6 +54,8 @@ pub enum Activation {
     Mish,
     /// The exact GELU, `x Phi(x)`.
     Gelu,
+    /// The hyperbolic tangent.
+    Tanh,
 }
 
 impl Activation {
@@ -51,6 +64,7 @@ impl Activation {
         match self {
             Activation::Mish => burn::tensor::activation::mish(x),
             Activation::Gelu => burn::tensor::activation::gelu(x),
+            Activation::Tanh => x.tanh(),
         }
     }
 }
@@ -93,6 +107,7 @@ impl ActivationBackend for Flex {
         match activation {
             Activation::Mish => unary_op(x, mish_f32, mish_f64),
             Activation::Gelu => unary_op(x, gelu_f32, gelu_f64),
+            Activation::Tanh => unary_op(x, tanh_f32, tanh_f64),
         }
     }
 
@@ -109,6 +124,9 @@ impl ActivationBackend for Flex {
             }
             Activation::Gelu => {
                 binary_op(x, grad, |x, g| g * gelu_grad_f32(x), |x, g| g * gelu_grad_f64(x), None)
+            }
+            Activation::Tanh => {
+                binary_op(x, grad, |x, g| g * tanh_grad_f32(x), |x, g| g * tanh_grad_f64(x), None)
             }
         }
     }
@@ -161,7 +179,7 @@ mod tests {
     use crate::form::FUSED_PASSES;
     use burn::tensor::{Device, TensorData};
 
-    const BOTH: [Activation; 2] = [Activation::Mish, Activation::Gelu];
+    const BOTH: [Activation; 3] = [Activation::Mish, Activation::Gelu, Activation::Tanh];
 
     fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
         t.into_data().try_to_vec::<f32>().unwrap()

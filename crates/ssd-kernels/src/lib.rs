@@ -1,14 +1,16 @@
 //! Fused CPU kernels for burn's flex backend, each with its own autodiff node: Mish
-//! ([`fused_mish`]) and the exact GELU ([`fused_gelu`]), one pass forward and one backward
-//! where burn composes several element-wise ops and their backward passes.
+//! ([`fused_mish`]), the exact GELU ([`fused_gelu`]) and tanh ([`fused_tanh`]), one pass
+//! forward and one backward where burn composes several element-wise ops and their backward
+//! passes or calls the C library's scalar functions per element.
 //!
 //! A network chooses per op with a [`KernelForm`]: [`KernelForm::Burn`] is burn's composition
 //! (the default, on every backend), [`KernelForm::Fused`] ours on flex and burn's elsewhere
 //! (ndarray, wgpu, cuda). A fused kernel computes the same function rounded differently, so a
 //! run trained with it leaves the bit-identical path of one trained with burn's: judge such a
 //! change by a score's mean over training seeds. ssd-model (the diffusion network) and
-//! ssd-critic (the Q heads) take their activations from here, and the fused attention's softmax
-//! its exponential ([`exp_f32`], one that vectorizes).
+//! ssd-critic (the Q heads) take their activations from here, ssd-baselines its GoFAR
+//! discriminator's tanh, and the fused attention's softmax its exponential ([`exp_f32`], one
+//! that vectorizes).
 //!
 //! # Example
 //!
@@ -16,11 +18,11 @@
 //!
 //! ```
 //! use burn::tensor::{Device, Tensor};
-//! use ssd_kernels::{KernelForm, gelu, mish};
+//! use ssd_kernels::{KernelForm, gelu, mish, tanh};
 //!
 //! let device = Device::flex().autodiff();
 //! let x = Tensor::<1>::from_floats([-2.0, -0.5, 0.0, 0.5, 2.0], &device).require_grad();
-//! let activations: [fn(Tensor<1>, KernelForm) -> Tensor<1>; 2] = [gelu, mish];
+//! let activations: [fn(Tensor<1>, KernelForm) -> Tensor<1>; 3] = [gelu, mish, tanh];
 //! for activation in activations {
 //!     let fused = activation(x.clone(), KernelForm::Fused);
 //!     let burns = activation(x.clone(), KernelForm::Burn);
@@ -40,7 +42,10 @@ mod exp;
 mod form;
 mod gelu;
 mod mish;
+mod tanh;
 
-pub use activation::{Activation, ActivationBackend, fused_gelu, fused_mish, gelu, mish};
+pub use activation::{
+    Activation, ActivationBackend, fused_gelu, fused_mish, fused_tanh, gelu, mish, tanh,
+};
 pub use exp::exp_f32;
 pub use form::{KernelForm, UnknownKernelForm, on_flex};
