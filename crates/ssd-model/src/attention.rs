@@ -192,10 +192,10 @@ impl Heads {
     }
 
     /// Rows of `x(i)` (`dim` channels each, `i < len`) transposed into `t [dim, padded]`
-    /// times `factor`, the padding zero: `t[k padded + i] = factor x(i)_k`.
+    /// times `factor`: `t[k padded + i] = factor x(i)_k`. The padding (`i >= len`) is never
+    /// written, so it stays the zeros the caller allocated `t` with.
     fn transpose<'a>(&self, x: impl Fn(usize) -> &'a [f32], factor: f32, t: &mut [f32]) {
         let padded = self.padded();
-        t.fill(0.0);
         for i in 0..self.len {
             for (k, x) in x(i).iter().enumerate() {
                 t[k * padded + i] = factor * x;
