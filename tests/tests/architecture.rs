@@ -18,7 +18,10 @@ const ALLOWED: [(&str, &[&str]); 12] = [
     ("ssd-report", &[]),
     ("ssd-plan", &["ssd-env", "ssd-data", "ssd-model", "ssd-critic"]),
     ("ssd-train", &["ssd-env", "ssd-data", "ssd-model", "ssd-critic", "ssd-plan"]),
-    ("ssd-baselines", &["ssd-env", "ssd-data", "ssd-model", "ssd-critic", "ssd-plan"]),
+    (
+        "ssd-baselines",
+        &["ssd-kernels", "ssd-env", "ssd-data", "ssd-model", "ssd-critic", "ssd-plan"],
+    ),
     (
         "ssd-reproduce",
         &["ssd-env", "ssd-model", "ssd-plan", "ssd-train", "ssd-report", "ssd-baselines"],
