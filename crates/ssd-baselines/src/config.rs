@@ -98,6 +98,36 @@ impl std::str::FromStr for WgcslAdvantage {
     }
 }
 
+/// How Actionable Models' chained rows (the second half of a batch, goals permuted among them)
+/// get their TD targets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AmChaining {
+    /// The method (Chebotar et al. 2021; the SSD paper's AM target): the reward recomputed at
+    /// the permuted goal `g'`, the bootstrap `gamma Q'(s', pi'(s', g'), g')` at it too. The
+    /// default, and that of records written before this setting existed.
+    #[default]
+    Method,
+    /// GoFAR's code (`actionablemodel_agent.py`): the reward replaced by the online critic's
+    /// `Q(s, a, g')` (no gradient) and the bootstrap on the row's goal before the permutation,
+    /// `y = clip(Q(s, a, g') + gamma Q'(s', pi'(s', g), g), -50, 0)`: where `Q' < 0` it only
+    /// pushes `Q(s, a, g')` down, toward the clip, so a permuted goal is valued as unreachable.
+    GofarCode,
+}
+
+impl std::str::FromStr for AmChaining {
+    type Err = BaselineError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "method" => Ok(AmChaining::Method),
+            "gofar-code" => Ok(AmChaining::GofarCode),
+            _ => Err(BaselineError::Settings(format!(
+                "unknown AM chaining {s:?}; one of method, gofar-code"
+            ))),
+        }
+    }
+}
+
 /// A Fetch baseline's settings ([`FetchConfig::of`]: GoFAR's for the method).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FetchConfig {
@@ -133,6 +163,9 @@ pub struct FetchConfig {
     pub advantage: WgcslAdvantage,
     /// Actionable Models' weight of the conservative term in the critic's loss (GoFAR: 1).
     pub conservative_weight: f64,
+    /// Actionable Models' targets of its chained rows.
+    #[serde(default)]
+    pub am_chaining: AmChaining,
     /// GoFAR's discriminator: Adam's learning rate (5e-4) ...
     pub discriminator_lr: f64,
     /// ... and the weight of its gradient penalty (0.01).
@@ -184,6 +217,7 @@ impl FetchConfig {
             discount_weights: true,
             advantage: WgcslAdvantage::TdError,
             conservative_weight: 1.0,
+            am_chaining: AmChaining::Method,
             discriminator_lr: 5e-4,
             gradient_penalty: 0.01,
             seed: 0,
@@ -213,6 +247,12 @@ impl FetchConfig {
             return bad(format!(
                 "gamma must be in (0, 1) and polyak in (0, 1], got {} and {}",
                 self.gamma, self.polyak
+            ));
+        }
+        if !(self.conservative_weight >= 0.0 && self.conservative_weight.is_finite()) {
+            return bad(format!(
+                "conservative_weight must be >= 0 and finite, got {}",
+                self.conservative_weight
             ));
         }
         if self.hidden.is_empty() || self.hidden.contains(&0) {

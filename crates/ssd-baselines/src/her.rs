@@ -40,6 +40,9 @@ pub struct Transitions {
     /// The relabelling offset `d` of each row (`k - t - 1` for the goal `ag[k]`; 0 where the goal
     /// is the commanded one).
     pub offsets: Vec<usize>,
+    /// The goals `[B, 3]` before [`Transitions::chain_goals`] permuted them (`None` for a batch
+    /// it never touched).
+    pub unchained_goals: Option<Vec<f32>>,
 }
 
 /// Gym's `compute_reward`: `0` where `achieved` is within [`SUCCESS_DISTANCE`] of `goal`, else `-1`.
@@ -51,7 +54,7 @@ pub fn reward(achieved: &[f32], goal: &[f32]) -> f32 {
 impl Transitions {
     /// Actionable Models' goal chaining: the goals of the second half of the rows permuted
     /// among themselves (each row a goal drawn from another trajectory), their rewards and
-    /// offsets recomputed for the new goals.
+    /// offsets recomputed for the new goals; the goals before are kept in `unchained_goals`.
     pub fn chain_goals(&mut self, rng: &mut impl rand::Rng) {
         let b = self.rewards.len();
         let half: Vec<usize> = (b / 2..b).collect();
@@ -65,6 +68,7 @@ impl Transitions {
             self.rewards[row] = reward(ag, g);
             self.offsets[row] = 0;
         }
+        self.unchained_goals = Some(old);
     }
 }
 
@@ -120,6 +124,7 @@ impl<'a> HerSampler<'a> {
             next_achieved: Vec::with_capacity(batch * FETCH_GOAL_DIM),
             first_obs: Vec::with_capacity(batch * self.keep),
             offsets: Vec::with_capacity(batch),
+            unchained_goals: None,
         };
         for _ in 0..batch {
             let ep = self.rng.random_range(0..d.n_episodes);

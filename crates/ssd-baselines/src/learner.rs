@@ -21,6 +21,9 @@ pub(crate) struct Batch {
     pub x: Tensor<2>,
     /// `[B, obs + goal]`: `[s' | g]`, on the plain device.
     pub x_next: Tensor<2>,
+    /// `[s' | g]` with the goals before Actionable Models' chaining permuted them, on the plain
+    /// device (`None` for a batch never chained).
+    pub x_next_unchained: Option<Tensor<2>>,
     /// The data's actions `[B, 4]`.
     pub actions: Tensor<2>,
     /// Rewards `[B, 1]` in {-1, 0}, on the plain device.
@@ -45,14 +48,17 @@ impl Batch {
         (device, plain): (&Device, &Device),
     ) -> Self {
         let b = t.rewards.len();
-        // Each row of `first` (`width` wide) followed by the row's goal.
-        let with_goal = |first: &[f32], width: usize, device: &Device| {
+        // Each row of `first` (`width` wide) followed by the row's goal in `goals`.
+        let with_goals = |first: &[f32], width: usize, goals: &[f32], device: &Device| {
             let mut rows = Vec::with_capacity(b * (width + FETCH_GOAL_DIM));
             for i in 0..b {
                 rows.extend_from_slice(&first[i * width..(i + 1) * width]);
-                rows.extend_from_slice(&t.goals[i * FETCH_GOAL_DIM..(i + 1) * FETCH_GOAL_DIM]);
+                rows.extend_from_slice(&goals[i * FETCH_GOAL_DIM..(i + 1) * FETCH_GOAL_DIM]);
             }
             Tensor::<2>::from_data(TensorData::new(rows, [b, width + FETCH_GOAL_DIM]), device)
+        };
+        let with_goal = |first: &[f32], width: usize, device: &Device| {
+            with_goals(first, width, &t.goals, device)
         };
         let column = |v: Vec<f32>, device: &Device| {
             Tensor::<2>::from_data(TensorData::new(v, [b, 1]), device)
@@ -61,6 +67,10 @@ impl Batch {
         Batch {
             x: with_goal(&t.obs, od, device),
             x_next: with_goal(&t.next_obs, od, plain),
+            x_next_unchained: t
+                .unchained_goals
+                .as_ref()
+                .map(|g| with_goals(&t.next_obs, od, g, plain)),
             actions: Tensor::from_data(
                 TensorData::new(t.actions.clone(), [b, FETCH_ACTION_DIM]),
                 device,
@@ -160,11 +170,17 @@ impl Learner {
 
     /// The TD target `clip(r + gamma Q'(s', pi'(s', g), g), -1 / (1 - gamma), 0)`, no gradient.
     pub fn td_target(&self, batch: &Batch) -> Tensor<2> {
+        self.td_target_of(batch.rewards.clone(), batch.x_next.clone())
+    }
+
+    /// `clip(r + gamma Q'(x', pi'(x')), -1 / (1 - gamma), 0)` of rewards `r` and next inputs
+    /// `x' = [s' | g]` (both on the plain device), no gradient.
+    pub fn td_target_of(&self, rewards: Tensor<2>, x_next: Tensor<2>) -> Tensor<2> {
         let c = self.critics();
         let gamma = self.config.gamma;
-        let next_action = c.actor_target.forward(batch.x_next.clone());
-        let q_next = c.target.forward(batch.x_next.clone(), next_action);
-        let y = (batch.rewards.clone() + q_next.mul_scalar(gamma)).clamp(-1.0 / (1.0 - gamma), 0.0);
+        let next_action = c.actor_target.forward(x_next.clone());
+        let q_next = c.target.forward(x_next, next_action);
+        let y = (rewards + q_next.mul_scalar(gamma)).clamp(-1.0 / (1.0 - gamma), 0.0);
         Tensor::from_data(y.into_data(), &self.device)
     }
 

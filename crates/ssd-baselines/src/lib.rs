@@ -74,5 +74,5 @@ pub mod policy;
 pub mod train;
 mod wgcsl;
 
-pub use config::{FetchConfig, FetchMethod, WgcslAdvantage};
+pub use config::{AmChaining, FetchConfig, FetchMethod, WgcslAdvantage};
 pub use error::BaselineError;

@@ -58,6 +58,9 @@ pub fn train_fetch(
         obs_norm.normalize(&mut t.first_obs);
         goal_norm.normalize(&mut t.goals);
         goal_norm.normalize(&mut t.achieved);
+        if let Some(g) = t.unchained_goals.as_mut() {
+            goal_norm.normalize(g);
+        }
         let batch = Batch::new(&t, od, config.gamma, (&train_device, device));
         let losses = learner.update(&batch, rule)?;
         if update % 1000 == 0

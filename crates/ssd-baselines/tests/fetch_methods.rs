@@ -5,7 +5,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use ssd_baselines::her::HerSampler;
 use ssd_baselines::train::train_fetch;
-use ssd_baselines::{FetchConfig, FetchMethod, WgcslAdvantage};
+use ssd_baselines::{AmChaining, FetchConfig, FetchMethod, WgcslAdvantage};
 use ssd_data::FetchDataset;
 
 const T: usize = 10;
@@ -129,6 +129,7 @@ fn rewards_are_zero_where_the_next_achieved_goal_is_within_the_threshold() {
     a.sort_by(f32::total_cmp);
     b.sort_by(f32::total_cmp);
     assert_eq!(a, b, "a permutation");
+    assert_eq!(chained.unchained_goals.as_ref(), Some(&batch.goals), "the goals before are kept");
     for i in 100..200 {
         let ag = &chained.next_achieved[i * 3..][..3];
         let reward = ssd_baselines::her::reward(ag, &chained.goals[i * 3..][..3]);
@@ -144,12 +145,17 @@ fn settings_out_of_range_and_unknown_methods_are_clear_errors() {
         FetchConfig { gamma: 1.0, ..FetchConfig::of(FetchMethod::Wgcsl) },
         FetchConfig { updates: 0, ..FetchConfig::of(FetchMethod::Gcsl) },
         FetchConfig { keep_obs_dims: Some(11), ..FetchConfig::of(FetchMethod::Ddpg) },
+        FetchConfig { conservative_weight: -1.0, ..FetchConfig::of(FetchMethod::Am) },
     ];
-    for (config, says) in bad.iter().zip(["gamma must be in (0, 1)", "updates", "1..=10"]) {
+    let says = ["gamma must be in (0, 1)", "updates", "1..=10", "conservative_weight must be >= 0"];
+    for (config, says) in bad.iter().zip(says) {
         let err = train_fetch(&data, config, &device, |_, _| {}).unwrap_err().to_string();
         assert!(err.contains(says) && err.starts_with(config.method.name()), "{err}");
     }
     let err = "gofar2".parse::<FetchMethod>().unwrap_err().to_string();
     assert!(err.contains("gcsl, wgcsl, gofar, am, ddpg"), "{err}");
     assert_eq!("wgcsl".parse::<FetchMethod>().unwrap(), FetchMethod::Wgcsl);
+    assert_eq!("gofar-code".parse::<AmChaining>().unwrap(), AmChaining::GofarCode);
+    let err = "gofar".parse::<AmChaining>().unwrap_err().to_string();
+    assert!(err.contains("method, gofar-code"), "{err}");
 }

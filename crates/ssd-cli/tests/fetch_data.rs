@@ -450,7 +450,22 @@ fn a_baseline_trains_and_evaluates_in_the_evaluation_loop() {
         if method == "wgcsl" {
             assert_eq!(m["config"]["advantage"], "td-error", "WGCSL's default advantage");
         }
+        if method == "am" {
+            assert_eq!(m["config"]["am_chaining"], "method", "AM's default chaining");
+        }
     }
+    // AM with GoFAR's code's chained targets and no conservative term.
+    let am = ["baseline", "am", "fetch-reach", "--data", "reach.hdf5", "--updates", "30"];
+    let flags = ["--episodes", "1", "--am-chaining", "gofar-code", "--conservative-weight", "0"];
+    let out = ssd(dir.path(), &[&am[..], &flags, &["--out", "a.json"]].concat());
+    assert!(out.status.success(), "{}", text(&out));
+    let a: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("a.json")).unwrap()).unwrap();
+    assert_eq!(a["config"]["am_chaining"], "gofar-code");
+    assert_eq!(a["config"]["conservative_weight"], 0.0);
+    let wrong =
+        ssd(dir.path(), &["baseline", "ddpg", "fetch-reach", "--am-chaining", "gofar-code"]);
+    assert_clear_failure(&wrong, &["are AM settings; ddpg has neither"]);
     let wrong = ssd(dir.path(), &["baseline", "gcsl", "fetch-reach", "--no-discount-weights"]);
     assert_clear_failure(&wrong, &["--no-discount-weights is a WGCSL setting"]);
     let wrong = ssd(dir.path(), &["baseline", "ddpg", "fetch-reach", "--advantage", "td-error"]);

@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use ssd_baselines::diffuser::{self, GuideCritic, guided_overrides as guided};
 use ssd_baselines::iql::{IqlConfig, run_maze_iql};
 use ssd_baselines::train::run_fetch;
-use ssd_baselines::{FetchConfig, FetchMethod, WgcslAdvantage};
+use ssd_baselines::{AmChaining, FetchConfig, FetchMethod, WgcslAdvantage};
 use ssd_env::{FetchTask, MazeLayout};
 use ssd_plan::FetchEvalConfig;
 use ssd_train::config::EnvKind;
@@ -113,6 +113,15 @@ pub struct FetchArgs {
     /// td-error].
     #[arg(long)]
     pub advantage: Option<WgcslAdvantage>,
+    /// AM: the weight of its conservative term in the critic's loss [default: GoFAR's 1; 0
+    /// turns it off].
+    #[arg(long)]
+    pub conservative_weight: Option<f64>,
+    /// AM: the targets of its chained rows: `method`, the reward and the bootstrap at the
+    /// permuted goal (the method's), or `gofar-code`, the online Q as their reward and the
+    /// bootstrap on the goal before the permutation (GoFAR's code) [default: method].
+    #[arg(long)]
+    pub am_chaining: Option<AmChaining>,
     /// Evaluation episodes.
     #[arg(long, default_value_t = 50)]
     pub episodes: usize,
@@ -206,6 +215,13 @@ fn run_fetch_method(method: FetchMethod, args: FetchArgs) -> anyhow::Result<Exit
     if args.advantage.is_some() && method != FetchMethod::Wgcsl {
         anyhow::bail!("--advantage is a WGCSL setting; {} weights no advantage", method);
     }
+    if (args.conservative_weight.is_some() || args.am_chaining.is_some())
+        && method != FetchMethod::Am
+    {
+        anyhow::bail!(
+            "--conservative-weight and --am-chaining are AM settings; {method} has neither"
+        );
+    }
     let defaults = FetchConfig::of(method);
     let config = FetchConfig {
         updates: args.updates.unwrap_or(defaults.updates),
@@ -214,6 +230,8 @@ fn run_fetch_method(method: FetchMethod, args: FetchArgs) -> anyhow::Result<Exit
         keep_obs_dims: args.keep_obs_dims,
         discount_weights: !args.no_discount_weights,
         advantage: args.advantage.unwrap_or(defaults.advantage),
+        conservative_weight: args.conservative_weight.unwrap_or(defaults.conservative_weight),
+        am_chaining: args.am_chaining.unwrap_or(defaults.am_chaining),
         ..defaults
     };
     let eval = FetchEvalConfig {
