@@ -38,8 +38,12 @@ pub(crate) fn update(l: &mut Learner, b: &Batch) -> Result<Losses, BaselineError
     let actor =
         l.actor_step(l.critics().online.forward(b.x.clone(), pi).mean().neg(), "AM actor loss")?;
     let q = l.critics().online.forward(b.x.clone(), b.actions.clone());
-    let penalty = conservative_term(l, b).mul_scalar(l.config.conservative_weight);
-    let critic = l.critic_step((q - y).powi_scalar(2).mean() + penalty)?;
+    let mut loss = (q - y).powi_scalar(2).mean();
+    // Weight 0 turns the term off: it is not computed (it costs more than the rest of the update).
+    if l.config.conservative_weight > 0.0 {
+        loss = loss + conservative_term(l, b).mul_scalar(l.config.conservative_weight);
+    }
+    let critic = l.critic_step(loss)?;
     Ok(Losses { actor, critic: Some(critic) })
 }
 
