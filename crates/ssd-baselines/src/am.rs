@@ -7,11 +7,13 @@
 //!   their targets bootstrap on the permuted goal ([`AmChaining::Method`], the default);
 //!   GoFAR's code instead takes the online `Q(s, a, g')` as their reward and bootstraps on the
 //!   unpermuted goal ([`AmChaining::GofarCode`], an option);
-//! - a **conservative term**: per state 10 uniform random actions, one drawn with probabilities
-//!   softmax(Q) (no gradient through the draw; the ten are valued without the autodiff graph,
-//!   and only the drawn one with it), the mean of its Q added to the critic's loss
-//!   (weight `conservative_weight`, GoFAR's 1; linear, so it pushes Q down without bound where
-//!   the TD term does not hold it up);
+//! - a **conservative term**, GoFAR's code's, off by default (the SSD paper's AM loss has none):
+//!   per state 10 uniform random actions, one drawn with probabilities softmax(Q) (no gradient
+//!   through the draw; the ten are valued without the autodiff graph, and only the drawn one
+//!   with it), the mean of its Q added to the critic's loss (weight `conservative_weight`:
+//!   0 by default, GoFAR's 1 as an option; linear, so it pushes Q down without bound where the
+//!   TD term does not hold it up: on FetchPush it holds AM at the success of random actions,
+//!   `docs/results.md`);
 //!
 //! and the actor ascending the critic, `L_pi = -mean Q(s, pi(s, g), g)`. Actor step, then critic.
 

@@ -18,8 +18,8 @@ pub enum FetchMethod {
     /// GoFAR: no relabelling; a discriminator's reward, the chi-square dual of occupancy
     /// matching for a value `V(s, g)`, and the regression weighted by `max(0, e + 1)`.
     Gofar,
-    /// Actionable Models, offline: a TD critic with goal chaining and a conservative term, the
-    /// actor ascending it.
+    /// Actionable Models, offline: a TD critic with goal chaining (GoFAR's conservative term as
+    /// an option), the actor ascending it.
     Am,
 }
 
@@ -161,7 +161,9 @@ pub struct FetchConfig {
     /// has it now.
     #[serde(default)]
     pub advantage: WgcslAdvantage,
-    /// Actionable Models' weight of the conservative term in the critic's loss (GoFAR: 1).
+    /// Actionable Models' weight of the conservative term in the critic's loss (0, the SSD
+    /// paper's AM loss, eq. L_Q, which has none; GoFAR's code: 1, which on FetchPush held AM at
+    /// the success of random actions: 0.04 against 0.84 at 0 on training seed 0).
     pub conservative_weight: f64,
     /// Actionable Models' targets of its chained rows.
     #[serde(default)]
@@ -216,7 +218,7 @@ impl FetchConfig {
             action_l2: 1.0,
             discount_weights: true,
             advantage: WgcslAdvantage::TdError,
-            conservative_weight: 1.0,
+            conservative_weight: 0.0,
             am_chaining: AmChaining::Method,
             discriminator_lr: 5e-4,
             gradient_penalty: 0.01,

@@ -9,8 +9,8 @@
 //! - `wgcsl`: WGCSL (the same regression weighted by a TD critic's advantage and the offset);
 //! - `gofar`: GoFAR (no relabelling; a discriminator's reward, a value on the chi-square dual,
 //!   the regression weighted by `max(0, e + 1)`; [`nets::Discriminator`]);
-//! - `am`: Actionable Models, offline (a TD critic with goal chaining and a conservative term,
-//!   the actor ascending it);
+//! - `am`: Actionable Models, offline (a TD critic with goal chaining, GoFAR's conservative term
+//!   as an option, the actor ascending it);
 //! - `ddpg`: offline DDPG with HER relabelling (the actor ascends a TD critic);
 //! - [`her`]: GoFAR's transition sampler; [`normalizer`]: its running normaliser;
 //! - [`policy`]: its actor and a trained [`policy::GoalPolicy`], a plan source of one-action

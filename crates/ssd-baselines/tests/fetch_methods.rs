@@ -78,12 +78,12 @@ fn the_weighted_regressions_learn_to_move_toward_the_goal() {
 
 #[test]
 fn the_actor_critics_learn_to_move_toward_the_goal() {
-    // Slower than the regressions: the actor follows a critic that must learn first. AM's
-    // conservative term (linear in Q at random actions) swamps this toy's critic, whose data
-    // actions are as random as the term's: AM is checked with goal chaining alone.
+    // Slower than the regressions: the actor follows a critic that must learn first. AM with
+    // its default, goal chaining alone (GoFAR's conservative term, linear in Q at random
+    // actions, swamps this toy's critic, whose data actions are as random as the term's).
     let ddpg = FetchConfig { updates: 2000, ..FetchConfig::of(FetchMethod::Ddpg) };
-    let am = FetchConfig { conservative_weight: 0.0, ..ddpg.clone() };
-    let am = FetchConfig { method: FetchMethod::Am, ..am };
+    let am = FetchConfig { method: FetchMethod::Am, ..ddpg.clone() };
+    assert_eq!(FetchConfig::of(FetchMethod::Am).conservative_weight, 0.0);
     for config in [ddpg, am] {
         let method = config.method;
         let cos = alignment(config);

@@ -452,17 +452,18 @@ fn a_baseline_trains_and_evaluates_in_the_evaluation_loop() {
         }
         if method == "am" {
             assert_eq!(m["config"]["am_chaining"], "method", "AM's default chaining");
+            assert_eq!(m["config"]["conservative_weight"], 0.0, "no conservative term");
         }
     }
-    // AM with GoFAR's code's chained targets and no conservative term.
+    // AM as GoFAR's code runs it: its chained targets and its conservative term.
     let am = ["baseline", "am", "fetch-reach", "--data", "reach.hdf5", "--updates", "30"];
-    let flags = ["--episodes", "1", "--am-chaining", "gofar-code", "--conservative-weight", "0"];
+    let flags = ["--episodes", "1", "--am-chaining", "gofar-code", "--conservative-weight", "1"];
     let out = ssd(dir.path(), &[&am[..], &flags, &["--out", "a.json"]].concat());
     assert!(out.status.success(), "{}", text(&out));
     let a: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("a.json")).unwrap()).unwrap();
     assert_eq!(a["config"]["am_chaining"], "gofar-code");
-    assert_eq!(a["config"]["conservative_weight"], 0.0);
+    assert_eq!(a["config"]["conservative_weight"], 1.0);
     let wrong =
         ssd(dir.path(), &["baseline", "ddpg", "fetch-reach", "--am-chaining", "gofar-code"]);
     assert_clear_failure(&wrong, &["are AM settings; ddpg has neither"]);

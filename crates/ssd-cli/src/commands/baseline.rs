@@ -22,7 +22,7 @@ pub enum Method {
     Wgcsl(FetchArgs),
     /// Fetch: GoFAR (occupancy matching with a discriminator's reward).
     Gofar(FetchArgs),
-    /// Fetch: Actionable Models (goal chaining, conservative term).
+    /// Fetch: Actionable Models (goal chaining; GoFAR's conservative term as an option).
     Am(FetchArgs),
     /// Fetch: offline DDPG + HER.
     Ddpg(FetchArgs),
@@ -113,8 +113,8 @@ pub struct FetchArgs {
     /// td-error].
     #[arg(long)]
     pub advantage: Option<WgcslAdvantage>,
-    /// AM: the weight of its conservative term in the critic's loss [default: GoFAR's 1; 0
-    /// turns it off].
+    /// AM: the weight of GoFAR's conservative term in the critic's loss (GoFAR's code: 1)
+    /// [default: 0, off, as the SSD paper's AM loss].
     #[arg(long)]
     pub conservative_weight: Option<f64>,
     /// AM: the targets of its chained rows: `method`, the reward and the bootstrap at the
