@@ -99,6 +99,11 @@ impl<'a> HerSampler<'a> {
         Ok(HerSampler { data, future_p, rng: ChaCha8Rng::seed_from_u64(seed), keep })
     }
 
+    /// Its random stream (its position is part of a checkpoint).
+    pub(crate) fn rng_mut(&mut self) -> &mut ChaCha8Rng {
+        &mut self.rng
+    }
+
     /// The same sampler giving the first `keep` observation dims only (at most all of them).
     pub fn keep_obs_dims(self, keep: usize) -> Self {
         HerSampler { keep: keep.min(self.data.obs_dim), ..self }

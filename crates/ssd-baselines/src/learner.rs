@@ -163,6 +163,76 @@ impl Learner {
         self.steps
     }
 
+    /// Writes the networks, their optimisers' state, the update count and GoFAR's stream into
+    /// the folder `dir` (one file each).
+    pub fn save(&self, dir: &std::path::Path) -> Result<(), BaselineError> {
+        use crate::checkpoint::save_pack;
+        let optim = |o: &ModuleOptimizer, file: &str| {
+            let path = dir.join(file);
+            o.save(&path).map_err(|e| BaselineError::Settings(format!("{}: {e}", path.display())))
+        };
+        save_pack(&self.actor, &dir.join("actor.bpk"))?;
+        optim(&self.actor_optim, "actor-optim.bpk")?;
+        if let Some(c) = &self.critic {
+            save_pack(&c.online, &dir.join("critic.bpk"))?;
+            save_pack(&c.target, &dir.join("critic-target.bpk"))?;
+            save_pack(&c.actor_target, &dir.join("actor-target.bpk"))?;
+            optim(&c.optim, "critic-optim.bpk")?;
+        }
+        let mut rng = None;
+        if let Some(g) = &self.gofar {
+            save_pack(&g.value, &dir.join("value.bpk"))?;
+            save_pack(&g.value_target, &dir.join("value-target.bpk"))?;
+            save_pack(&g.discriminator, &dir.join("discriminator.bpk"))?;
+            optim(&g.value_optim, "value-optim.bpk")?;
+            optim(&g.disc_optim, "discriminator-optim.bpk")?;
+            rng = Some(crate::checkpoint::RngState::of(&g.rng));
+        }
+        let path = dir.join("learner.json");
+        let json = serde_json::to_string(&(self.steps, rng)).expect("plain data serialises");
+        std::fs::write(&path, json)
+            .map_err(|e| BaselineError::Settings(format!("{}: {e}", path.display())))
+    }
+
+    /// Reads what [`Learner::save`] wrote in `dir` into this learner (of the same settings).
+    pub fn load(&mut self, dir: &std::path::Path) -> Result<(), BaselineError> {
+        use crate::checkpoint::load_pack;
+        let optim = |file: &str| {
+            let path = dir.join(file);
+            AdamConfig::new()
+                .init()
+                .load(&path)
+                .map_err(|e| BaselineError::Settings(format!("{}: {e}", path.display())))
+        };
+        load_pack(&mut self.actor, &dir.join("actor.bpk"))?;
+        self.actor_optim = optim("actor-optim.bpk")?;
+        if let Some(c) = self.critic.as_mut() {
+            load_pack(&mut c.online, &dir.join("critic.bpk"))?;
+            load_pack(&mut c.target, &dir.join("critic-target.bpk"))?;
+            load_pack(&mut c.actor_target, &dir.join("actor-target.bpk"))?;
+            c.optim = optim("critic-optim.bpk")?;
+        }
+        let path = dir.join("learner.json");
+        let text = std::fs::read_to_string(&path)
+            .map_err(|e| BaselineError::Settings(format!("{}: {e}", path.display())))?;
+        let (steps, rng): (usize, Option<crate::checkpoint::RngState>) =
+            serde_json::from_str(&text)
+                .map_err(|e| BaselineError::Settings(format!("{}: {e}", path.display())))?;
+        if let Some(g) = self.gofar.as_mut() {
+            load_pack(&mut g.value, &dir.join("value.bpk"))?;
+            load_pack(&mut g.value_target, &dir.join("value-target.bpk"))?;
+            load_pack(&mut g.discriminator, &dir.join("discriminator.bpk"))?;
+            g.value_optim = optim("value-optim.bpk")?;
+            g.disc_optim = optim("discriminator-optim.bpk")?;
+            let rng = rng.ok_or_else(|| {
+                BaselineError::Settings(format!("{}: GoFAR's stream is missing", path.display()))
+            })?;
+            g.rng = rng.restore()?;
+        }
+        self.steps = steps;
+        Ok(())
+    }
+
     /// The critic (a method without one is a bug of this crate).
     pub fn critics(&self) -> &Critics {
         self.critic.as_ref().expect("the method learns a critic")

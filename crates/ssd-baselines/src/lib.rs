@@ -12,6 +12,7 @@
 //! - `am`: Actionable Models, offline (a TD critic with goal chaining, GoFAR's conservative term
 //!   as an option, the actor ascending it);
 //! - `ddpg`: offline DDPG with HER relabelling (the actor ascends a TD critic);
+//! - [`checkpoint`]: resumable training ([`checkpoint::FetchCheckpoints`]);
 //! - [`her`]: GoFAR's transition sampler; [`normalizer`]: its running normaliser;
 //! - [`policy`]: its actor and a trained [`policy::GoalPolicy`], a plan source of one-action
 //!   plans; [`nets`]: the critic `QNet` and GoFAR's discriminator.
@@ -25,7 +26,8 @@
 //!
 //! - [`iql`]: goal-conditioned IQL, its policy evaluated in the same loop (`ssd baseline iql`).
 //!
-//! Not yet: Diffuser's guided variants (Diffuser-HER, Diffuser-AM) on Maze2D.
+//! - [`diffuser::guided_overrides`]: Diffuser-HER and Diffuser-AM (Diffuser guided by a Q
+//!   trained beside it with HER or with AM's goal chaining).
 //!
 //! # Example
 //!
@@ -58,6 +60,7 @@
 #![deny(missing_docs)]
 
 mod am;
+pub mod checkpoint;
 mod config;
 pub mod dd;
 mod ddpg;

@@ -3,13 +3,47 @@
 //! `eps = 0.01`, the count starting at 1, and normalised values clipped to `[-5, 5]`.
 
 /// Per-dimension running sums and the mean and standard deviation they give.
-#[derive(Debug, Clone, PartialEq)]
+/// Serialised as its sums, bit for bit (a resumed run normalises as the uninterrupted one).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(into = "Sums", from = "Sums")]
 pub struct RunningNormalizer {
     sum: Vec<f64>,
     sumsq: Vec<f64>,
     count: f64,
     mean: Vec<f32>,
     std: Vec<f32>,
+}
+
+/// A normaliser's sums as the bits of their `f64`s (JSON's decimal floats need not read back
+/// to the same bits).
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Sums {
+    sum: Vec<u64>,
+    sumsq: Vec<u64>,
+    count: u64,
+}
+
+impl From<RunningNormalizer> for Sums {
+    fn from(n: RunningNormalizer) -> Self {
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect();
+        Sums { sum: bits(&n.sum), sumsq: bits(&n.sumsq), count: n.count.to_bits() }
+    }
+}
+
+impl From<Sums> for RunningNormalizer {
+    fn from(s: Sums) -> Self {
+        let floats = |v: &[u64]| v.iter().map(|&b| f64::from_bits(b)).collect::<Vec<_>>();
+        let dim = s.sum.len();
+        let mut n = RunningNormalizer {
+            sum: floats(&s.sum),
+            sumsq: floats(&s.sumsq),
+            count: f64::from_bits(s.count),
+            mean: vec![0.0; dim],
+            std: vec![EPS as f32; dim],
+        };
+        n.refresh();
+        n
+    }
 }
 
 /// GoFAR's `eps` (the least standard deviation) and clip range.
@@ -38,7 +72,12 @@ impl RunningNormalizer {
             }
             self.count += 1.0;
         }
-        for j in 0..dim {
+        self.refresh();
+    }
+
+    /// Mean and std from the sums.
+    fn refresh(&mut self) {
+        for j in 0..self.sum.len() {
             let mean = self.sum[j] / self.count;
             let var = self.sumsq[j] / self.count - mean * mean;
             self.mean[j] = mean as f32;

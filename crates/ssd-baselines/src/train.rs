@@ -8,6 +8,7 @@ use rand::SeedableRng;
 use serde::Serialize;
 use ssd_data::FetchDataset;
 
+use crate::checkpoint::{FetchCheckpoints, TrainState};
 use crate::config::{FetchConfig, FetchMethod};
 use crate::error::BaselineError;
 use crate::her::HerSampler;
@@ -21,10 +22,42 @@ pub fn train_fetch(
     data: &FetchDataset,
     config: &FetchConfig,
     device: &Device,
-    mut on_update: impl FnMut(usize, f32),
+    on_update: impl FnMut(usize, f32),
 ) -> Result<GoalPolicy, BaselineError> {
+    Ok(train_fetch_with(data, config, device, None, on_update)?.policy)
+}
+
+/// A Fetch baseline's training, done.
+#[derive(Debug)]
+pub struct FetchTraining {
+    /// The trained policy.
+    pub policy: GoalPolicy,
+    /// Seconds of training over every resume.
+    pub train_seconds: f64,
+    /// The update it resumed after (0: a fresh start).
+    pub resumed_from: usize,
+    /// The actor's loss at the last update.
+    pub final_loss: f32,
+}
+
+/// [`train_fetch`], writing a checkpoint into `checkpoints` (if given) every so many updates and
+/// at the end, and resuming from the checkpoint found there (the same settings, but possibly
+/// more updates; one that has all of them gives its policy back without training).
+pub fn train_fetch_with(
+    data: &FetchDataset,
+    config: &FetchConfig,
+    device: &Device,
+    checkpoints: Option<&FetchCheckpoints>,
+    mut on_update: impl FnMut(usize, f32),
+) -> Result<FetchTraining, BaselineError> {
     let sampler = HerSampler::new(data, config.future_p, config.seed)?;
     let od = config.check(sampler.obs_dim())?;
+    if checkpoints.is_some_and(|c| c.every == 0) {
+        return Err(BaselineError::Settings(
+            "checkpoints must come every 1 or more updates, got 0".into(),
+        ));
+    }
+    let _lock = checkpoints.map(FetchCheckpoints::lock).transpose()?;
     let mut sampler = sampler.keep_obs_dims(od);
     let train_device = device.clone().autodiff();
     let mut learner = Learner::new(config, od, &train_device);
@@ -33,7 +66,19 @@ pub fn train_fetch(
     // Actionable Models' permutations: stream 12 of the seed.
     let mut chain_rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed);
     chain_rng.set_stream(12);
-    for update in 1..=config.updates {
+    let (mut start, mut seconds_before, mut final_loss) = (0, 0.0, f32::NAN);
+    if let Some(c) = checkpoints
+        && let Some(state) = c.read_state(config)?
+    {
+        c.load(&mut learner)?;
+        (obs_norm, goal_norm) = (state.obs_norm, state.goal_norm);
+        *sampler.rng_mut() = state.sampler.restore()?;
+        chain_rng = state.chain.restore()?;
+        (start, seconds_before, final_loss) = (state.update, state.train_seconds, state.loss);
+        tracing::info!("{}: resumed after update {start} from {}", config.method, c.dir.display());
+    }
+    let started = std::time::Instant::now();
+    for update in start + 1..=config.updates {
         if config.method == FetchMethod::Gofar && (update - 1) % config.target_every == 0 {
             // GoFAR: a cycle's discriminator steps first, each on a batch of its own; the
             // step reads only its goals and achieved goals, normalised but not added to the
@@ -69,8 +114,21 @@ pub fn train_fetch(
             tracing::debug!(update, actor = losses.actor, critic, "{}", config.method);
         }
         on_update(update, losses.actor);
+        final_loss = losses.actor;
+        if let Some(c) = checkpoints
+            && (update % c.every == 0 || update == config.updates)
+        {
+            let seconds = seconds_before + started.elapsed().as_secs_f64();
+            let norms = (&obs_norm, &goal_norm);
+            let rngs = (&*sampler.rng_mut(), &chain_rng);
+            let state = TrainState::new(config, (update, seconds, final_loss), norms, rngs);
+            c.write(&state, &learner)?;
+        }
     }
-    Ok(GoalPolicy { actor: learner.actor.valid(), obs: obs_norm, goal: goal_norm, obs_dim: od })
+    let policy =
+        GoalPolicy { actor: learner.actor.valid(), obs: obs_norm, goal: goal_norm, obs_dim: od };
+    let train_seconds = seconds_before + started.elapsed().as_secs_f64();
+    Ok(FetchTraining { policy, train_seconds, resumed_from: start, final_loss })
 }
 
 /// The method's update, one file each.
@@ -133,12 +191,13 @@ impl FetchRun {
 
 /// Trains `config.method` on the Fetch dataset at `path` for `task` (checked against the task's
 /// spaces and the settings against their ranges first) and evaluates it in SSD's evaluation
-/// loop with `eval`'s episodes and seed.
+/// loop with `eval`'s episodes and seed; with `checkpoints`, resumably ([`train_fetch_with`]).
 pub fn run_fetch(
     path: &std::path::Path,
     task: ssd_env::FetchTask,
     (config, eval): (&FetchConfig, ssd_plan::FetchEvalConfig),
-    mut on_update: impl FnMut(usize, f32),
+    checkpoints: Option<&FetchCheckpoints>,
+    on_update: impl FnMut(usize, f32),
 ) -> Result<FetchRun, BaselineError> {
     let data = FetchDataset::read(path).map_err(|e| BaselineError::Settings(e.to_string()))?;
     if data.obs_dim != task.obs_dim() {
@@ -151,13 +210,8 @@ pub fn run_fetch(
     }
     config.check(data.obs_dim)?;
     let device = ssd_model::BackendKind::Flex.device()?;
-    let started = std::time::Instant::now();
-    let mut final_loss = f32::NAN;
-    let policy = train_fetch(&data, config, &device, |u, loss| {
-        final_loss = loss;
-        on_update(u, loss)
-    })?;
-    let train_seconds = started.elapsed().as_secs_f64();
+    let trained = train_fetch_with(&data, config, &device, checkpoints, on_update)?;
+    let FetchTraining { policy, train_seconds, final_loss, .. } = trained;
     let shadow =
         ssd_plan::FetchEvalConfig { episodes: eval.episodes.min(AGREEMENT_EPISODES), ..eval };
     let agreement = ssd_plan::expert_agreement(&policy, None, policy.obs_dim, task, (shadow, 1))?;

@@ -3,8 +3,9 @@
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use ssd_baselines::checkpoint::FetchCheckpoints;
 use ssd_baselines::her::HerSampler;
-use ssd_baselines::train::train_fetch;
+use ssd_baselines::train::{train_fetch, train_fetch_with};
 use ssd_baselines::{AmChaining, FetchConfig, FetchMethod, WgcslAdvantage};
 use ssd_data::FetchDataset;
 
@@ -158,4 +159,55 @@ fn settings_out_of_range_and_unknown_methods_are_clear_errors() {
     assert_eq!("gofar-code".parse::<AmChaining>().unwrap(), AmChaining::GofarCode);
     let err = "gofar".parse::<AmChaining>().unwrap_err().to_string();
     assert!(err.contains("method, gofar-code"), "{err}");
+}
+
+#[test]
+fn a_resumed_run_goes_on_bit_for_bit_and_a_finished_one_is_not_trained_again() {
+    let data = straight_lines(64, 5);
+    let device = ssd_model::BackendKind::Flex.device().unwrap();
+    let root = std::env::temp_dir().join(format!("ssd-baselines-resume-{}", std::process::id()));
+    let (obs, goals) = (vec![0.1; 3 * OD], vec![0.3, -0.2, 0.1, 0.0, 0.2, -0.1, 0.4, 0.4, 0.0]);
+    // GoFAR (its discriminator's cycles and stream), AM (its chaining stream and critic).
+    for method in [FetchMethod::Gofar, FetchMethod::Am] {
+        let config = FetchConfig {
+            updates: 45,
+            batch_size: 16,
+            hidden: vec![16],
+            ..FetchConfig::of(method)
+        };
+        let at =
+            |name: &str| FetchCheckpoints { dir: root.join(format!("{method}-{name}")), every: 10 };
+        let whole =
+            train_fetch_with(&data, &config, &device, Some(&at("whole")), |_, _| {}).unwrap();
+        // 25 updates (mid-way through GoFAR's second cycle of 20), then on to 45.
+        let short = FetchConfig { updates: 25, ..config.clone() };
+        train_fetch_with(&data, &short, &device, Some(&at("cut")), |_, _| {}).unwrap();
+        let mut seen = Vec::new();
+        let resumed =
+            train_fetch_with(&data, &config, &device, Some(&at("cut")), |u, _| seen.push(u))
+                .unwrap();
+        assert_eq!((resumed.resumed_from, seen.first(), seen.len()), (25, Some(&26), 20));
+        let act = |p: &ssd_baselines::policy::GoalPolicy| p.act(&obs, &goals);
+        assert_eq!(act(&resumed.policy), act(&whole.policy), "{method}: resumed != whole");
+        assert_eq!(resumed.policy.obs, whole.policy.obs, "{method}: the normalisers");
+        assert_eq!(resumed.final_loss, whole.final_loss, "{method}: the last loss");
+        // Finished: the policy comes back without an update.
+        let again = train_fetch_with(&data, &config, &device, Some(&at("cut")), |u, _| {
+            panic!("{method} trained again at update {u}")
+        })
+        .unwrap();
+        assert_eq!(act(&again.policy), act(&whole.policy));
+        // Other settings, or a folder another writer holds: clear errors, nothing trained.
+        let other = FetchConfig { actor_lr: 1e-4, ..config.clone() };
+        let err = train_fetch_with(&data, &other, &device, Some(&at("cut")), |_, _| {})
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("written with other settings"), "{err}");
+        let _held = at("cut").lock().unwrap();
+        let err = train_fetch_with(&data, &config, &device, Some(&at("cut")), |_, _| {})
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("being written by another process"), "{err}");
+    }
+    std::fs::remove_dir_all(&root).unwrap();
 }

@@ -464,6 +464,21 @@ fn a_baseline_trains_and_evaluates_in_the_evaluation_loop() {
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("a.json")).unwrap()).unwrap();
     assert_eq!(a["config"]["am_chaining"], "gofar-code");
     assert_eq!(a["config"]["conservative_weight"], 1.0);
+    // Checkpoints: a finished run is evaluated again, on another seed, without training.
+    let ck = ["--episodes", "1", "--checkpoints", "ck", "--checkpoint-every", "10"];
+    let out = ssd(dir.path(), &[&am[..], &ck, &["--out", "c1.json"]].concat());
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(dir.path().join("ck/checkpoint/state.json").exists());
+    let again = [&am[..], &ck, &["--eval-seed", "7", "--out", "c2.json"]].concat();
+    let out = ssd(dir.path(), &again);
+    let t = text(&out);
+    assert!(out.status.success() && t.contains("resumed after update 30"), "{t}");
+    let c2: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("c2.json")).unwrap())
+            .unwrap();
+    assert_eq!(c2["eval"]["seed"], 7);
+    let other = [&am[..], &ck, &["--seed", "1"]].concat();
+    assert_clear_failure(&ssd(dir.path(), &other), &["written with other settings"]);
     let wrong =
         ssd(dir.path(), &["baseline", "ddpg", "fetch-reach", "--am-chaining", "gofar-code"]);
     assert_clear_failure(&wrong, &["are AM settings; ddpg has neither"]);

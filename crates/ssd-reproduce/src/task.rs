@@ -8,6 +8,7 @@ use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
+use ssd_baselines::checkpoint::FetchCheckpoints;
 use ssd_baselines::iql::{IqlConfig, run_maze_iql};
 use ssd_baselines::train::run_fetch;
 use ssd_baselines::{FetchConfig, FetchMethod};
@@ -254,8 +255,8 @@ fn ensure_trained_with(spec: &RunSpec, config: &ExperimentConfig) -> Result<(), 
 
 /// A Fetch baseline's run: trained on the experiment's dataset with the profile's settings
 /// ([`FetchConfig::for_profile`]), evaluated on the run's seed with the config's episodes, its
-/// whole outcome written to `fetch-run.json` and its record; redone from the start when it was
-/// interrupted (minutes of work, not resumable).
+/// whole outcome written to `fetch-run.json` and its record; resumed from its last checkpoint
+/// (`baseline/` in the run folder, every 2000 updates) when it was interrupted.
 fn run_fetch_task(
     grid: &Grid,
     spec: &RunSpec,
@@ -275,10 +276,13 @@ fn run_fetch_task(
     let eval = FetchEvalConfig { episodes, target_v: 1.0, replan_every: 1, seed: spec.seed };
     let started = Instant::now();
     let what = format!("{method} {} seed {}", spec.experiment, spec.seed);
+    // Resumable: an interrupted run goes on from its last checkpoint.
+    let checkpoints = FetchCheckpoints { dir: spec.dir.join("baseline"), every: 2000 };
     let outcome = run_fetch(
         &config.dataset.path,
         task,
         (&settings, eval),
+        Some(&checkpoints),
         on_updates(progress, &what, settings.updates),
     );
     progress.end();
@@ -294,8 +298,8 @@ fn run_fetch_task(
 
 /// IQL's run on a Maze2D experiment: trained on the experiment's episodes with the profile's
 /// settings ([`IqlConfig::for_profile`]), evaluated under both protocols on the run's seed with
-/// the config's episodes, its outcome written to `iql-run.json` and its record; like a Fetch
-/// baseline's, redone from the start when it was interrupted.
+/// the config's episodes, its outcome written to `iql-run.json` and its record; redone from the
+/// start when it was interrupted.
 fn run_iql_task(
     grid: &Grid,
     spec: &RunSpec,

@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use ssd_baselines::checkpoint::FetchCheckpoints;
 use ssd_baselines::diffuser::{self, GuideCritic, guided_overrides as guided};
 use ssd_baselines::iql::{IqlConfig, run_maze_iql};
 use ssd_baselines::train::run_fetch;
@@ -122,6 +123,17 @@ pub struct FetchArgs {
     /// bootstrap on the goal before the permutation (GoFAR's code) [default: method].
     #[arg(long)]
     pub am_chaining: Option<AmChaining>,
+    /// Keep a checkpoint in this folder (every `--checkpoint-every` updates and at the end) and
+    /// resume from the one found there: an interrupted run goes on where it stopped, a finished
+    /// one is evaluated again without training (e.g. with another `--eval-seed`).
+    #[arg(long)]
+    pub checkpoints: Option<PathBuf>,
+    /// Updates between checkpoints.
+    #[arg(long, default_value_t = 2000, requires = "checkpoints")]
+    pub checkpoint_every: usize,
+    /// Seed of the evaluation's episodes [default: the training seed, `--seed`].
+    #[arg(long)]
+    pub eval_seed: Option<u64>,
     /// Evaluation episodes.
     #[arg(long, default_value_t = 50)]
     pub episodes: usize,
@@ -238,12 +250,14 @@ fn run_fetch_method(method: FetchMethod, args: FetchArgs) -> anyhow::Result<Exit
         episodes: args.episodes,
         target_v: 1.0,
         replan_every: 1,
-        seed: args.seed,
+        seed: args.eval_seed.unwrap_or(args.seed),
     };
+    let checkpoints =
+        args.checkpoints.map(|dir| FetchCheckpoints { dir, every: args.checkpoint_every });
     // Bars, not a bare bar: where stderr is a log file, a line marks each tenth of the updates.
     let bars = super::Bars::default();
     bars.begin(&format!("{} {}", method, args.env), config.updates as u64, 0);
-    let run = run_fetch(&data, args.env, (&config, eval), |u, loss| {
+    let run = run_fetch(&data, args.env, (&config, eval), checkpoints.as_ref(), |u, loss| {
         let note = (u % 500 == 0).then(|| format!("{} {}: loss {loss:.4}", method, args.env));
         bars.advance(u as u64, note);
     });
