@@ -97,7 +97,8 @@ pub struct FetchArgs {
     /// Transitions per update [default: GoFAR's 512].
     #[arg(long)]
     pub batch_size: Option<usize>,
-    /// Seed of the weights and batches (the training seed), and of the evaluation's episodes.
+    /// Seed of the weights and batches (the training seed), and of the evaluation's episodes
+    /// unless `--eval-seed` says otherwise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Train and act on the first this many observation dims only [default: all, as GoFAR;
