@@ -5,7 +5,6 @@
 
 use std::path::{Path, PathBuf};
 
-use burn::store::{BurnpackStore, ModuleSnapshot};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -199,26 +198,4 @@ impl FetchCheckpoints {
     pub(crate) fn load(&self, learner: &mut Learner) -> Result<(), BaselineError> {
         learner.load(&self.checkpoint())
     }
-}
-
-/// Writes `module` to `path` (burn's pack format).
-pub(crate) fn save_pack<M: ModuleSnapshot>(module: &M, path: &Path) -> Result<(), BaselineError> {
-    let mut store = BurnpackStore::from_file(path).overwrite(true).auto_extension(false);
-    module.save_into(&mut store).map_err(|e| io_error(path, e))
-}
-
-/// Reads `module`'s tensors from `path`, every one of them.
-pub(crate) fn load_pack<M: ModuleSnapshot>(
-    module: &mut M,
-    path: &Path,
-) -> Result<(), BaselineError> {
-    if !path.exists() {
-        return Err(bad_state(&format!("{} is missing", path.display())));
-    }
-    let mut store = BurnpackStore::from_file(path).auto_extension(false);
-    let result = module.load_from(&mut store).map_err(|e| io_error(path, e))?;
-    if !result.unused.is_empty() {
-        return Err(bad_state(&format!("unexpected tensors {}", result.unused.join(", "))));
-    }
-    Ok(())
 }

@@ -166,7 +166,7 @@ impl Learner {
     /// Writes the networks, their optimisers' state, the update count and GoFAR's stream into
     /// the folder `dir` (one file each).
     pub fn save(&self, dir: &std::path::Path) -> Result<(), BaselineError> {
-        use crate::checkpoint::save_pack;
+        use ssd_model::checkpoint::save_pack;
         let optim = |o: &ModuleOptimizer, file: &str| {
             let path = dir.join(file);
             o.save(&path).map_err(|e| BaselineError::Settings(format!("{}: {e}", path.display())))
@@ -196,7 +196,7 @@ impl Learner {
 
     /// Reads what [`Learner::save`] wrote in `dir` into this learner (of the same settings).
     pub fn load(&mut self, dir: &std::path::Path) -> Result<(), BaselineError> {
-        use crate::checkpoint::load_pack;
+        use ssd_model::checkpoint::load_pack;
         let optim = |file: &str| {
             let path = dir.join(file);
             AdamConfig::new()

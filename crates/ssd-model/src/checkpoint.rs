@@ -18,7 +18,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use burn::store::{ModuleSnapshot, SafetensorsStore};
+use burn::store::{BurnpackStore, ModuleSnapshot, SafetensorsStore};
 use burn::tensor::Device;
 
 use crate::error::ModelError;
@@ -88,6 +88,28 @@ pub fn load_weights<M: ModuleSnapshot>(module: &mut M, path: &Path) -> Result<()
             path,
             format!("holds tensors the network does not have: {}", result.unused.join(", ")),
         ));
+    }
+    Ok(())
+}
+
+/// Writes `module` to `path` in burn's pack format, which keeps its parameters' ids: a module
+/// whose optimiser state is saved beside it needs them (the state is keyed by them), where
+/// [`save_weights`] keeps only names and values.
+pub fn save_pack<M: ModuleSnapshot>(module: &M, path: &Path) -> Result<(), ModelError> {
+    let mut store = BurnpackStore::from_file(path).overwrite(true).auto_extension(false);
+    module.save_into(&mut store).map_err(|e| checkpoint_error(path, e.to_string()))
+}
+
+/// Loads what [`save_pack`] wrote at `path` into `module`, which must hold every stored tensor.
+pub fn load_pack<M: ModuleSnapshot>(module: &mut M, path: &Path) -> Result<(), ModelError> {
+    if !path.exists() {
+        return Err(checkpoint_error(path, "missing from the checkpoint".into()));
+    }
+    let mut store = BurnpackStore::from_file(path).auto_extension(false);
+    let result = module.load_from(&mut store).map_err(|e| checkpoint_error(path, e.to_string()))?;
+    if !result.unused.is_empty() {
+        let names = result.unused.join(", ");
+        return Err(checkpoint_error(path, format!("unexpected tensors {names}")));
     }
     Ok(())
 }

@@ -19,12 +19,12 @@
 use std::path::{Path, PathBuf};
 
 use burn::module::Module;
-use burn::store::{BurnpackStore, ModuleSnapshot};
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 use ssd_critic::{Critic, CriticDims, TwinQ};
 use ssd_data::Normalizer;
 use ssd_model::Ema;
+use ssd_model::checkpoint::{load_pack, save_pack};
 
 use crate::algorithm::{Normalizers, Ssd};
 use crate::config::ExperimentConfig;
@@ -288,7 +288,7 @@ pub fn load_checkpoint(
 /// Writes the online heads of `critic` to `path` in the layout of a checkpoint's `critic.bpk`
 /// (e.g. a critic fitted alone, to plan a run's checkpoint with: see [`load_critic`]).
 pub fn save_critic_heads(critic: &Critic, path: &Path) -> Result<(), TrainError> {
-    save_pack(critic.online(), path)
+    Ok(save_pack(critic.online(), path)?)
 }
 
 /// The critic of the checkpoint folder `dir`, its online heads only (no target heads or
@@ -332,23 +332,6 @@ fn load_online_heads(
         TwinQ::new(critic_input(dims), &config.critic.hidden, 0, &device.clone().autodiff());
     load_pack(&mut online, file)?;
     Ok(online)
-}
-
-fn save_pack<M: ModuleSnapshot>(module: &M, path: &Path) -> Result<(), TrainError> {
-    let mut store = BurnpackStore::from_file(path).overwrite(true).auto_extension(false);
-    module.save_into(&mut store).map_err(|e| run_error(path, e))
-}
-
-fn load_pack<M: ModuleSnapshot>(module: &mut M, path: &Path) -> Result<(), TrainError> {
-    if !path.exists() {
-        return Err(run_error(path, "missing from the checkpoint"));
-    }
-    let mut store = BurnpackStore::from_file(path).auto_extension(false);
-    let result = module.load_from(&mut store).map_err(|e| run_error(path, e))?;
-    if !result.unused.is_empty() {
-        return Err(run_error(path, format!("unexpected tensors {}", result.unused.join(", "))));
-    }
-    Ok(())
 }
 
 /// The right to write a run folder ([`RunDir::lock`]); dropping it lets the next writer in.
