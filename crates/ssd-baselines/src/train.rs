@@ -91,21 +91,8 @@ pub fn train_fetch_with(
                 crate::gofar::discriminator_step(&mut learner, &batch)?;
             }
         }
-        let mut t = sampler.sample(config.batch_size);
-        if config.method == FetchMethod::Am {
-            t.chain_goals(&mut chain_rng);
-        }
-        // GoFAR adds each batch to the normalisers before using it.
-        obs_norm.update(&t.obs);
-        goal_norm.update(&t.goals);
-        obs_norm.normalize(&mut t.obs);
-        obs_norm.normalize(&mut t.next_obs);
-        obs_norm.normalize(&mut t.first_obs);
-        goal_norm.normalize(&mut t.goals);
-        goal_norm.normalize(&mut t.achieved);
-        if let Some(g) = t.unchained_goals.as_mut() {
-            goal_norm.normalize(g);
-        }
+        let chain = (config.method == FetchMethod::Am).then_some(&mut chain_rng);
+        let t = update_batch(&mut sampler, chain, (&mut obs_norm, &mut goal_norm), config);
         let batch = Batch::new(&t, od, config.gamma, (&train_device, device));
         let losses = learner.update(&batch, rule)?;
         if update % 1000 == 0
@@ -129,6 +116,31 @@ pub fn train_fetch_with(
         GoalPolicy { actor: learner.actor.valid(), obs: obs_norm, goal: goal_norm, obs_dim: od };
     let train_seconds = seconds_before + started.elapsed().as_secs_f64();
     Ok(FetchTraining { policy, train_seconds, resumed_from: start, final_loss })
+}
+
+/// The batch of an update: sampled (Actionable Models: its goals chained by `chain`), added to
+/// the normalisers, then normalised (GoFAR adds each batch to them before using it).
+fn update_batch(
+    sampler: &mut HerSampler,
+    chain: Option<&mut rand_chacha::ChaCha8Rng>,
+    (obs_norm, goal_norm): (&mut RunningNormalizer, &mut RunningNormalizer),
+    config: &FetchConfig,
+) -> crate::her::Transitions {
+    let mut t = sampler.sample(config.batch_size);
+    if let Some(rng) = chain {
+        t.chain_goals(rng);
+    }
+    obs_norm.update(&t.obs);
+    goal_norm.update(&t.goals);
+    obs_norm.normalize(&mut t.obs);
+    obs_norm.normalize(&mut t.next_obs);
+    obs_norm.normalize(&mut t.first_obs);
+    goal_norm.normalize(&mut t.goals);
+    goal_norm.normalize(&mut t.achieved);
+    if let Some(g) = t.unchained_goals.as_mut() {
+        goal_norm.normalize(g);
+    }
+    t
 }
 
 /// The method's update, one file each.
