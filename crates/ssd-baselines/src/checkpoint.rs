@@ -10,7 +10,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::FetchConfig;
 use crate::error::BaselineError;
-use crate::learner::Learner;
 use crate::normalizer::RunningNormalizer;
 
 /// The format of `state.json`; a checkpoint of another format is an error, not a guess.
@@ -128,7 +127,8 @@ impl FetchCheckpoints {
         Ok(WriterLock { _file: file })
     }
 
-    fn checkpoint(&self) -> PathBuf {
+    /// The folder of the last checkpoint.
+    pub(crate) fn checkpoint(&self) -> PathBuf {
         self.dir.join("checkpoint")
     }
 
@@ -138,7 +138,12 @@ impl FetchCheckpoints {
         &self,
         config: &FetchConfig,
     ) -> Result<Option<TrainState>, BaselineError> {
-        let path = self.checkpoint().join("state.json");
+        // A writer killed between its two renames left the previous checkpoint aside.
+        let (done, old) = (self.checkpoint(), self.dir.join(".checkpoint-old"));
+        if !done.exists() && old.exists() {
+            std::fs::rename(&old, &done).map_err(|e| io_error(&old, e))?;
+        }
+        let path = done.join("state.json");
         if !path.exists() {
             return Ok(None);
         }
@@ -167,15 +172,19 @@ impl FetchCheckpoints {
         Ok(Some(state))
     }
 
-    /// Writes `state` and the learner's networks as the folder's checkpoint (into a temporary
-    /// folder first, then renamed over the old one).
-    pub(crate) fn write(&self, state: &TrainState, learner: &Learner) -> Result<(), BaselineError> {
+    /// Writes `state` and, by `networks` (given the folder), the networks as the folder's
+    /// checkpoint (into a temporary folder first, then renamed over the old one).
+    pub(crate) fn write(
+        &self,
+        state: &TrainState,
+        networks: impl FnOnce(&Path) -> Result<(), BaselineError>,
+    ) -> Result<(), BaselineError> {
         let tmp = self.dir.join(".checkpoint-tmp");
         if tmp.exists() {
             std::fs::remove_dir_all(&tmp).map_err(|e| io_error(&tmp, e))?;
         }
         std::fs::create_dir_all(&tmp).map_err(|e| io_error(&tmp, e))?;
-        learner.save(&tmp)?;
+        networks(&tmp)?;
         let path = tmp.join("state.json");
         let json = serde_json::to_string_pretty(state).expect("plain data serialises");
         std::fs::write(&path, json).map_err(|e| io_error(&path, e))?;
@@ -192,10 +201,5 @@ impl FetchCheckpoints {
             std::fs::remove_dir_all(&old).map_err(|e| io_error(&old, e))?;
         }
         Ok(())
-    }
-
-    /// Loads the checkpoint's networks into `learner`.
-    pub(crate) fn load(&self, learner: &mut Learner) -> Result<(), BaselineError> {
-        learner.load(&self.checkpoint())
     }
 }

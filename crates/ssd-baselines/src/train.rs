@@ -70,7 +70,7 @@ pub fn train_fetch_with(
     if let Some(c) = checkpoints
         && let Some(state) = c.read_state(config)?
     {
-        c.load(&mut learner)?;
+        learner.load(&c.checkpoint())?;
         (obs_norm, goal_norm) = (state.obs_norm, state.goal_norm);
         *sampler.rng_mut() = state.sampler.restore()?;
         chain_rng = state.chain.restore()?;
@@ -109,7 +109,7 @@ pub fn train_fetch_with(
             let norms = (&obs_norm, &goal_norm);
             let rngs = (&*sampler.rng_mut(), &chain_rng);
             let state = TrainState::new(config, (update, seconds, final_loss), norms, rngs);
-            c.write(&state, &learner)?;
+            c.write(&state, |dir| learner.save(dir))?;
         }
     }
     let policy =

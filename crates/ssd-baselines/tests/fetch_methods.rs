@@ -182,6 +182,9 @@ fn a_resumed_run_goes_on_bit_for_bit_and_a_finished_one_is_not_trained_again() {
         // 25 updates (mid-way through GoFAR's second cycle of 20), then on to 45.
         let short = FetchConfig { updates: 25, ..config.clone() };
         train_fetch_with(&data, &short, &device, Some(&at("cut")), |_, _| {}).unwrap();
+        // A writer killed between its two renames left its last checkpoint aside: still found.
+        let cut = at("cut").dir;
+        std::fs::rename(cut.join("checkpoint"), cut.join(".checkpoint-old")).unwrap();
         let mut seen = Vec::new();
         let resumed =
             train_fetch_with(&data, &config, &device, Some(&at("cut")), |u, _| seen.push(u))
