@@ -257,8 +257,14 @@ fn run_fetch_method(method: FetchMethod, args: FetchArgs) -> anyhow::Result<Exit
         args.checkpoints.map(|dir| FetchCheckpoints { dir, every: args.checkpoint_every });
     // Bars, not a bare bar: where stderr is a log file, a line marks each tenth of the updates.
     let bars = super::Bars::default();
-    bars.begin(&format!("{} {}", method, args.env), config.updates as u64, 0);
+    let what = format!("{} {}", method, args.env);
+    bars.begin(&what, config.updates as u64, 0);
+    let mut first = true;
     let run = run_fetch(&data, args.env, (&config, eval), checkpoints.as_ref(), |u, loss| {
+        if std::mem::take(&mut first) && u > 1 {
+            // Resumed: the bar's rate counts from the checkpoint's update.
+            bars.begin(&what, config.updates as u64, u as u64 - 1);
+        }
         let note = (u % 500 == 0).then(|| format!("{} {}: loss {loss:.4}", method, args.env));
         bars.advance(u as u64, note);
     });
