@@ -97,8 +97,9 @@ fn bad_state(why: &str) -> BaselineError {
     BaselineError::Settings(format!("a damaged Fetch baseline checkpoint: {why}"))
 }
 
-fn io_error(path: &Path, e: impl std::fmt::Display) -> BaselineError {
-    BaselineError::Settings(format!("{}: {e}", path.display()))
+/// A checkpoint file's error, named by its path.
+pub(crate) fn io_error(path: &Path, e: impl std::fmt::Display) -> BaselineError {
+    BaselineError::Checkpoint { path: path.to_path_buf(), message: e.to_string() }
 }
 
 /// The right to write a checkpoint folder; dropping it lets the next writer in.

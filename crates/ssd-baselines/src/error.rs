@@ -14,6 +14,14 @@ pub enum BaselineError {
     /// Settings outside their range, or data a method cannot use.
     #[error("{0}")]
     Settings(String),
+    /// A checkpoint file that could not be written or read.
+    #[error("{}: {message}", path.display())]
+    Checkpoint {
+        /// The file or folder.
+        path: std::path::PathBuf,
+        /// What went wrong.
+        message: String,
+    },
     /// A NaN or infinite loss.
     #[error("the {what} is {value} at update {step}")]
     NonFinite {

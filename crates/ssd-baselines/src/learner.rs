@@ -166,10 +166,11 @@ impl Learner {
     /// Writes the networks, their optimisers' state, the update count and GoFAR's stream into
     /// the folder `dir` (one file each).
     pub fn save(&self, dir: &std::path::Path) -> Result<(), BaselineError> {
+        use crate::checkpoint::io_error;
         use ssd_model::checkpoint::save_pack;
         let optim = |o: &ModuleOptimizer, file: &str| {
             let path = dir.join(file);
-            o.save(&path).map_err(|e| BaselineError::Settings(format!("{}: {e}", path.display())))
+            o.save(&path).map_err(|e| io_error(&path, e))
         };
         save_pack(&self.actor, &dir.join("actor.bpk"))?;
         optim(&self.actor_optim, "actor-optim.bpk")?;
@@ -190,19 +191,16 @@ impl Learner {
         }
         let path = dir.join("learner.json");
         let json = serde_json::to_string(&(self.steps, rng)).expect("plain data serialises");
-        std::fs::write(&path, json)
-            .map_err(|e| BaselineError::Settings(format!("{}: {e}", path.display())))
+        std::fs::write(&path, json).map_err(|e| io_error(&path, e))
     }
 
     /// Reads what [`Learner::save`] wrote in `dir` into this learner (of the same settings).
     pub fn load(&mut self, dir: &std::path::Path) -> Result<(), BaselineError> {
+        use crate::checkpoint::io_error;
         use ssd_model::checkpoint::load_pack;
         let optim = |file: &str| {
             let path = dir.join(file);
-            AdamConfig::new()
-                .init()
-                .load(&path)
-                .map_err(|e| BaselineError::Settings(format!("{}: {e}", path.display())))
+            AdamConfig::new().init().load(&path).map_err(|e| io_error(&path, e))
         };
         load_pack(&mut self.actor, &dir.join("actor.bpk"))?;
         self.actor_optim = optim("actor-optim.bpk")?;
@@ -213,20 +211,16 @@ impl Learner {
             c.optim = optim("critic-optim.bpk")?;
         }
         let path = dir.join("learner.json");
-        let text = std::fs::read_to_string(&path)
-            .map_err(|e| BaselineError::Settings(format!("{}: {e}", path.display())))?;
+        let text = std::fs::read_to_string(&path).map_err(|e| io_error(&path, e))?;
         let (steps, rng): (usize, Option<crate::checkpoint::RngState>) =
-            serde_json::from_str(&text)
-                .map_err(|e| BaselineError::Settings(format!("{}: {e}", path.display())))?;
+            serde_json::from_str(&text).map_err(|e| io_error(&path, e))?;
         if let Some(g) = self.gofar.as_mut() {
             load_pack(&mut g.value, &dir.join("value.bpk"))?;
             load_pack(&mut g.value_target, &dir.join("value-target.bpk"))?;
             load_pack(&mut g.discriminator, &dir.join("discriminator.bpk"))?;
             g.value_optim = optim("value-optim.bpk")?;
             g.disc_optim = optim("discriminator-optim.bpk")?;
-            let rng = rng.ok_or_else(|| {
-                BaselineError::Settings(format!("{}: GoFAR's stream is missing", path.display()))
-            })?;
+            let rng = rng.ok_or_else(|| io_error(&path, "GoFAR's stream is missing"))?;
             g.rng = rng.restore()?;
         }
         self.steps = steps;
