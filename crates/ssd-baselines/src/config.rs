@@ -172,6 +172,11 @@ pub struct FetchConfig {
     pub discriminator_lr: f64,
     /// ... and the weight of its gradient penalty (0.01).
     pub gradient_penalty: f64,
+    /// GoFAR: a cap on its regression weights, `w = min(max(0, e + 1), cap)` (`None`: none, as
+    /// GoFAR's chi-square; ours, a diagnostic: on FetchPush its weights concentrate on a few
+    /// rows as the success falls).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gofar_weight_cap: Option<f64>,
     /// Seed of the weights and of every batch.
     pub seed: u64,
     /// Train and act on the first this many observation dims only (`None`: all of them, as
@@ -222,6 +227,7 @@ impl FetchConfig {
             am_chaining: AmChaining::Method,
             discriminator_lr: 5e-4,
             gradient_penalty: 0.01,
+            gofar_weight_cap: None,
             seed: 0,
             keep_obs_dims: None,
         }
@@ -256,6 +262,11 @@ impl FetchConfig {
                 "conservative_weight must be >= 0 and finite, got {}",
                 self.conservative_weight
             ));
+        }
+        if let Some(cap) = self.gofar_weight_cap
+            && !(cap > 0.0 && cap.is_finite())
+        {
+            return bad(format!("gofar_weight_cap must be > 0 and finite, got {cap}"));
         }
         if self.hidden.is_empty() || self.hidden.contains(&0) {
             return bad(format!("hidden widths must be > 0, got {:?}", self.hidden));

@@ -10,7 +10,8 @@
 //!   `e = r + gamma V'(s', g) - V(s, g)`, `L_V = (1 - gamma) mean V(s_0, g) + mean (e + 1)^2`,
 //!   `s_0` the first state of the row's episode;
 //! - the regression weighted by `w = max(0, e + 1)`: `L_pi = mean(w (pi(s, g) - a)^2)`; the
-//!   actor's step, then the value's.
+//!   actor's step, then the value's. Ours, as an option: `w` capped
+//!   ([`crate::FetchConfig::gofar_weight_cap`]).
 
 use burn::optim::GradientsParams;
 use burn::tensor::activation::{relu, softplus};
@@ -48,16 +49,55 @@ pub(crate) fn discriminator_step(l: &mut Learner, b: &Batch) -> Result<f32, Base
     Ok(value)
 }
 
+/// `RUST_LOG=ssd_baselines=debug`: the reward's and the residual's mean and spread, and how
+/// the weights spread over the batch (the share at zero, the largest, the effective share
+/// `(sum w)^2 / (n sum w^2)`, the share of their mass on rows at their goal, `r = 0`).
+fn log_weights(
+    step: usize,
+    (reward, e, weight): (&Tensor<2>, &Tensor<2>, &Tensor<2>),
+    r: &Tensor<2>,
+) {
+    let vec = |t: &Tensor<2>| -> Vec<f64> {
+        let v: Vec<f32> = t.clone().detach().into_data().try_to_vec().expect("f32");
+        v.into_iter().map(f64::from).collect()
+    };
+    let (reward, e, w, r) = (vec(reward), vec(e), vec(weight), vec(r));
+    let n = w.len() as f64;
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let std = |v: &[f64]| (v.iter().map(|x| (x - mean(v)).powi(2)).sum::<f64>() / n).sqrt();
+    let (sum, sum_sq) = (w.iter().sum::<f64>(), w.iter().map(|x| x * x).sum::<f64>());
+    let at_goal: f64 = w.iter().zip(&r).filter(|(_, r)| **r == 0.0).map(|(w, _)| w).sum();
+    tracing::debug!(
+        step,
+        reward = mean(&reward),
+        reward_std = std(&reward),
+        residual = mean(&e),
+        residual_std = std(&e),
+        zero = w.iter().filter(|x| **x == 0.0).count() as f64 / n,
+        max = w.iter().copied().fold(0.0, f64::max),
+        effective = sum * sum / (n * sum_sq.max(f64::MIN_POSITIVE)),
+        at_goal_rows = r.iter().filter(|r| **r == 0.0).count() as f64 / n,
+        at_goal_mass = at_goal / sum.max(f64::MIN_POSITIVE),
+        "GoFAR weights"
+    );
+}
+
 pub(crate) fn update(l: &mut Learner, b: &Batch) -> Result<Losses, BaselineError> {
     let gamma = l.config.gamma;
     let nets = l.gofar.as_ref().expect("GoFAR's networks");
     let reward = nets.discriminator.forward(b.achieved_goal.clone()).detach();
     let next = nets.value_target.forward_input(b.x_next.clone());
     let next = Tensor::<2>::from_data(next.into_data(), &reward.device());
-    let e = reward + next.mul_scalar(gamma) - nets.value.forward_input(b.x.clone());
+    let e = reward.clone() + next.mul_scalar(gamma) - nets.value.forward_input(b.x.clone());
     let initial = nets.value.forward_input(b.x_first.clone()).mean().mul_scalar(1.0 - gamma);
     let value_loss = initial + e.clone().add_scalar(1.0).powi_scalar(2).mean();
-    let weight = relu(e.detach().add_scalar(1.0));
+    let mut weight = relu(e.clone().detach().add_scalar(1.0));
+    if let Some(cap) = l.config.gofar_weight_cap {
+        weight = weight.clamp_max(cap);
+    }
+    if l.steps().is_multiple_of(1000) {
+        log_weights(l.steps(), (&reward, &e, &weight), &b.rewards);
+    }
     let error = (l.actor.forward(b.x.clone()) - b.actions.clone()).powi_scalar(2).mean_dim(1);
     let actor = l.actor_step((error * weight).mean(), "GoFAR actor loss")?;
     let lr = l.config.critic_lr;

@@ -75,6 +75,10 @@ fn the_weighted_regressions_learn_to_move_toward_the_goal() {
         FetchConfig { advantage: WgcslAdvantage::Policy, ..FetchConfig::of(FetchMethod::Wgcsl) };
     let cos = alignment(FetchConfig { updates: 400, ..policy });
     assert!(cos > 0.8, "WGCSL (the policy's advantage): mean cosine to the goal's direction {cos}");
+    // GoFAR with its weights capped (ours, a diagnostic) learns as well.
+    let capped = FetchConfig { gofar_weight_cap: Some(1.0), ..FetchConfig::of(FetchMethod::Gofar) };
+    let cos = alignment(FetchConfig { updates: 400, ..capped });
+    assert!(cos > 0.8, "GoFAR, weights capped at 1: mean cosine to the goal's direction {cos}");
 }
 
 #[test]
@@ -147,8 +151,15 @@ fn settings_out_of_range_and_unknown_methods_are_clear_errors() {
         FetchConfig { updates: 0, ..FetchConfig::of(FetchMethod::Gcsl) },
         FetchConfig { keep_obs_dims: Some(11), ..FetchConfig::of(FetchMethod::Ddpg) },
         FetchConfig { conservative_weight: -1.0, ..FetchConfig::of(FetchMethod::Am) },
+        FetchConfig { gofar_weight_cap: Some(0.0), ..FetchConfig::of(FetchMethod::Gofar) },
     ];
-    let says = ["gamma must be in (0, 1)", "updates", "1..=10", "conservative_weight must be >= 0"];
+    let says = [
+        "gamma must be in (0, 1)",
+        "updates",
+        "1..=10",
+        "conservative_weight must be >= 0",
+        "gofar_weight_cap must be > 0",
+    ];
     for (config, says) in bad.iter().zip(says) {
         let err = train_fetch(&data, config, &device, |_, _| {}).unwrap_err().to_string();
         assert!(err.contains(says) && err.starts_with(config.method.name()), "{err}");

@@ -454,7 +454,18 @@ fn a_baseline_trains_and_evaluates_in_the_evaluation_loop() {
             assert_eq!(m["config"]["am_chaining"], "method", "AM's default chaining");
             assert_eq!(m["config"]["conservative_weight"], 0.0, "no conservative term");
         }
+        if method == "gofar" {
+            assert!(m["config"].get("gofar_weight_cap").is_none(), "no cap by default");
+        }
     }
+    // GoFAR with its weights capped (ours, a diagnostic).
+    let gofar = ["baseline", "gofar", "fetch-reach", "--data", "reach.hdf5", "--updates", "30"];
+    let flags = ["--episodes", "1", "--gofar-weight-cap", "10", "--out", "g.json"];
+    let out = ssd(dir.path(), &[&gofar[..], &flags].concat());
+    assert!(out.status.success(), "{}", text(&out));
+    let g: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("g.json")).unwrap()).unwrap();
+    assert_eq!(g["config"]["gofar_weight_cap"], 10.0);
     // AM as GoFAR's code runs it: its chained targets and its conservative term.
     let am = ["baseline", "am", "fetch-reach", "--data", "reach.hdf5", "--updates", "30"];
     let flags = ["--episodes", "1", "--am-chaining", "gofar-code", "--conservative-weight", "1"];
@@ -482,6 +493,8 @@ fn a_baseline_trains_and_evaluates_in_the_evaluation_loop() {
     let wrong =
         ssd(dir.path(), &["baseline", "ddpg", "fetch-reach", "--am-chaining", "gofar-code"]);
     assert_clear_failure(&wrong, &["are AM settings; ddpg has neither"]);
+    let wrong = ssd(dir.path(), &["baseline", "am", "fetch-reach", "--gofar-weight-cap", "10"]);
+    assert_clear_failure(&wrong, &["--gofar-weight-cap is a GoFAR setting"]);
     let wrong = ssd(dir.path(), &["baseline", "gcsl", "fetch-reach", "--no-discount-weights"]);
     assert_clear_failure(&wrong, &["--no-discount-weights is a WGCSL setting"]);
     let wrong = ssd(dir.path(), &["baseline", "ddpg", "fetch-reach", "--advantage", "td-error"]);

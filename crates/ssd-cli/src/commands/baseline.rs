@@ -124,6 +124,10 @@ pub struct FetchArgs {
     /// bootstrap on the goal before the permutation (GoFAR's code) [default: method].
     #[arg(long)]
     pub am_chaining: Option<AmChaining>,
+    /// GoFAR: cap its regression weights at this value, `min(max(0, e + 1), CAP)` (ours, a
+    /// diagnostic; GoFAR's chi-square has no cap) [default: none].
+    #[arg(long)]
+    pub gofar_weight_cap: Option<f64>,
     /// Keep a checkpoint in this folder (every `--checkpoint-every` updates and at the end) and
     /// resume from the one found there: an interrupted run goes on where it stopped, a finished
     /// one is evaluated again without training (e.g. with another `--eval-seed`).
@@ -235,6 +239,9 @@ fn run_fetch_method(method: FetchMethod, args: FetchArgs) -> anyhow::Result<Exit
             "--conservative-weight and --am-chaining are AM settings; {method} has neither"
         );
     }
+    if args.gofar_weight_cap.is_some() && method != FetchMethod::Gofar {
+        anyhow::bail!("--gofar-weight-cap is a GoFAR setting; {method} has no such weights");
+    }
     let defaults = FetchConfig::of(method);
     let config = FetchConfig {
         updates: args.updates.unwrap_or(defaults.updates),
@@ -245,6 +252,7 @@ fn run_fetch_method(method: FetchMethod, args: FetchArgs) -> anyhow::Result<Exit
         advantage: args.advantage.unwrap_or(defaults.advantage),
         conservative_weight: args.conservative_weight.unwrap_or(defaults.conservative_weight),
         am_chaining: args.am_chaining.unwrap_or(defaults.am_chaining),
+        gofar_weight_cap: args.gofar_weight_cap,
         ..defaults
     };
     let eval = FetchEvalConfig {
