@@ -119,6 +119,7 @@ mod tests {
             first_obs: draw(rows * od),
             offsets: vec![0; rows],
             unchained_goals: None,
+            last_tenth: vec![false; rows],
         };
         t.chain_goals(&mut ChaCha8Rng::seed_from_u64(4));
         let config = FetchConfig {

@@ -51,22 +51,21 @@ pub(crate) fn discriminator_step(l: &mut Learner, b: &Batch) -> Result<f32, Base
 
 /// `RUST_LOG=ssd_baselines=debug`: the reward's and the residual's mean and spread, and how
 /// the weights spread over the batch (the share at zero, the largest, the effective share
-/// `(sum w)^2 / (n sum w^2)`, the share of their mass on rows at their goal, `r = 0`).
-fn log_weights(
-    step: usize,
-    (reward, e, weight): (&Tensor<2>, &Tensor<2>, &Tensor<2>),
-    r: &Tensor<2>,
-) {
+/// `(sum w)^2 / (n sum w^2)`, the share of their mass on rows at their goal, `r = 0`, and on
+/// rows of the file's expert episodes).
+fn log_weights(step: usize, (reward, e, weight): (&Tensor<2>, &Tensor<2>, &Tensor<2>), b: &Batch) {
     let vec = |t: &Tensor<2>| -> Vec<f64> {
         let v: Vec<f32> = t.clone().detach().into_data().try_to_vec().expect("f32");
         v.into_iter().map(f64::from).collect()
     };
-    let (reward, e, w, r) = (vec(reward), vec(e), vec(weight), vec(r));
+    let (reward, e, w, r) = (vec(reward), vec(e), vec(weight), vec(&b.rewards));
     let n = w.len() as f64;
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     let std = |v: &[f64]| (v.iter().map(|x| (x - mean(v)).powi(2)).sum::<f64>() / n).sqrt();
     let (sum, sum_sq) = (w.iter().sum::<f64>(), w.iter().map(|x| x * x).sum::<f64>());
     let at_goal: f64 = w.iter().zip(&r).filter(|(_, r)| **r == 0.0).map(|(w, _)| w).sum();
+    let expert: f64 = w.iter().zip(&b.last_tenth).filter(|(_, e)| **e).map(|(w, _)| w).sum();
+    let expert_rows = b.last_tenth.iter().filter(|e| **e).count() as f64 / n;
     tracing::debug!(
         step,
         reward = mean(&reward),
@@ -78,6 +77,8 @@ fn log_weights(
         effective = sum * sum / (n * sum_sq.max(f64::MIN_POSITIVE)),
         at_goal_rows = r.iter().filter(|r| **r == 0.0).count() as f64 / n,
         at_goal_mass = at_goal / sum.max(f64::MIN_POSITIVE),
+        expert_rows,
+        expert_mass = expert / sum.max(f64::MIN_POSITIVE),
         "GoFAR weights"
     );
 }
@@ -96,7 +97,7 @@ pub(crate) fn update(l: &mut Learner, b: &Batch) -> Result<Losses, BaselineError
         weight = weight.clamp_max(cap);
     }
     if l.steps().is_multiple_of(1000) {
-        log_weights(l.steps(), (&reward, &e, &weight), &b.rewards);
+        log_weights(l.steps(), (&reward, &e, &weight), b);
     }
     let error = (l.actor.forward(b.x.clone()) - b.actions.clone()).powi_scalar(2).mean_dim(1);
     let actor = l.actor_step((error * weight).mean(), "GoFAR actor loss")?;

@@ -43,6 +43,9 @@ pub struct Transitions {
     /// The goals `[B, 3]` before [`Transitions::chain_goals`] permuted them (`None` for a batch
     /// it never touched).
     pub unchained_goals: Option<Vec<f32>>,
+    /// Whether each row's episode is in the file's last tenth: its expert episodes in GoFAR's
+    /// mix and in ours (`gen-data` writes the random ones first); for diagnostics only.
+    pub last_tenth: Vec<bool>,
 }
 
 /// Gym's `compute_reward`: `0` where `achieved` is within [`SUCCESS_DISTANCE`] of `goal`, else `-1`.
@@ -130,9 +133,12 @@ impl<'a> HerSampler<'a> {
             first_obs: Vec::with_capacity(batch * self.keep),
             offsets: Vec::with_capacity(batch),
             unchained_goals: None,
+            last_tenth: Vec::with_capacity(batch),
         };
+        let last_tenth = d.n_episodes - d.n_episodes / 10;
         for _ in 0..batch {
             let ep = self.rng.random_range(0..d.n_episodes);
+            out.last_tenth.push(ep >= last_tenth);
             let t = self.rng.random_range(0..steps);
             let o = &d.o[(ep * t_obs + t) * od..][..self.keep];
             out.obs.extend(o.iter().map(|x| x.clamp(-CLIP_OBS, CLIP_OBS)));

@@ -36,6 +36,8 @@ pub(crate) struct Batch {
     pub achieved_goal: Tensor<2>,
     /// `[g | g]`.
     pub goal_goal: Tensor<2>,
+    /// [`Transitions::last_tenth`]: rows of the file's expert episodes (diagnostics only).
+    pub last_tenth: Vec<bool>,
 }
 
 impl Batch {
@@ -80,6 +82,7 @@ impl Batch {
             x_first: with_goal(&t.first_obs, od, device),
             achieved_goal: with_goal(&t.achieved, FETCH_GOAL_DIM, device),
             goal_goal: with_goal(&t.goals, FETCH_GOAL_DIM, device),
+            last_tenth: t.last_tenth.clone(),
         }
     }
 }
