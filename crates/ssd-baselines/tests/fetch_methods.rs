@@ -75,10 +75,27 @@ fn the_weighted_regressions_learn_to_move_toward_the_goal() {
         FetchConfig { advantage: WgcslAdvantage::Policy, ..FetchConfig::of(FetchMethod::Wgcsl) };
     let cos = alignment(FetchConfig { updates: 400, ..policy });
     assert!(cos > 0.8, "WGCSL (the policy's advantage): mean cosine to the goal's direction {cos}");
-    // GoFAR with its weights capped (ours, a diagnostic) learns as well.
+    // GoFAR with its weights capped (ours, a diagnostic) learns as well ...
     let capped = FetchConfig { gofar_weight_cap: Some(1.0), ..FetchConfig::of(FetchMethod::Gofar) };
     let cos = alignment(FetchConfig { updates: 400, ..capped });
     assert!(cos > 0.8, "GoFAR, weights capped at 1: mean cosine to the goal's direction {cos}");
+    // ... and the cap bounds the weights: the first actor loss, `mean(w (pi - a)^2)` with
+    // `(pi - a)^2 <= 4`, is at most four times a tiny cap, where uncapped (`w ~ 1` at the
+    // start) it is the regression's error.
+    let data = straight_lines(16, 2);
+    let device = ssd_model::BackendKind::Flex.device().unwrap();
+    let first_loss = |cap: Option<f64>| {
+        let config = FetchConfig {
+            updates: 1,
+            gofar_weight_cap: cap,
+            ..FetchConfig::of(FetchMethod::Gofar)
+        };
+        let mut loss = f32::NAN;
+        train_fetch(&data, &config, &device, |_, l| loss = l).unwrap();
+        loss
+    };
+    let (tiny, none) = (first_loss(Some(1e-6)), first_loss(None));
+    assert!(tiny <= 4e-6 && none > 1e-3, "first actor loss capped {tiny}, uncapped {none}");
 }
 
 #[test]
