@@ -466,6 +466,16 @@ fn a_baseline_trains_and_evaluates_in_the_evaluation_loop() {
     let g: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("g.json")).unwrap()).unwrap();
     assert_eq!(g["config"]["gofar_weight_cap"], 10.0);
+    // GCSL without relabelling (GoFAR's `gcbc`); a probability out of range is refused.
+    let gcsl = ["baseline", "gcsl", "fetch-reach", "--data", "reach.hdf5", "--updates", "30"];
+    let flags = ["--episodes", "1", "--future-p", "0", "--out", "p.json"];
+    let out = ssd(dir.path(), &[&gcsl[..], &flags].concat());
+    assert!(out.status.success(), "{}", text(&out));
+    let p: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("p.json")).unwrap()).unwrap();
+    assert_eq!(p["config"]["future_p"], 0.0);
+    let wrong = ssd(dir.path(), &[&gcsl[..], &["--future-p", "2"]].concat());
+    assert_clear_failure(&wrong, &["relabelling probability must be in [0, 1]"]);
     // AM as GoFAR's code runs it: its chained targets and its conservative term.
     let am = ["baseline", "am", "fetch-reach", "--data", "reach.hdf5", "--updates", "30"];
     let flags = ["--episodes", "1", "--am-chaining", "gofar-code", "--conservative-weight", "1"];

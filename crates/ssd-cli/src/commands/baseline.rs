@@ -101,6 +101,11 @@ pub struct FetchArgs {
     /// unless `--eval-seed` says otherwise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Probability of relabelling a goal to a future achieved goal [default: the method's in
+    /// GoFAR's table: 1 for GCSL and WGCSL, 0.5 for DDPG and AM, 0 for GoFAR]; GCSL at 0 is
+    /// GoFAR's `gcbc`, a regression on the commanded goals.
+    #[arg(long)]
+    pub future_p: Option<f64>,
     /// Train and act on the first this many observation dims only [default: all, as GoFAR;
     /// SSD's Fetch configs keep 11].
     #[arg(long)]
@@ -253,6 +258,7 @@ fn run_fetch_method(method: FetchMethod, args: FetchArgs) -> anyhow::Result<Exit
         conservative_weight: args.conservative_weight.unwrap_or(defaults.conservative_weight),
         am_chaining: args.am_chaining.unwrap_or(defaults.am_chaining),
         gofar_weight_cap: args.gofar_weight_cap,
+        future_p: args.future_p.unwrap_or(defaults.future_p),
         ..defaults
     };
     let eval = FetchEvalConfig {
