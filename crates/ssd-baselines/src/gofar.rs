@@ -96,7 +96,7 @@ pub(crate) fn update(l: &mut Learner, b: &Batch) -> Result<Losses, BaselineError
     if let Some(cap) = l.config.gofar_weight_cap {
         weight = weight.clamp_max(cap);
     }
-    if l.steps().is_multiple_of(1000) {
+    if l.steps().is_multiple_of(1000) && tracing::enabled!(tracing::Level::DEBUG) {
         log_weights(l.steps(), (&reward, &e, &weight), b);
     }
     let error = (l.actor.forward(b.x.clone()) - b.actions.clone()).powi_scalar(2).mean_dim(1);
