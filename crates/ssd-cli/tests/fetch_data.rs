@@ -358,16 +358,12 @@ fn ssd_trains_and_evaluates_on_fetch() {
         2,
         "{t}"
     );
-    let points: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("fit/fit.json")).unwrap())
-            .unwrap();
+    let points: serde_json::Value = read_json(dir.path(), "fit/fit.json");
     assert_eq!(points[1]["updates"], 4, "{points}");
     let heads = ["--set", "eval.critic_heads=fit/critic.bpk", "--out", "by-fit.json"];
     let out = ssd(dir.path(), &[&args[..], &["--set", "eval.plan_candidates=3"], &heads].concat());
     assert!(out.status.success(), "{}", text(&out));
-    let by_fit: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("by-fit.json")).unwrap())
-            .unwrap();
+    let by_fit: serde_json::Value = read_json(dir.path(), "by-fit.json");
     for key in ["success", "returns", "final_distances", "plans"] {
         assert_eq!(by_fit[0][key], eval[0][key], "{key}: {by_fit} against {eval}");
     }
@@ -425,26 +421,21 @@ fn a_baseline_trains_and_evaluates_in_the_evaluation_loop() {
     let t = text(&out);
     assert!(out.status.success(), "{t}");
     assert!(t.contains("gcsl fetch-reach (30 updates") && t.contains("success"), "{t}");
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("gcsl.json")).unwrap())
-            .unwrap();
+    let json: serde_json::Value = read_json(dir.path(), "gcsl.json");
     assert_eq!(json["eval"]["episodes"], 2);
     assert_eq!(json["config"]["updates"], 30);
     // Fewer observation dims, as SSD's Fetch configs keep.
     let keep =
         [&args[..], &["--episodes", "1", "--keep-obs-dims", "6", "--out", "k.json"]].concat();
     assert!(ssd(dir.path(), &keep).status.success());
-    let k: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("k.json")).unwrap()).unwrap();
+    let k: serde_json::Value = read_json(dir.path(), "k.json");
     assert_eq!(k["config"]["keep_obs_dims"], 6);
     // The methods with a critic, at GoFAR's settings for each.
     for (method, lr) in [("wgcsl", 5e-4), ("gofar", 1e-3), ("am", 1e-3), ("ddpg", 1e-3)] {
         let args = ["baseline", method, "fetch-reach", "--data", "reach.hdf5", "--updates", "30"];
         let out = ssd(dir.path(), &[&args[..], &["--episodes", "1", "--out", "m.json"]].concat());
         assert!(out.status.success(), "{}", text(&out));
-        let m: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(dir.path().join("m.json")).unwrap())
-                .unwrap();
+        let m: serde_json::Value = read_json(dir.path(), "m.json");
         assert_eq!(m["method"], method);
         assert_eq!(m["config"]["critic_lr"], lr);
         if method == "wgcsl" {
@@ -463,16 +454,14 @@ fn a_baseline_trains_and_evaluates_in_the_evaluation_loop() {
     let flags = ["--episodes", "1", "--gofar-weight-cap", "10", "--out", "g.json"];
     let out = ssd(dir.path(), &[&gofar[..], &flags].concat());
     assert!(out.status.success(), "{}", text(&out));
-    let g: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("g.json")).unwrap()).unwrap();
+    let g: serde_json::Value = read_json(dir.path(), "g.json");
     assert_eq!(g["config"]["gofar_weight_cap"], 10.0);
     // GCSL without relabelling (GoFAR's `gcbc`); a probability out of range is refused.
     let gcsl = ["baseline", "gcsl", "fetch-reach", "--data", "reach.hdf5", "--updates", "30"];
     let flags = ["--episodes", "1", "--future-p", "0", "--out", "p.json"];
     let out = ssd(dir.path(), &[&gcsl[..], &flags].concat());
     assert!(out.status.success(), "{}", text(&out));
-    let p: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("p.json")).unwrap()).unwrap();
+    let p: serde_json::Value = read_json(dir.path(), "p.json");
     assert_eq!(p["config"]["future_p"], 0.0);
     let wrong = ssd(dir.path(), &[&gcsl[..], &["--future-p", "2"]].concat());
     assert_clear_failure(&wrong, &["relabelling probability must be in [0, 1]"]);
@@ -481,8 +470,7 @@ fn a_baseline_trains_and_evaluates_in_the_evaluation_loop() {
     let flags = ["--episodes", "1", "--am-chaining", "gofar-code", "--conservative-weight", "1"];
     let out = ssd(dir.path(), &[&am[..], &flags, &["--out", "a.json"]].concat());
     assert!(out.status.success(), "{}", text(&out));
-    let a: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("a.json")).unwrap()).unwrap();
+    let a: serde_json::Value = read_json(dir.path(), "a.json");
     assert_eq!(a["config"]["am_chaining"], "gofar-code");
     assert_eq!(a["config"]["conservative_weight"], 1.0);
     // Checkpoints: a finished run is evaluated again, on another seed, without training.
@@ -494,9 +482,7 @@ fn a_baseline_trains_and_evaluates_in_the_evaluation_loop() {
     let out = ssd(dir.path(), &again);
     let t = text(&out);
     assert!(out.status.success() && t.contains("resumed after update 30"), "{t}");
-    let c2: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("c2.json")).unwrap())
-            .unwrap();
+    let c2: serde_json::Value = read_json(dir.path(), "c2.json");
     assert_eq!(c2["eval"]["seed"], 7);
     let other = [&am[..], &ck, &["--seed", "1"]].concat();
     assert_clear_failure(&ssd(dir.path(), &other), &["written with other settings"]);
@@ -515,8 +501,7 @@ fn a_baseline_trains_and_evaluates_in_the_evaluation_loop() {
         &[&policy[..], &["--episodes", "1", "--advantage", "policy", "--out", "t.json"]].concat(),
     );
     assert!(out.status.success(), "{}", text(&out));
-    let t: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("t.json")).unwrap()).unwrap();
+    let t: serde_json::Value = read_json(dir.path(), "t.json");
     assert_eq!(t["config"]["advantage"], "policy");
     let unknown = ssd(dir.path(), &["baseline", "gofar2", "fetch-reach"]);
     let t = text(&unknown);
@@ -526,4 +511,9 @@ fn a_baseline_trains_and_evaluates_in_the_evaluation_loop() {
     let t = text(&wrong);
     assert!(!wrong.status.success() && !t.contains("panicked"), "{t}");
     assert!(t.contains("10 dims") && t.contains("fetch-push has 25"), "{t}");
+}
+
+/// The JSON file `name` in `dir` (a record an `--out` flag wrote).
+fn read_json(dir: &Path, name: &str) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join(name)).unwrap()).unwrap()
 }
