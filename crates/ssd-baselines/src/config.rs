@@ -177,6 +177,10 @@ pub struct FetchConfig {
     /// rows as the success falls).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gofar_weight_cap: Option<f64>,
+    /// Adam's epsilon of every optimiser (`None`: burn's default, 1e-5, that of records written
+    /// before this setting existed; GoFAR's code: PyTorch's default, 1e-8).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adam_epsilon: Option<f64>,
     /// Seed of the weights and of every batch.
     pub seed: u64,
     /// Train and act on the first this many observation dims only (`None`: all of them, as
@@ -187,6 +191,17 @@ pub struct FetchConfig {
 
 fn yes() -> bool {
     true
+}
+
+impl FetchConfig {
+    /// A fresh Adam optimiser with these settings' epsilon.
+    pub(crate) fn adam(&self) -> burn::optim::ModuleOptimizer {
+        let adam = burn::optim::AdamConfig::new();
+        match self.adam_epsilon {
+            Some(eps) => adam.with_epsilon(eps as f32).init(),
+            None => adam.init(),
+        }
+    }
 }
 
 impl FetchConfig {
@@ -228,6 +243,7 @@ impl FetchConfig {
             discriminator_lr: 5e-4,
             gradient_penalty: 0.01,
             gofar_weight_cap: None,
+            adam_epsilon: None,
             seed: 0,
             keep_obs_dims: None,
         }
@@ -267,6 +283,11 @@ impl FetchConfig {
             && !(cap > 0.0 && cap.is_finite())
         {
             return bad(format!("gofar_weight_cap must be > 0 and finite, got {cap}"));
+        }
+        if let Some(eps) = self.adam_epsilon
+            && !(eps > 0.0 && eps < 1.0)
+        {
+            return bad(format!("adam_epsilon must be in (0, 1), got {eps}"));
         }
         if self.hidden.is_empty() || self.hidden.contains(&0) {
             return bad(format!("hidden widths must be > 0, got {:?}", self.hidden));

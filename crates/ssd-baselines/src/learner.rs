@@ -3,7 +3,7 @@
 //! networks, and their Polyak steps.
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use ssd_critic::soft_update;
 use ssd_data::{FETCH_ACTION_DIM, FETCH_GOAL_DIM};
@@ -133,12 +133,12 @@ impl Learner {
                 target: online.valid(),
                 online,
                 actor_target: actor.valid(),
-                optim: AdamConfig::new().init(),
+                optim: config.adam(),
             }
         });
-        let gofar = (config.method == FetchMethod::Gofar)
-            .then(|| GofarNets::new(od, &config.hidden, config.seed, device));
-        let actor_optim = AdamConfig::new().init();
+        let gofar =
+            (config.method == FetchMethod::Gofar).then(|| GofarNets::new(config, od, device));
+        let actor_optim = config.adam();
         let device = device.clone();
         Learner { config: config.clone(), device, actor, actor_optim, critic, gofar, steps: 0 }
     }
@@ -201,9 +201,10 @@ impl Learner {
     pub fn load(&mut self, dir: &std::path::Path) -> Result<(), BaselineError> {
         use crate::checkpoint::io_error;
         use ssd_model::checkpoint::load_pack;
+        let config = self.config.clone();
         let optim = |file: &str| {
             let path = dir.join(file);
-            AdamConfig::new().init().load(&path).map_err(|e| io_error(&path, e))
+            config.adam().load(&path).map_err(|e| io_error(&path, e))
         };
         load_pack(&mut self.actor, &dir.join("actor.bpk"))?;
         self.actor_optim = optim("actor-optim.bpk")?;

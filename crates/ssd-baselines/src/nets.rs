@@ -4,7 +4,7 @@
 
 use burn::module::Module;
 use burn::nn::Linear;
-use burn::optim::{AdamConfig, ModuleOptimizer};
+use burn::optim::ModuleOptimizer;
 use burn::tensor::{Device, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -97,8 +97,10 @@ pub(crate) struct GofarNets {
 }
 
 impl GofarNets {
-    /// Fresh networks for inputs of `od` observation dims, `hidden` wide, on `device`.
-    pub fn new(od: usize, hidden: &[usize], seed: u64, device: &Device) -> Self {
+    /// Fresh networks for inputs of `od` observation dims, as wide as `config.hidden`, with its
+    /// seed and optimiser, on `device`.
+    pub fn new(config: &crate::config::FetchConfig, od: usize, device: &Device) -> Self {
+        let (hidden, seed) = (&config.hidden, config.seed);
         let widths = |d_in: usize| -> Vec<usize> {
             std::iter::once(d_in).chain(hidden.iter().copied()).chain([1]).collect()
         };
@@ -109,8 +111,8 @@ impl GofarNets {
             value_target: value.valid(),
             value,
             discriminator: Discriminator::new(&widths(2 * FETCH_GOAL_DIM), seed, device),
-            value_optim: AdamConfig::new().init(),
-            disc_optim: AdamConfig::new().init(),
+            value_optim: config.adam(),
+            disc_optim: config.adam(),
             rng,
         }
     }

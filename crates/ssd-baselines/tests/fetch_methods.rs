@@ -99,6 +99,29 @@ fn the_weighted_regressions_learn_to_move_toward_the_goal() {
 }
 
 #[test]
+fn adams_epsilon_is_the_settings() {
+    // Adam's step is `lr m / (sqrt(v) + eps)`: an epsilon far above the gradients' size damps
+    // it, so 30 updates of GCSL lower its loss far less than with burn's default (1e-5).
+    let data = straight_lines(64, 6);
+    let device = ssd_model::BackendKind::Flex.device().unwrap();
+    let drop = |adam_epsilon: Option<f64>| {
+        let config = FetchConfig {
+            updates: 30,
+            batch_size: 64,
+            hidden: vec![32],
+            adam_epsilon,
+            ..FetchConfig::of(FetchMethod::Gcsl)
+        };
+        let mut losses = Vec::new();
+        train_fetch(&data, &config, &device, |_, l| losses.push(l)).unwrap();
+        losses[0] - losses[losses.len() - 1]
+    };
+    let (default, damped) = (drop(None), drop(Some(0.9)));
+    assert!(default > 0.0 && damped < 0.5 * default, "loss drop {default} against {damped}");
+    assert_eq!(drop(Some(1e-5)), default, "None is burn's 1e-5");
+}
+
+#[test]
 fn the_actor_critics_learn_to_move_toward_the_goal() {
     // Slower than the regressions: the actor follows a critic that must learn first. AM with
     // its default, goal chaining alone (GoFAR's conservative term, linear in Q at random
@@ -169,6 +192,7 @@ fn settings_out_of_range_and_unknown_methods_are_clear_errors() {
         FetchConfig { keep_obs_dims: Some(11), ..FetchConfig::of(FetchMethod::Ddpg) },
         FetchConfig { conservative_weight: -1.0, ..FetchConfig::of(FetchMethod::Am) },
         FetchConfig { gofar_weight_cap: Some(0.0), ..FetchConfig::of(FetchMethod::Gofar) },
+        FetchConfig { adam_epsilon: Some(0.0), ..FetchConfig::of(FetchMethod::Gcsl) },
     ];
     let says = [
         "gamma must be in (0, 1)",
@@ -176,6 +200,7 @@ fn settings_out_of_range_and_unknown_methods_are_clear_errors() {
         "1..=10",
         "conservative_weight must be >= 0",
         "gofar_weight_cap must be > 0",
+        "adam_epsilon must be in (0, 1)",
     ];
     for (config, says) in bad.iter().zip(says) {
         let err = train_fetch(&data, config, &device, |_, _| {}).unwrap_err().to_string();
@@ -195,16 +220,23 @@ fn a_resumed_run_goes_on_bit_for_bit_and_a_finished_one_is_not_trained_again() {
     let device = ssd_model::BackendKind::Flex.device().unwrap();
     let root = std::env::temp_dir().join(format!("ssd-baselines-resume-{}", std::process::id()));
     let (obs, goals) = (vec![0.1; 3 * OD], vec![0.3, -0.2, 0.1, 0.0, 0.2, -0.1, 0.4, 0.4, 0.0]);
-    // GoFAR (its discriminator's cycles and stream), AM (its chaining stream and critic).
-    for method in [FetchMethod::Gofar, FetchMethod::Am] {
-        let config = FetchConfig {
-            updates: 45,
-            batch_size: 16,
-            hidden: vec![16],
-            ..FetchConfig::of(method)
+    // GoFAR (its discriminator's cycles and stream), AM (its chaining stream and critic), and
+    // GoFAR with PyTorch's Adam epsilon (the resumed optimisers must take it up again).
+    let small = |method| FetchConfig {
+        updates: 45,
+        batch_size: 16,
+        hidden: vec![16],
+        ..FetchConfig::of(method)
+    };
+    let eps = FetchConfig { adam_epsilon: Some(1e-8), ..small(FetchMethod::Gofar) };
+    for (case, config) in
+        [small(FetchMethod::Gofar), small(FetchMethod::Am), eps].iter().enumerate()
+    {
+        let (method, config) = (config.method, config.clone());
+        let at = |name: &str| FetchCheckpoints {
+            dir: root.join(format!("{case}-{method}-{name}")),
+            every: 10,
         };
-        let at =
-            |name: &str| FetchCheckpoints { dir: root.join(format!("{method}-{name}")), every: 10 };
         let whole =
             train_fetch_with(&data, &config, &device, Some(&at("whole")), |_, _| {}).unwrap();
         // 25 updates (mid-way through GoFAR's second cycle of 20), then on to 45.

@@ -448,14 +448,19 @@ fn a_baseline_trains_and_evaluates_in_the_evaluation_loop() {
         if method == "gofar" {
             assert!(m["config"].get("gofar_weight_cap").is_none(), "no cap by default");
         }
+        assert!(m["config"].get("adam_epsilon").is_none(), "burn's epsilon by default");
     }
     // GoFAR with its weights capped (ours, a diagnostic).
     let gofar = ["baseline", "gofar", "fetch-reach", "--data", "reach.hdf5", "--updates", "30"];
     let flags = ["--episodes", "1", "--gofar-weight-cap", "10", "--out", "g.json"];
-    let out = ssd(dir.path(), &[&gofar[..], &flags].concat());
+    let eps = ["--adam-epsilon", "1e-8"];
+    let out = ssd(dir.path(), &[&gofar[..], &flags, &eps].concat());
     assert!(out.status.success(), "{}", text(&out));
     let g: serde_json::Value = read_json(dir.path(), "g.json");
     assert_eq!(g["config"]["gofar_weight_cap"], 10.0);
+    assert_eq!(g["config"]["adam_epsilon"], 1e-8, "PyTorch's epsilon, GoFAR's code");
+    let wrong = ssd(dir.path(), &[&gofar[..], &["--adam-epsilon", "0"]].concat());
+    assert_clear_failure(&wrong, &["adam_epsilon must be in (0, 1)"]);
     // GCSL without relabelling (GoFAR's `gcbc`); a probability out of range is refused.
     let gcsl = ["baseline", "gcsl", "fetch-reach", "--data", "reach.hdf5", "--updates", "30"];
     let flags = ["--episodes", "1", "--future-p", "0", "--out", "p.json"];

@@ -133,6 +133,10 @@ pub struct FetchArgs {
     /// diagnostic; GoFAR's chi-square has no cap) [default: none].
     #[arg(long)]
     pub gofar_weight_cap: Option<f64>,
+    /// Adam's epsilon of every optimiser of the method (GoFAR's code: PyTorch's 1e-8)
+    /// [default: burn's, 1e-5].
+    #[arg(long)]
+    pub adam_epsilon: Option<f64>,
     /// Keep a checkpoint in this folder (every `--checkpoint-every` updates and at the end) and
     /// resume from the one found there: an interrupted run goes on where it stopped, a finished
     /// one is evaluated again without training (e.g. with another `--eval-seed`).
@@ -258,6 +262,7 @@ fn run_fetch_method(method: FetchMethod, args: FetchArgs) -> anyhow::Result<Exit
         conservative_weight: args.conservative_weight.unwrap_or(defaults.conservative_weight),
         am_chaining: args.am_chaining.unwrap_or(defaults.am_chaining),
         gofar_weight_cap: args.gofar_weight_cap,
+        adam_epsilon: args.adam_epsilon,
         future_p: args.future_p.unwrap_or(defaults.future_p),
         ..defaults
     };
