@@ -196,11 +196,7 @@ fn yes() -> bool {
 impl FetchConfig {
     /// A fresh Adam optimiser with these settings' epsilon.
     pub(crate) fn adam(&self) -> burn::optim::ModuleOptimizer {
-        let adam = burn::optim::AdamConfig::new();
-        match self.adam_epsilon {
-            Some(eps) => adam.with_epsilon(eps as f32).init(),
-            None => adam.init(),
-        }
+        ssd_critic::adam(self.adam_epsilon)
     }
 }
 

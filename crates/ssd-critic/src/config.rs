@@ -111,6 +111,20 @@ pub struct CriticConfig {
     /// a run leaves the bit-identical path of one with burn's).
     #[serde(default, skip_serializing_if = "is_burn")]
     pub mish: KernelForm,
+    /// Adam's epsilon (unset: burn's default, 1e-5, that of every run before this setting; the
+    /// authors' PyTorch Adam: 1e-8).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adam_epsilon: Option<f64>,
+}
+
+/// A fresh Adam optimiser with `epsilon`, or burn's default (1e-5) where it is `None` (PyTorch's,
+/// in the SSD and GoFAR authors' code: 1e-8). The critic's, the trainer's and the baselines'.
+pub fn adam(epsilon: Option<f64>) -> burn::optim::ModuleOptimizer {
+    let config = burn::optim::AdamConfig::new();
+    match epsilon {
+        Some(eps) => config.with_epsilon(eps as f32).init(),
+        None => config.init(),
+    }
 }
 
 fn is_burn(form: &KernelForm) -> bool {
@@ -137,11 +151,17 @@ impl Default for CriticConfig {
             normalize_inputs: false,
             chain_steps: 1,
             mish: KernelForm::Burn,
+            adam_epsilon: None,
         }
     }
 }
 
 impl CriticConfig {
+    /// A fresh Adam optimiser with this config's epsilon.
+    pub fn adam(&self) -> burn::optim::ModuleOptimizer {
+        adam(self.adam_epsilon)
+    }
+
     /// Checks the numbers.
     pub fn validate(&self) -> Result<(), CriticError> {
         let bad = |m: String| Err(CriticError::InvalidConfig(m));
@@ -159,6 +179,11 @@ impl CriticConfig {
         }
         if self.target_every == 0 {
             return bad("target_every must be positive".to_string());
+        }
+        if let Some(eps) = self.adam_epsilon
+            && !(eps > 0.0 && eps < 1.0)
+        {
+            return bad(format!("adam_epsilon must be in (0, 1), got {eps}"));
         }
         if self.chain_steps == 0 {
             return bad("chain_steps must be at least 1 (1: the paper's goal chaining)".into());

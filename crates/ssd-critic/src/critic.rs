@@ -4,7 +4,7 @@
 use std::collections::VecDeque;
 
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::{Rng, RngExt};
 
@@ -156,7 +156,7 @@ impl Critic {
         let online = online.with_mish(config.mish);
         let target = target.map(|t| t.valid().to_device(device)).unwrap_or_else(|| online.valid());
         let target = target.with_mish(config.mish);
-        let optim = optim.unwrap_or_else(|| AdamConfig::new().init());
+        let optim = optim.unwrap_or_else(|| config.adam());
         Critic { config, dims, device: device.clone(), online, target, optim, steps, scaling: None }
     }
 

@@ -52,7 +52,9 @@ mod error;
 mod network;
 mod target;
 
-pub use config::{ConservativeConfig, CriticConfig, NextActionSource, TargetHeads, TargetKind};
+pub use config::{
+    ConservativeConfig, CriticConfig, NextActionSource, TargetHeads, TargetKind, adam,
+};
 pub use critic::{
     Critic, CriticBatch, CriticDims, CriticMetrics, InputScaling, ValueGradient, soft_update,
 };

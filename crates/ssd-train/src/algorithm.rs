@@ -19,7 +19,7 @@
 //! by (seed, iteration), so a run resumed at iteration `i` continues exactly as an uninterrupted
 //! one.
 
-use burn::optim::{AdamConfig, ModuleOptimizer};
+use burn::optim::ModuleOptimizer;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -111,7 +111,7 @@ impl Ssd {
         let ema = Ema::new(config.ema, &model);
         Ok(Ssd {
             model,
-            model_optim: AdamConfig::new().init(),
+            model_optim: ssd_critic::adam(config.train.adam_epsilon),
             ema,
             critic,
             step: 0,

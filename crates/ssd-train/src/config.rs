@@ -310,6 +310,11 @@ pub struct TrainConfig {
     /// The learning rate after `decay_at` iterations (set both or neither).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub late_learning_rate: Option<f64>,
+    /// Adam's epsilon for the diffusion model (unset: burn's default, 1e-5, that of every run
+    /// before this setting; the authors' PyTorch Adam: 1e-8). The critic's is
+    /// `critic.adam_epsilon`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adam_epsilon: Option<f64>,
 }
 
 impl TrainConfig {
@@ -324,6 +329,11 @@ impl TrainConfig {
     /// The learning rates are positive and finite, and the decay is set whole or not at all.
     fn check_rates(&self) -> Result<(), String> {
         let good = |r: f64| r > 0.0 && r.is_finite();
+        if let Some(eps) = self.adam_epsilon
+            && !(eps > 0.0 && eps < 1.0)
+        {
+            return Err(format!("train.adam_epsilon must be in (0, 1), got {eps}"));
+        }
         if !good(self.learning_rate) {
             return Err(format!(
                 "train.learning_rate must be positive, got {}",
@@ -379,6 +389,7 @@ impl Default for TrainConfig {
             condition_value: ConditionValue::FirstStep,
             decay_at: None,
             late_learning_rate: None,
+            adam_epsilon: None,
         }
     }
 }
@@ -1044,6 +1055,8 @@ follower = "plan-actions"
             ("train.learning_rate=0", "train.learning_rate must be positive"),
             ("train.decay_at=100", "set both or neither"),
             ("train.late_learning_rate=1e-4", "set both or neither"),
+            ("train.adam_epsilon=0", "train.adam_epsilon must be in (0, 1)"),
+            ("critic.adam_epsilon=1", "adam_epsilon must be in (0, 1)"),
         ] {
             let e = c.resolve(None, &[set.to_string()], path).unwrap_err().to_string();
             assert!(e.contains(says), "{set}: {e}");

@@ -261,11 +261,11 @@ pub fn load_checkpoint(
     let mut ema_model = ssd.model.valid();
     load_pack(&mut ema_model, &dir.join("ema.bpk"))?;
     ssd.ema = Ema::from_model(config.ema, ema_model);
-    let optim = |file: &str| {
+    let optim = |file: &str, epsilon: Option<f64>| {
         let path = dir.join(file);
-        burn::optim::AdamConfig::new().init().load(&path).map_err(|e| run_error(&path, e))
+        ssd_critic::adam(epsilon).load(&path).map_err(|e| run_error(&path, e))
     };
-    ssd.model_optim = optim("model-optim.bpk")?;
+    ssd.model_optim = optim("model-optim.bpk", config.train.adam_epsilon)?;
 
     let dims = critic_dims(shape);
     let online = load_online_heads(&dir.join("critic.bpk"), config, dims, device)?;
@@ -277,7 +277,7 @@ pub fn load_checkpoint(
         device,
         online,
         Some(target),
-        Some(optim("critic-optim.bpk")?),
+        Some(optim("critic-optim.bpk", config.critic.adam_epsilon)?),
         critic_steps,
     );
     crate::algorithm::scale_critic_inputs(&mut ssd.critic, &ssd.normalizers)?;

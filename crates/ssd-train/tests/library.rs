@@ -19,8 +19,17 @@ use ssd_train::trainer::train;
 const CONFIG: &str = include_str!("tiny.toml");
 
 fn setup() -> (ExperimentConfig, PreparedData) {
+    setup_with(&[])
+}
+
+/// [`setup`] with more `--set` overrides.
+fn setup_with(more: &[&str]) -> (ExperimentConfig, PreparedData) {
     let path = Path::new("tiny.toml");
-    let sets = ["train.steps=6", "eval.at_end=false", "eval.plan_candidates=2"].map(String::from);
+    let sets: Vec<String> = ["train.steps=6", "eval.at_end=false", "eval.plan_candidates=2"]
+        .iter()
+        .chain(more)
+        .map(|s| s.to_string())
+        .collect();
     let config = ExperimentConfig::parse(CONFIG, path).unwrap().resolve(None, &sets, path).unwrap();
     let collect = Maze2dCollectConfig {
         n_samples: 3000,
@@ -46,7 +55,20 @@ fn metrics(run: &RunDir) -> Vec<serde_json::Value> {
 
 #[test]
 fn a_resumed_run_ends_exactly_as_an_uninterrupted_one() {
-    let (config, prepared) = setup();
+    let default = resumed_and_whole(&[]);
+    // With Adam's epsilon set for the model and the critic (here far from burn's 1e-5, so that
+    // every loss moves), the resumed optimisers take it up again.
+    let eps = resumed_and_whole(&["train.adam_epsilon=0.5", "critic.adam_epsilon=0.5"]);
+    for key in ["diffusion_loss", "critic_loss"] {
+        let last = |m: &[serde_json::Value]| m[5][key].as_f64().unwrap();
+        assert_ne!(last(&default), last(&eps), "{key}: the epsilon changes training");
+    }
+}
+
+/// Trains the tiny run whole and split at iteration 3, checks that the two end alike, and
+/// returns the metrics.
+fn resumed_and_whole(sets: &[&str]) -> Vec<serde_json::Value> {
+    let (config, prepared) = setup_with(sets);
     let dir = tempfile::tempdir().unwrap();
     let whole = RunDir::create(dir.path().join("whole")).unwrap();
     let summary = train(&config, &prepared, &whole, false, |_| ControlFlow::Continue(())).unwrap();
@@ -59,26 +81,30 @@ fn a_resumed_run_ends_exactly_as_an_uninterrupted_one() {
     };
     let first = train(&config, &prepared, &split, false, stop_at_3).unwrap();
     assert_eq!((first.steps, first.stopped), (3, true));
+    let last = |run: &RunDir| run.latest_checkpoint().unwrap().unwrap();
+    let state = |run: &RunDir| CheckpointState::read(&last(run)).unwrap();
+    let before = state(&split).train_seconds.unwrap();
     let refused = train(&config, &prepared, &split, false, |_| ControlFlow::Continue(()));
     assert!(refused.unwrap_err().to_string().contains("--resume"), "no silent restart");
     let rest = train(&config, &prepared, &split, true, |_| ControlFlow::Continue(())).unwrap();
     assert_eq!((rest.steps, rest.new_steps), (6, 3));
 
-    let last = |run: &RunDir| run.latest_checkpoint().unwrap().unwrap();
     // The planning network byte for byte (burn's .bpk files of the optimiser states order
     // their headers differently each time; the metrics below, every loss after the resume,
     // show that those states carried over).
     let ema = "ema.safetensors";
     assert!(read(&last(&whole).join(ema)) == read(&last(&split).join(ema)), "{ema} differs");
-    // The checkpoint's state but for its wall-clock time, which covers both calls.
-    let state = |run: &RunDir| CheckpointState::read(&last(run)).unwrap();
+    // The checkpoint's state but for its wall-clock time, which covers both calls (the
+    // first's as its checkpoint at iteration 3 recorded it: the call itself also spent time
+    // before its first iteration, so its `seconds` may exceed it).
     let (mut w, mut s) = (state(&whole), state(&split));
     let (ws, ss) = (w.train_seconds.take().unwrap(), s.train_seconds.take().unwrap());
     assert_eq!(serde_json::to_string(&w).unwrap(), serde_json::to_string(&s).unwrap());
-    assert!(ss > first.seconds && ws > 0.0, "{ss} s after the resume, {} before", first.seconds);
+    assert!(ss > before && ws > 0.0, "{ss} s after the resume, {before} before");
     assert!(rest.total_seconds.is_some_and(|t| t >= ss), "the summary counts both calls");
-    assert_eq!(metrics(&whole), metrics(&split));
+    assert_eq!(metrics(&whole), metrics(&split), "{sets:?}");
     assert_eq!(metrics(&whole).len(), 6);
+    metrics(&whole)
 }
 
 #[test]
