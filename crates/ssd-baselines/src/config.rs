@@ -280,10 +280,8 @@ impl FetchConfig {
         {
             return bad(format!("gofar_weight_cap must be > 0 and finite, got {cap}"));
         }
-        if let Some(eps) = self.adam_epsilon
-            && !(eps > 0.0 && eps < 1.0)
-        {
-            return bad(format!("adam_epsilon must be in (0, 1), got {eps}"));
+        if let Err(m) = ssd_critic::check_adam_epsilon(self.adam_epsilon) {
+            return bad(m);
         }
         if self.hidden.is_empty() || self.hidden.contains(&0) {
             return bad(format!("hidden widths must be > 0, got {:?}", self.hidden));

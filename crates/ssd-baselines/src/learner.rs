@@ -201,10 +201,10 @@ impl Learner {
     pub fn load(&mut self, dir: &std::path::Path) -> Result<(), BaselineError> {
         use crate::checkpoint::io_error;
         use ssd_model::checkpoint::load_pack;
-        let config = self.config.clone();
+        let epsilon = self.config.adam_epsilon;
         let optim = |file: &str| {
             let path = dir.join(file);
-            config.adam().load(&path).map_err(|e| io_error(&path, e))
+            ssd_critic::adam(epsilon).load(&path).map_err(|e| io_error(&path, e))
         };
         load_pack(&mut self.actor, &dir.join("actor.bpk"))?;
         self.actor_optim = optim("actor-optim.bpk")?;

@@ -127,6 +127,16 @@ pub fn adam(epsilon: Option<f64>) -> burn::optim::ModuleOptimizer {
     }
 }
 
+/// `Ok` unless `epsilon` is set outside (0, 1); the error names the setting `adam_epsilon`.
+pub fn check_adam_epsilon(epsilon: Option<f64>) -> Result<(), String> {
+    match epsilon {
+        Some(eps) if !(eps > 0.0 && eps < 1.0) => {
+            Err(format!("adam_epsilon must be in (0, 1), got {eps}"))
+        }
+        _ => Ok(()),
+    }
+}
+
 fn is_burn(form: &KernelForm) -> bool {
     *form == KernelForm::Burn
 }
@@ -180,11 +190,7 @@ impl CriticConfig {
         if self.target_every == 0 {
             return bad("target_every must be positive".to_string());
         }
-        if let Some(eps) = self.adam_epsilon
-            && !(eps > 0.0 && eps < 1.0)
-        {
-            return bad(format!("adam_epsilon must be in (0, 1), got {eps}"));
-        }
+        check_adam_epsilon(self.adam_epsilon).map_err(CriticError::InvalidConfig)?;
         if self.chain_steps == 0 {
             return bad("chain_steps must be at least 1 (1: the paper's goal chaining)".into());
         }

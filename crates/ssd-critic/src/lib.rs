@@ -54,6 +54,7 @@ mod target;
 
 pub use config::{
     ConservativeConfig, CriticConfig, NextActionSource, TargetHeads, TargetKind, adam,
+    check_adam_epsilon,
 };
 pub use critic::{
     Critic, CriticBatch, CriticDims, CriticMetrics, InputScaling, ValueGradient, soft_update,

@@ -329,11 +329,7 @@ impl TrainConfig {
     /// The learning rates are positive and finite, and the decay is set whole or not at all.
     fn check_rates(&self) -> Result<(), String> {
         let good = |r: f64| r > 0.0 && r.is_finite();
-        if let Some(eps) = self.adam_epsilon
-            && !(eps > 0.0 && eps < 1.0)
-        {
-            return Err(format!("train.adam_epsilon must be in (0, 1), got {eps}"));
-        }
+        ssd_critic::check_adam_epsilon(self.adam_epsilon).map_err(|e| format!("train.{e}"))?;
         if !good(self.learning_rate) {
             return Err(format!(
                 "train.learning_rate must be positive, got {}",
