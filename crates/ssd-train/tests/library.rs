@@ -56,13 +56,18 @@ fn metrics(run: &RunDir) -> Vec<serde_json::Value> {
 #[test]
 fn a_resumed_run_ends_exactly_as_an_uninterrupted_one() {
     let default = resumed_and_whole(&[]);
-    // With Adam's epsilon set for the model and the critic (here far from burn's 1e-5, so that
-    // every loss moves), the resumed optimisers take it up again.
-    let eps = resumed_and_whole(&["train.adam_epsilon=0.5", "critic.adam_epsilon=0.5"]);
-    for key in ["diffusion_loss", "critic_loss"] {
-        let last = |m: &[serde_json::Value]| m[5][key].as_f64().unwrap();
-        assert_ne!(last(&default), last(&eps), "{key}: the epsilon changes training");
-    }
+    // With Adam's epsilon set (here far from burn's 1e-5, so that the losses move), each
+    // resumed optimiser takes its own up again. The model's reaches the model's optimiser
+    // alone: the critic never sees the diffusion model, so its loss stays as it was; the
+    // critic's moves the critic's loss, and with it the values that condition the model.
+    let model = resumed_and_whole(&["train.adam_epsilon=0.5"]);
+    let critic = resumed_and_whole(&["critic.adam_epsilon=0.5"]);
+    let last = |m: &[serde_json::Value], key: &str| m[5][key].as_f64().unwrap();
+    let (diffusion, value) = ("diffusion_loss", "critic_loss");
+    assert_ne!(last(&default, diffusion), last(&model, diffusion), "train.adam_epsilon");
+    assert_eq!(last(&default, value), last(&model, value), "the model's epsilon is the model's");
+    assert_ne!(last(&default, value), last(&critic, value), "critic.adam_epsilon");
+    assert_ne!(last(&default, diffusion), last(&critic, diffusion), "the values condition it");
 }
 
 /// Trains the tiny run whole and split at iteration 3, checks that the two end alike, and
