@@ -119,12 +119,10 @@ pub struct CriticConfig {
 
 /// A fresh Adam optimiser with `epsilon`, or burn's default (1e-5) where it is `None` (PyTorch's,
 /// in the SSD and GoFAR authors' code: 1e-8). The critic's, the trainer's and the baselines'.
+/// It is burn's Adam (`burn::optim::AdamConfig`, betas 0.9 and 0.999) computed in one pass per
+/// parameter on flex ([`ssd_kernels::fused_adam`]: the same numbers bit for bit, burn's state).
 pub fn adam(epsilon: Option<f64>) -> burn::optim::ModuleOptimizer {
-    let config = burn::optim::AdamConfig::new();
-    match epsilon {
-        Some(eps) => config.with_epsilon(eps as f32).init(),
-        None => config.init(),
-    }
+    ssd_kernels::fused_adam(epsilon.map(|eps| eps as f32))
 }
 
 /// `Ok` unless `epsilon` is set outside (0, 1); the error names the setting `adam_epsilon`.

@@ -12,6 +12,10 @@
 //! discriminator's tanh, and the fused attention's softmax its exponential ([`exp_f32`], one
 //! that vectorizes).
 //!
+//! [`fused_adam`] is burn's Adam in one pass per parameter on flex: the same operations on each
+//! element in the same order, so its numbers are burn's bit for bit (unlike the activations),
+//! and its state is burn's, so checkpoints of either load into the other.
+//!
 //! # Example
 //!
 //! Both forms of each activation, forward and backward, on flex:
@@ -38,6 +42,7 @@
 #![deny(missing_docs)]
 
 mod activation;
+mod adam;
 mod exp;
 mod form;
 mod gelu;
@@ -47,5 +52,6 @@ mod tanh;
 pub use activation::{
     Activation, ActivationBackend, fused_gelu, fused_mish, fused_tanh, gelu, mish, tanh,
 };
+pub use adam::{AdamBackend, AdamStep, FusedAdam, fused_adam};
 pub use exp::exp_f32;
 pub use form::{KernelForm, UnknownKernelForm, on_flex};
