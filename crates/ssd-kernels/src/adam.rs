@@ -1,5 +1,5 @@
 //! Adam in one pass per parameter on flex: burn's Adam (`burn::optim::Adam`) computes each
-//! parameter's update as eleven element-wise tensor ops (the two moments, the bias-corrected
+//! parameter's update as thirteen element-wise tensor ops (the two moments, the bias-corrected
 //! step, the learning rate, the subtraction), each a pass over the parameter with a buffer of its
 //! own; [`FusedAdam`] computes the same update in one pass over the elements, with the same
 //! operations in the same order on each element, so the numbers are burn's bit for bit. Its state
