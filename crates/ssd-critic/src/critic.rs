@@ -10,7 +10,7 @@ use rand::{Rng, RngExt};
 
 use crate::config::{CriticConfig, TargetHeads, TargetKind};
 use crate::error::CriticError;
-use crate::network::TwinQ;
+use crate::network::{QNetwork, TwinQ};
 use crate::target::{Bootstrap, RelabelledGoal, target_value};
 
 /// Widths of the critic's inputs. The critic sees raw (unnormalised) states, actions and goals.
@@ -212,8 +212,11 @@ impl Critic {
         actions: &[f32],
         goals: &[f32],
     ) -> Result<Vec<f32>, CriticError> {
-        let x = self.inputs(states, actions, goals, &self.device)?;
-        Ok(to_vec(self.online.valid().min(x)))
+        let rows = self.rows(states, actions, goals)?;
+        let online = self.online.valid();
+        let (q1, q2) =
+            self.both_heads(&online, |head| head.forward(self.tensor(&rows, &self.device)));
+        Ok(to_vec(q1.min_pair(q2)))
     }
 
     /// The conditioning value of [`Critic::value`] and its gradient with respect to each row's
@@ -310,28 +313,15 @@ impl Critic {
     ) -> Result<CriticMetrics, CriticError> {
         let n = self.check(batch)?;
         let targets = self.targets(batch)?;
-        let train_device = self.device.clone().autodiff();
-        let x = self.inputs(&batch.states, &batch.actions, &batch.goals, &train_device)?;
-        let y = Tensor::<2>::from_data(TensorData::new(targets.clone(), [n, 1]), &train_device);
-
-        let (q1, q2) = self.online.forward(x); // [B, 1] each
-        let q_mean = q1.clone().detach().mean().into_scalar::<f32>();
-        let td = (q1 - y.clone()).powi_scalar(2).mean().mul_scalar(0.5)
-            + (q2 - y).powi_scalar(2).mean().mul_scalar(0.5);
-        let mut loss = td.clone();
-        let mut penalty_value = 0.0;
-        if let Some(c) = self.config.conservative {
-            let penalty = self.conservative_penalty(batch, c, rng, &train_device)?;
-            penalty_value = penalty.clone().detach().into_scalar::<f32>();
-            loss = loss + penalty;
-        }
-        let td_loss = td.detach().into_scalar::<f32>();
+        let (td_loss, penalty_value, q_mean, grads) = match self.config.conservative {
+            None => self.td_grads(batch, &targets)?,
+            Some(c) => self.td_and_penalty_grads(batch, &targets, c, rng)?,
+        };
         let total = td_loss + penalty_value;
         if !total.is_finite() {
             return Err(CriticError::NonFinite { value: total, step: self.steps + 1 });
         }
 
-        let grads = GradientsParams::from_grads(loss.backward(), &self.online);
         self.online = self.optim.step(self.config.learning_rate, self.online.clone(), grads);
         self.steps += 1;
         if self.steps.is_multiple_of(self.config.target_every) {
@@ -349,6 +339,69 @@ impl Critic {
             target_mean: targets.iter().sum::<f32>() / n as f32,
             in_window,
         })
+    }
+
+    /// The TD loss `1/2 (Q1 - y)^2 + 1/2 (Q2 - y)^2` (batch means), its gradients and the mean
+    /// of `Q1`, each head's half with a graph of its own, the two at once on the CPU
+    /// ([`Critic::both_heads`]). The heads share no parameter, so each half's gradients are
+    /// those of the sum, bit for bit: the sum's backward hands each half the same unit seed.
+    fn td_grads(
+        &self,
+        batch: &CriticBatch,
+        targets: &[f32],
+    ) -> Result<(f32, f32, f32, GradientsParams), CriticError> {
+        let train_device = self.device.clone().autodiff();
+        let rows = self.rows(&batch.states, &batch.actions, &batch.goals)?;
+        let n = targets.len();
+        let half = |head: &QNetwork| {
+            let y =
+                Tensor::<2>::from_data(TensorData::new(targets.to_vec(), [n, 1]), &train_device);
+            let q = head.forward(self.tensor(&rows, &train_device)); // [B, 1]
+            let q_mean = q.clone().detach().mean().into_scalar::<f32>();
+            let loss = (q - y).powi_scalar(2).mean().mul_scalar(0.5);
+            let value = loss.clone().detach().into_scalar::<f32>();
+            (value, q_mean, GradientsParams::from_grads(loss.backward(), head))
+        };
+        let ((l1, q_mean, mut grads), (l2, _, second)) = self.both_heads(&self.online, half);
+        self.online.q2.visit(&mut MoveGrads { into: &mut grads, from: second });
+        Ok((l1 + l2, 0.0, q_mean, grads))
+    }
+
+    /// The TD loss with the authors' conservative term (`critic.conservative`), one graph.
+    fn td_and_penalty_grads<R: Rng + ?Sized>(
+        &self,
+        batch: &CriticBatch,
+        targets: &[f32],
+        c: crate::config::ConservativeConfig,
+        rng: &mut R,
+    ) -> Result<(f32, f32, f32, GradientsParams), CriticError> {
+        let train_device = self.device.clone().autodiff();
+        let rows = self.rows(&batch.states, &batch.actions, &batch.goals)?;
+        let y = Tensor::<2>::from_data(
+            TensorData::new(targets.to_vec(), [targets.len(), 1]),
+            &train_device,
+        );
+        let (q1, q2) = self.online.forward(self.tensor(&rows, &train_device)); // [B, 1] each
+        let q_mean = q1.clone().detach().mean().into_scalar::<f32>();
+        let td = (q1 - y.clone()).powi_scalar(2).mean().mul_scalar(0.5)
+            + (q2 - y).powi_scalar(2).mean().mul_scalar(0.5);
+        let penalty = self.conservative_penalty(batch, c, rng, &train_device)?;
+        let penalty_value = penalty.clone().detach().into_scalar::<f32>();
+        let td_loss = td.clone().detach().into_scalar::<f32>();
+        let grads = GradientsParams::from_grads((td + penalty).backward(), &self.online);
+        Ok((td_loss, penalty_value, q_mean, grads))
+    }
+
+    /// `(f(heads.q1), f(heads.q2))`: both at once on rayon's threads when the critic runs on
+    /// the CPU backend (flex) with more than one thread, else one after the other. The heads
+    /// are independent networks, so their passes need not wait for each other: this is the
+    /// critic's share of the cores while the diffusion model's slices wait for it.
+    fn both_heads<T: Send>(&self, heads: &TwinQ, f: impl Fn(&QNetwork) -> T + Sync) -> (T, T) {
+        if ssd_kernels::on_flex(&self.device) && rayon::current_num_threads() > 1 {
+            rayon::join(|| f(&heads.q1), || f(&heads.q2))
+        } else {
+            (f(&heads.q1), f(&heads.q2))
+        }
     }
 
     /// The authors' conservative term: `weight * (mean_b Q(s_b, a*_b, g_b))^2` per head, where
@@ -408,8 +461,9 @@ impl Critic {
         actions: &[f32],
         goals: &[f32],
     ) -> Result<Vec<f32>, CriticError> {
-        let x = self.inputs(states, actions, goals, &self.device)?;
-        let (q1, q2) = self.target.forward(x);
+        let rows = self.rows(states, actions, goals)?;
+        let (q1, q2) =
+            self.both_heads(&self.target, |head| head.forward(self.tensor(&rows, &self.device)));
         let q = match self.config.target_heads {
             TargetHeads::Min => q1.min_pair(q2),
             TargetHeads::Mean => (q1 + q2).mul_scalar(0.5),
@@ -425,6 +479,23 @@ impl Critic {
         goals: &[f32],
         device: &Device,
     ) -> Result<Tensor<2>, CriticError> {
+        Ok(self.tensor(&self.rows(states, actions, goals)?, device))
+    }
+
+    /// Input rows of [`Critic::rows`] as a tensor `[B, S + A + G]` on `device`.
+    fn tensor(&self, rows: &[f32], device: &Device) -> Tensor<2> {
+        let width = self.dims.input();
+        Tensor::from_data(TensorData::new(rows.to_vec(), [rows.len() / width, width]), device)
+    }
+
+    /// `[s | a | g]` rows, row-major, mapped by the input scaling; an error on mismatched
+    /// lengths or a non-finite input.
+    fn rows(
+        &self,
+        states: &[f32],
+        actions: &[f32],
+        goals: &[f32],
+    ) -> Result<Vec<f32>, CriticError> {
         let d = self.dims;
         let n = states.len() / d.state_dim;
         if states.len() != n * d.state_dim
@@ -461,7 +532,7 @@ impl Critic {
                 rows[bad]
             )));
         }
-        Ok(Tensor::from_data(TensorData::new(rows, [n, d.input()]), device))
+        Ok(rows)
     }
 
     /// `(s_{t+n}, a_{t+n})` of every row, from the batch's later steps `s_{t+1..=t+h}`.
@@ -527,6 +598,20 @@ impl Critic {
 
 fn to_vec(t: Tensor<2>) -> Vec<f32> {
     t.into_data().try_to_vec::<f32>().expect("f32 tensor")
+}
+
+/// Moves the gradients of the visited module's parameters from `from` into `into`.
+struct MoveGrads<'a> {
+    into: &'a mut GradientsParams,
+    from: GradientsParams,
+}
+
+impl ModuleVisitor for MoveGrads<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if let Some(grad) = self.from.remove::<D>(param.id) {
+            self.into.register(param.id, grad);
+        }
+    }
 }
 
 /// Polyak averaging: `target = (1 - tau) * target + tau * online`, parameter by parameter.
@@ -633,6 +718,44 @@ mod tests {
         let wrong = InputScaling { columns: vec![(0.0, 1.0, 0.0); 3] };
         let err = reference.set_input_scaling(wrong).unwrap_err().to_string();
         assert!(err.contains("3 columns for inputs of 4"), "{err}");
+    }
+
+    /// Every parameter's gradient, in module order, as bits.
+    fn grad_bits(heads: &TwinQ, grads: &GradientsParams) -> Vec<u32> {
+        struct Bits<'a>(&'a GradientsParams, Vec<u32>);
+        impl ModuleVisitor for Bits<'_> {
+            fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+                let g = self.0.get::<D>(param.id).expect("every parameter has a gradient");
+                let g = g.into_data().try_to_vec::<f32>().unwrap();
+                self.1.extend(g.iter().map(|v| v.to_bits()));
+            }
+        }
+        let mut bits = Bits(grads, Vec::new());
+        heads.visit(&mut bits);
+        bits.1
+    }
+
+    #[test]
+    fn each_heads_own_graph_gives_the_summed_losss_gradients_bit_for_bit() {
+        let c = critic(TargetKind::GoalChaining);
+        let b = two_rows();
+        let targets = c.targets(&b).unwrap();
+        // The loss as one graph: 1/2 mean (Q1 - y)^2 + 1/2 mean (Q2 - y)^2.
+        let device = Device::flex().autodiff();
+        let x = c.inputs(&b.states, &b.actions, &b.goals, &device).unwrap();
+        let y = Tensor::<2>::from_data(TensorData::new(targets.clone(), [2, 1]), &device);
+        let (q1, q2) = c.online.forward(x);
+        let td = (q1 - y.clone()).powi_scalar(2).mean().mul_scalar(0.5)
+            + (q2 - y).powi_scalar(2).mean().mul_scalar(0.5);
+        let loss = td.clone().detach().into_scalar::<f32>();
+        let summed = grad_bits(&c.online, &GradientsParams::from_grads(td.backward(), &c.online));
+        assert!(summed.iter().any(|&g| f32::from_bits(g) != 0.0));
+        for threads in [1, 2] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let (td_loss, _, _, grads) = pool.install(|| c.td_grads(&b, &targets)).unwrap();
+            assert_eq!(td_loss.to_bits(), loss.to_bits(), "{threads} thread(s)");
+            assert_eq!(grad_bits(&c.online, &grads), summed, "{threads} thread(s)");
+        }
     }
 
     #[test]
