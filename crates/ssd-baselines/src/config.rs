@@ -128,6 +128,32 @@ impl std::str::FromStr for AmChaining {
     }
 }
 
+/// How GoFAR's discriminator draws its initial weights.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DiscriminatorInit {
+    /// Xavier-uniform weights and zero biases, as GoFAR's actor and value (`models.py`): ours,
+    /// the default, and that of records written before this setting existed.
+    #[default]
+    Xavier,
+    /// PyTorch's `nn.Linear` default, weights and biases `U(-1/sqrt(fan_in), 1/sqrt(fan_in))`:
+    /// GoFAR's code (`discriminator.py` never applies its Xavier initialiser).
+    Torch,
+}
+
+impl std::str::FromStr for DiscriminatorInit {
+    type Err = BaselineError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "xavier" => Ok(DiscriminatorInit::Xavier),
+            "torch" => Ok(DiscriminatorInit::Torch),
+            _ => Err(BaselineError::Settings(format!(
+                "unknown discriminator init {s:?}; one of xavier, torch"
+            ))),
+        }
+    }
+}
+
 /// A Fetch baseline's settings ([`FetchConfig::of`]: GoFAR's for the method).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FetchConfig {
@@ -172,6 +198,9 @@ pub struct FetchConfig {
     pub discriminator_lr: f64,
     /// ... and the weight of its gradient penalty (0.01).
     pub gradient_penalty: f64,
+    /// ... and its initial weights.
+    #[serde(default)]
+    pub discriminator_init: DiscriminatorInit,
     /// GoFAR: a cap on its regression weights, `w = min(max(0, e + 1), cap)` (`None`: none, as
     /// GoFAR's chi-square; ours, a diagnostic: on FetchPush its weights concentrate on a few
     /// rows as the success falls).
@@ -238,6 +267,7 @@ impl FetchConfig {
             am_chaining: AmChaining::Method,
             discriminator_lr: 5e-4,
             gradient_penalty: 0.01,
+            discriminator_init: DiscriminatorInit::Xavier,
             gofar_weight_cap: None,
             adam_epsilon: None,
             seed: 0,

@@ -77,5 +77,5 @@ pub mod policy;
 pub mod train;
 mod wgcsl;
 
-pub use config::{AmChaining, FetchConfig, FetchMethod, WgcslAdvantage};
+pub use config::{AmChaining, DiscriminatorInit, FetchConfig, FetchMethod, WgcslAdvantage};
 pub use error::BaselineError;

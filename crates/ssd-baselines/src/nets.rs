@@ -11,7 +11,8 @@ use rand_chacha::ChaCha8Rng;
 use ssd_data::FETCH_GOAL_DIM;
 use ssd_kernels::KernelForm;
 
-use crate::policy::{relu_mlp, xavier_layers};
+use crate::config::DiscriminatorInit;
+use crate::policy::{relu_mlp, torch_layers, xavier_layers};
 
 /// The critic network `Q(s, a, g)`.
 #[derive(Module, Debug)]
@@ -48,6 +49,21 @@ impl Discriminator {
     /// `seed`, zero biases.
     pub fn new(widths: &[usize], seed: u64, device: &Device) -> Self {
         Discriminator { layers: xavier_layers(widths, seed, 9, device) }
+    }
+
+    /// Layers of the given widths drawn as `init` says, from stream 9 of `seed`.
+    pub fn with_init(
+        widths: &[usize],
+        init: DiscriminatorInit,
+        seed: u64,
+        device: &Device,
+    ) -> Self {
+        match init {
+            DiscriminatorInit::Xavier => Discriminator::new(widths, seed, device),
+            DiscriminatorInit::Torch => {
+                Discriminator { layers: torch_layers(widths, seed, 9, device) }
+            }
+        }
     }
 
     /// The logits `[B, 1]` of `[B, 2 * goal]` rows, and the hidden activations.
@@ -110,7 +126,12 @@ impl GofarNets {
         GofarNets {
             value_target: value.valid(),
             value,
-            discriminator: Discriminator::new(&widths(2 * FETCH_GOAL_DIM), seed, device),
+            discriminator: Discriminator::with_init(
+                &widths(2 * FETCH_GOAL_DIM),
+                config.discriminator_init,
+                seed,
+                device,
+            ),
             value_optim: config.adam(),
             disc_optim: config.adam(),
             rng,
@@ -122,6 +143,25 @@ impl GofarNets {
 mod tests {
     use super::*;
     use burn::tensor::TensorData;
+
+    #[test]
+    fn the_torch_init_draws_weights_and_biases_within_one_over_root_fan_in() {
+        let device = ssd_model::BackendKind::Flex.device().unwrap();
+        let widths = [6, 256, 256, 1];
+        let torch = Discriminator::with_init(&widths, DiscriminatorInit::Torch, 3, &device);
+        let xavier = Discriminator::with_init(&widths, DiscriminatorInit::Xavier, 3, &device);
+        let values = |t: Tensor<1>| t.into_data().try_to_vec::<f32>().unwrap();
+        for (i, (t, x)) in torch.layers.iter().zip(&xavier.layers).enumerate() {
+            let bound = 1.0 / (widths[i] as f32).sqrt();
+            let w = values(t.weight.val().flatten(0, 1));
+            let b = values(t.bias.as_ref().unwrap().val());
+            let largest = w.iter().chain(&b).fold(0.0f32, |m, v| m.max(v.abs()));
+            assert!(largest <= bound && largest > 0.9 * bound, "layer {i}: {largest} vs {bound}");
+            assert!(b.iter().all(|v| *v != 0.0), "layer {i}: biases drawn");
+            let xb = values(x.bias.as_ref().unwrap().val());
+            assert!(xb.iter().all(|v| *v == 0.0), "layer {i}: Xavier's biases are zero");
+        }
+    }
 
     #[test]
     fn the_input_gradient_is_that_of_finite_differences() {

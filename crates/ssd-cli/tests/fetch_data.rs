@@ -447,17 +447,19 @@ fn a_baseline_trains_and_evaluates_in_the_evaluation_loop() {
         }
         if method == "gofar" {
             assert!(m["config"].get("gofar_weight_cap").is_none(), "no cap by default");
+            assert_eq!(m["config"]["discriminator_init"], "xavier", "ours by default");
         }
         assert!(m["config"].get("adam_epsilon").is_none(), "burn's epsilon by default");
     }
     // GoFAR with its weights capped (ours, a diagnostic).
     let gofar = ["baseline", "gofar", "fetch-reach", "--data", "reach.hdf5", "--updates", "30"];
     let flags = ["--episodes", "1", "--gofar-weight-cap", "10", "--out", "g.json"];
-    let eps = ["--adam-epsilon", "1e-8"];
+    let eps = ["--adam-epsilon", "1e-8", "--discriminator-init", "torch"];
     let out = ssd(dir.path(), &[&gofar[..], &flags, &eps].concat());
     assert!(out.status.success(), "{}", text(&out));
     let g: serde_json::Value = read_json(dir.path(), "g.json");
     assert_eq!(g["config"]["gofar_weight_cap"], 10.0);
+    assert_eq!(g["config"]["discriminator_init"], "torch", "GoFAR's code");
     assert_eq!(g["config"]["adam_epsilon"], 1e-8, "PyTorch's epsilon, GoFAR's code");
     let wrong = ssd(dir.path(), &[&gofar[..], &["--adam-epsilon", "0"]].concat());
     assert_clear_failure(&wrong, &["adam_epsilon must be in (0, 1)"]);
@@ -496,6 +498,9 @@ fn a_baseline_trains_and_evaluates_in_the_evaluation_loop() {
     assert_clear_failure(&wrong, &["are AM settings; ddpg has neither"]);
     let wrong = ssd(dir.path(), &["baseline", "am", "fetch-reach", "--gofar-weight-cap", "10"]);
     assert_clear_failure(&wrong, &["--gofar-weight-cap is a GoFAR setting"]);
+    let wrong =
+        ssd(dir.path(), &["baseline", "gcsl", "fetch-reach", "--discriminator-init", "torch"]);
+    assert_clear_failure(&wrong, &["--discriminator-init is a GoFAR setting"]);
     let wrong = ssd(dir.path(), &["baseline", "gcsl", "fetch-reach", "--no-discount-weights"]);
     assert_clear_failure(&wrong, &["--no-discount-weights is a WGCSL setting"]);
     let wrong = ssd(dir.path(), &["baseline", "ddpg", "fetch-reach", "--advantage", "td-error"]);

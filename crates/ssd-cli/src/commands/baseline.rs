@@ -8,7 +8,7 @@ use ssd_baselines::checkpoint::FetchCheckpoints;
 use ssd_baselines::diffuser::{self, GuideCritic, guided_overrides as guided};
 use ssd_baselines::iql::{IqlConfig, run_maze_iql};
 use ssd_baselines::train::run_fetch;
-use ssd_baselines::{AmChaining, FetchConfig, FetchMethod, WgcslAdvantage};
+use ssd_baselines::{AmChaining, DiscriminatorInit, FetchConfig, FetchMethod, WgcslAdvantage};
 use ssd_env::{FetchTask, MazeLayout};
 use ssd_plan::FetchEvalConfig;
 use ssd_train::config::EnvKind;
@@ -133,6 +133,11 @@ pub struct FetchArgs {
     /// diagnostic; GoFAR's chi-square has no cap) [default: none].
     #[arg(long)]
     pub gofar_weight_cap: Option<f64>,
+    /// GoFAR: its discriminator's initial weights, `xavier` (zero biases, as GoFAR's actor and
+    /// value) or `torch` (PyTorch's `nn.Linear` default, as GoFAR's code leaves its
+    /// discriminator) [default: xavier].
+    #[arg(long)]
+    pub discriminator_init: Option<DiscriminatorInit>,
     /// Adam's epsilon of every optimiser of the method (GoFAR's code: PyTorch's 1e-8)
     /// [default: burn's, 1e-5].
     #[arg(long)]
@@ -251,6 +256,9 @@ fn run_fetch_method(method: FetchMethod, args: FetchArgs) -> anyhow::Result<Exit
     if args.gofar_weight_cap.is_some() && method != FetchMethod::Gofar {
         anyhow::bail!("--gofar-weight-cap is a GoFAR setting; {method} has no such weights");
     }
+    if args.discriminator_init.is_some() && method != FetchMethod::Gofar {
+        anyhow::bail!("--discriminator-init is a GoFAR setting; {method} has no discriminator");
+    }
     let defaults = FetchConfig::of(method);
     let config = FetchConfig {
         updates: args.updates.unwrap_or(defaults.updates),
@@ -262,6 +270,7 @@ fn run_fetch_method(method: FetchMethod, args: FetchArgs) -> anyhow::Result<Exit
         conservative_weight: args.conservative_weight.unwrap_or(defaults.conservative_weight),
         am_chaining: args.am_chaining.unwrap_or(defaults.am_chaining),
         gofar_weight_cap: args.gofar_weight_cap,
+        discriminator_init: args.discriminator_init.unwrap_or(defaults.discriminator_init),
         adam_epsilon: args.adam_epsilon,
         future_p: args.future_p.unwrap_or(defaults.future_p),
         ..defaults
