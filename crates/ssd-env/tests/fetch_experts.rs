@@ -135,6 +135,34 @@ fn collection_is_deterministic_and_does_not_depend_on_threads() {
     }
 }
 
+#[test]
+fn expert_noise_moves_only_the_expert_episodes_actions() {
+    let config = |noise| FetchCollectConfig {
+        n_episodes: 4,
+        expert_fraction: 0.5,
+        expert_noise: noise,
+        threads: 2,
+        ..FetchCollectConfig::gofar(FetchTask::Push)
+    };
+    let plain = collect_fetch(&config(0.0), |_| {}).unwrap();
+    let noisy = collect_fetch(&config(0.2), |_| {}).unwrap();
+    let actions = (plain.obs_per_episode - 1) * 4;
+    let (random, expert) = (2 * actions, 4 * actions);
+    assert_eq!(plain.u[..random], noisy.u[..random], "random episodes unchanged");
+    let moved = (random..expert).filter(|&i| plain.u[i] != noisy.u[i]).count();
+    assert!(
+        moved > (expert - random) * 9 / 10,
+        "{moved} of {} expert actions moved",
+        expert - random
+    );
+    assert!(noisy.u.iter().all(|a| (-1.0..=1.0).contains(a)), "clipped to the bounds");
+    // The scripted expert stands exactly still at the goal; with noise it never does.
+    let still = |u: &[f32]| u[random..].chunks(4).filter(|a| a.iter().all(|v| *v == 0.0)).count();
+    assert_eq!(still(&noisy.u), 0);
+    let err = collect_fetch(&config(-0.1), |_| {}).unwrap_err().to_string();
+    assert!(err.contains("action noise must be finite and >= 0"), "{err}");
+}
+
 /// What `ssd data verify` relies on: an episode restarted from its recorded object position and
 /// goal and driven by its recorded actions gives its recorded observations, bit for bit.
 #[test]

@@ -40,6 +40,11 @@ pub struct Args {
     /// GoFAR's 90% random + 10% expert; Reach 0, random only].
     #[arg(long)]
     pub expert_fraction: Option<f64>,
+    /// Fetch: standard deviation of Gaussian noise on each of the expert's actions, before
+    /// they are clipped to [-1, 1] (ours, a diagnostic: the scripted expert stands exactly
+    /// still at the goal and often acts at the bounds) [default: 0, none].
+    #[arg(long)]
+    pub expert_noise: Option<f64>,
     /// Fetch: worker threads [default: all cores]; the data do not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
@@ -51,6 +56,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let fetch = [
         ("--episodes", args.episodes.is_some()),
         ("--expert-fraction", args.expert_fraction.is_some()),
+        ("--expert-noise", args.expert_noise.is_some()),
         ("--threads", args.threads.is_some()),
     ];
     let (others, family, takes) = match env {
@@ -105,10 +111,15 @@ fn fetch_config(task: FetchTask, args: &Args) -> anyhow::Result<FetchCollectConf
     if args.episodes == Some(0) || args.threads == Some(0) {
         bail!("--episodes and --threads must be at least 1");
     }
+    let expert_noise = args.expert_noise.unwrap_or(gofar.expert_noise);
+    if !(expert_noise >= 0.0 && expert_noise.is_finite()) {
+        bail!("--expert-noise must be a finite number >= 0, got {expert_noise}");
+    }
     Ok(FetchCollectConfig {
         n_episodes: args.episodes.unwrap_or(gofar.n_episodes),
         seed: args.seed,
         expert_fraction,
+        expert_noise,
         threads: args
             .threads
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),

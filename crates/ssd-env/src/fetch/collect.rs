@@ -12,6 +12,7 @@
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use rand::{Rng, RngExt};
+use rand_distr::Normal;
 
 use super::env::FetchEnv;
 use super::expert::{FetchExpert, plan_slide_strike};
@@ -73,6 +74,11 @@ pub struct FetchCollectConfig {
     /// Fraction of expert episodes, in `[0, 1]`; the first `N - round(N * fraction)` episodes are
     /// random and the rest expert (GoFAR concatenates its two buffers the same way).
     pub expert_fraction: f64,
+    /// Standard deviation of Gaussian noise added to each of the expert's actions before they
+    /// are clipped to `[-1, 1]` (0: none, GoFAR's protocol with our scripted expert; ours, a
+    /// diagnostic: the scripted expert's actions are exactly still at the goal and often at
+    /// the bounds, where GoFAR's trained expert's are neither).
+    pub expert_noise: f64,
     /// Worker threads (at least 1); the data do not depend on it.
     pub threads: usize,
 }
@@ -87,6 +93,7 @@ impl FetchCollectConfig {
             obs_per_episode: GOFAR_OBS_PER_EPISODE,
             seed: 0,
             expert_fraction: if task.has_object() { GOFAR_EXPERT_FRACTION } else { 0.0 },
+            expert_noise: 0.0,
             threads: 1,
         }
     }
@@ -122,6 +129,12 @@ impl FetchCollectConfig {
             return bad(format!(
                 "the expert fraction must be in [0, 1], got {}",
                 self.expert_fraction
+            ));
+        }
+        if !(self.expert_noise >= 0.0 && self.expert_noise.is_finite()) {
+            return bad(format!(
+                "the expert's action noise must be finite and >= 0, got {}",
+                self.expert_noise
             ));
         }
         if self.threads == 0 {
@@ -217,7 +230,8 @@ impl FetchEpisodes {
 /// object position and goal as gymnasium-robotics does; both are rounded to `f32` and the
 /// episode starts from them ([`FetchEnv::reset_to`]). Then `T - 1` times: record the observation
 /// and achieved goal, pick an action (uniform in `[-1, 1]^4` from stream 5 of `s`, or the
-/// expert's), round it to `f32`, record it and step. The last observation is recorded after the
+/// expert's, plus `N(0, expert_noise^2)` per dimension from stream 5 when the noise is on),
+/// clip it to `[-1, 1]`, round it to `f32`, record it and step. The last observation is recorded after the
 /// last step. Slide's expert first picks its strike for the episode ([`plan_slide_strike`]).
 pub fn collect_fetch(
     config: &FetchCollectConfig,
@@ -293,6 +307,11 @@ fn run_episode(
         out.g.extend_from_slice(&goal_f32);
         let action = match policy {
             FetchPolicy::Random => [(); ACTION_DIM].map(|_| actions.random_range(-1.0..=1.0)),
+            FetchPolicy::Expert if config.expert_noise > 0.0 => {
+                // The random policy's stream, which expert episodes leave unused otherwise.
+                let noise = Normal::new(0.0, config.expert_noise).expect("checked finite, >= 0");
+                expert.action(&obs, &goal).map(|a| a + actions.sample(noise))
+            }
             FetchPolicy::Expert => expert.action(&obs, &goal),
         };
         let action = action.map(|a| round_f32(a.clamp(-1.0, 1.0)));

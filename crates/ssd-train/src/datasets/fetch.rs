@@ -56,6 +56,7 @@ pub fn fetch_attributes(config: &FetchCollectConfig, episodes: &FetchEpisodes) -
         ("episodes", n.to_string()),
         ("obs_per_episode", config.obs_per_episode.to_string()),
         ("expert_fraction", config.expert_fraction.to_string()),
+        ("expert_action_noise", config.expert_noise.to_string()),
         ("random_episodes", format!("0..{n_random}")),
         ("expert_episodes", format!("{n_random}..{n}")),
         ("expert", expert),
