@@ -143,8 +143,7 @@ fn unknown_tasks_are_clear_errors() {
     let out =
         ssd(dir.path(), &["gen-data", "fetch-push", "--episodes", "2", "--expert-fraction", "2"]);
     assert_clear_failure(&out, &["--expert-fraction must be in [0, 1]"]);
-    let out =
-        ssd(dir.path(), &["gen-data", "fetch-push", "--episodes", "2", "--expert-noise", "-1"]);
+    let out = ssd(dir.path(), &["gen-data", "fetch-push", "--episodes", "2", "--expert-noise=-1"]);
     assert_clear_failure(&out, &["--expert-noise must be a finite number >= 0"]);
     let out = ssd(dir.path(), &["gen-data", "maze2d-umaze", "--expert-noise", "0.1"]);
     assert_clear_failure(&out, &["--expert-noise is a Fetch option"]);
