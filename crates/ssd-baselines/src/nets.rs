@@ -12,7 +12,7 @@ use ssd_data::FETCH_GOAL_DIM;
 use ssd_kernels::KernelForm;
 
 use crate::config::DiscriminatorInit;
-use crate::policy::{relu_mlp, torch_layers, xavier_layers};
+use crate::policy::{relu_mlp, xavier_layers};
 
 /// The critic network `Q(s, a, g)`.
 #[derive(Module, Debug)]
@@ -51,7 +51,9 @@ impl Discriminator {
         Discriminator { layers: xavier_layers(widths, seed, 9, device) }
     }
 
-    /// Layers of the given widths drawn as `init` says, from stream 9 of `seed`.
+    /// Layers of the given widths drawn as `init` says from stream 9 of `seed`: Xavier's, or
+    /// PyTorch's default (weights and biases `U(-1/sqrt(d_in), 1/sqrt(d_in))`) as
+    /// [`ssd_critic::Mlp::seeded_stream`] draws it.
     pub fn with_init(
         widths: &[usize],
         init: DiscriminatorInit,
@@ -61,7 +63,9 @@ impl Discriminator {
         match init {
             DiscriminatorInit::Xavier => Discriminator::new(widths, seed, device),
             DiscriminatorInit::Torch => {
-                Discriminator { layers: torch_layers(widths, seed, 9, device) }
+                let layers =
+                    ssd_critic::Mlp::seeded_stream(widths, seed, 9, device).layers().to_vec();
+                Discriminator { layers }
             }
         }
     }

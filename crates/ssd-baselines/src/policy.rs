@@ -60,35 +60,6 @@ pub(crate) fn xavier_layers(
         .collect()
 }
 
-/// Layers of the given widths as PyTorch's `nn.Linear` draws them by default: weights and
-/// biases `U(-1/sqrt(d_in), 1/sqrt(d_in))` (Kaiming-uniform at `a = sqrt(5)`), from stream
-/// `stream` of `seed`.
-pub(crate) fn torch_layers(
-    widths: &[usize],
-    seed: u64,
-    stream: u64,
-    device: &Device,
-) -> Vec<Linear> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    rng.set_stream(stream);
-    widths
-        .windows(2)
-        .map(|w| {
-            let (d_in, d_out) = (w[0], w[1]);
-            let bound = 1.0 / (d_in as f32).sqrt();
-            let mut draw = |n: usize| -> Vec<f32> {
-                (0..n).map(|_| rng.random_range(-bound..bound)).collect()
-            };
-            let weight = TensorData::new(draw(d_in * d_out), [d_in, d_out]);
-            let bias = TensorData::new(draw(d_out), [d_out]);
-            Linear {
-                weight: Param::from_tensor(Tensor::from_data(weight, device)),
-                bias: Some(Param::from_tensor(Tensor::from_data(bias, device))),
-            }
-        })
-        .collect()
-}
-
 /// The layers in turn with ReLU between them, the last one linear.
 pub(crate) fn relu_mlp(layers: &[Linear], mut x: Tensor<2>) -> Tensor<2> {
     let last = layers.len() - 1;

@@ -22,7 +22,14 @@ impl Mlp {
     /// from `seed` as `U(-1/sqrt(d_in), 1/sqrt(d_in))` (PyTorch's default), so that a seed gives
     /// the same network on every backend.
     pub fn seeded(widths: &[usize], seed: u64, device: &Device) -> Self {
+        Self::seeded_stream(widths, seed, 0, device)
+    }
+
+    /// [`Mlp::seeded`] drawn from stream `stream` of `seed`'s generator (stream 0 is
+    /// [`Mlp::seeded`]'s), for a caller whose other networks take other streams of one seed.
+    pub fn seeded_stream(widths: &[usize], seed: u64, stream: u64, device: &Device) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(stream);
         let layers = widths
             .windows(2)
             .map(|w| {
