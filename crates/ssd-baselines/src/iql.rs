@@ -8,6 +8,11 @@
 //! state, the reward 1 (and the episode's end) within 0.5 of the goal, Maze2D's success radius.
 //! The trained policy's mean action is a [`GoalPolicy`], a plan source of one-action plans for
 //! SSD's Maze2D evaluation loop (`ssd_plan::evaluate_maze2d_with`).
+//!
+//! [`IqlGoals::Task`] is IQL as the Diffuser paper's column ran it on D4RL's files instead
+//! (the SSD paper copies that column): the dataset's sparse reward toward the single-task
+//! target, no terminal states, and no goal the policy could tell apart, so that in Multi2D it
+//! heads for the single-task target whatever the episode's goal.
 
 use burn::module::{Module, Param};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
@@ -46,8 +51,12 @@ pub struct IqlConfig {
     pub temperature: f64,
     /// Polyak rate of the target critics, every update (0.005).
     pub polyak: f64,
-    /// Share of goals relabelled to a later state of the same episode (ours: 0.5).
+    /// Share of goals relabelled to a later state of the same episode (ours: 0.5; hindsight
+    /// goals only).
     pub future_p: f64,
+    /// Which goals the value and the policy learn toward.
+    #[serde(default)]
+    pub goals: IqlGoals,
     /// Seed of the weights and the batches.
     pub seed: u64,
 }
@@ -67,6 +76,7 @@ impl IqlConfig {
             temperature: 3.0,
             polyak: 0.005,
             future_p: 0.5,
+            goals: IqlGoals::Hindsight,
             seed: 0,
         };
         match profile {
@@ -76,7 +86,14 @@ impl IqlConfig {
         }
     }
 
-    fn check(&self) -> Result<(), BaselineError> {
+    fn check(&self, goal_dim: usize) -> Result<(), BaselineError> {
+        if let IqlGoals::Task { goal } = &self.goals
+            && (goal.len() != goal_dim || !goal.iter().all(|x| x.is_finite()))
+        {
+            return Err(BaselineError::Settings(format!(
+                "IQL: the task's goal must be {goal_dim} finite numbers, got {goal:?}"
+            )));
+        }
         let unit = |x: f64| (0.0..=1.0).contains(&x);
         if self.updates == 0 || self.batch_size == 0 || self.hidden.contains(&0) {
             return Err(BaselineError::Settings(
@@ -92,6 +109,25 @@ impl IqlConfig {
     }
 }
 
+/// Which goals IQL learns toward.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum IqlGoals {
+    /// Ours: hindsight goals (a later state of the episode with probability `future_p`, else a
+    /// random dataset state), the reward 1 and the episode's end within [`GOAL_RADIUS`] of the
+    /// goal; the policy is goal-conditioned.
+    #[default]
+    Hindsight,
+    /// D4RL's task, as the Diffuser paper ran IQL: every goal is the task's `goal` (the
+    /// single-task target's xy), the reward D4RL's sparse one toward it, no state terminal (the
+    /// D4RL files have none); the goal input is that constant in training and in evaluation, so
+    /// the policy is the state-only policy of D4RL's IQL.
+    Task {
+        /// The single-task target's xy.
+        goal: Vec<f32>,
+    },
+}
+
 /// One batch of relabelled transitions, normalised, as tensors on the training device.
 struct Batch {
     /// `[s | g]`.
@@ -102,6 +138,8 @@ struct Batch {
     actions: Tensor<2>,
     /// 1 where `s'` is within [`GOAL_RADIUS`] of the goal, else 0: `[B, 1]`.
     rewards: Tensor<2>,
+    /// 0 where the transition ends its episode (hindsight goals: at the goal), else 1: `[B, 1]`.
+    not_done: Tensor<2>,
 }
 
 /// Draws relabelled transitions from the store's episodes.
@@ -141,14 +179,19 @@ impl<'a> Sampler<'a> {
         let mut next_goal = vec![0.0; gd];
         for i in 0..b {
             let (e, t) = self.transitions[rng.random_range(0..self.transitions.len())];
-            let end = s.episodes()[e].end;
-            let from = if rng.random::<f64>() < config.future_p {
-                rng.random_range(t + 1..end)
-            } else {
-                rng.random_range(0..s.n_rows())
-            };
             let goal = &mut g[i * gd..(i + 1) * gd];
-            s.goal_map().apply(s.observation(from), goal);
+            match &config.goals {
+                IqlGoals::Hindsight => {
+                    let end = s.episodes()[e].end;
+                    let from = if rng.random::<f64>() < config.future_p {
+                        rng.random_range(t + 1..end)
+                    } else {
+                        rng.random_range(0..s.n_rows())
+                    };
+                    s.goal_map().apply(s.observation(from), goal);
+                }
+                IqlGoals::Task { goal: task } => goal.copy_from_slice(task),
+            }
             s.goal_map().apply(s.observation(t + 1), &mut next_goal);
             let dist = next_goal.iter().zip(goal.iter()).map(|(x, y)| (x - y).powi(2)).sum::<f32>();
             r.push(if dist.sqrt() <= GOAL_RADIUS { 1.0 } else { 0.0 });
@@ -168,11 +211,16 @@ impl<'a> Sampler<'a> {
             Tensor::<2>::from_data(TensorData::new(rows, [b, od + gd]), device)
         };
         let act = a.len() / b;
+        let not_done: Vec<f32> = match config.goals {
+            IqlGoals::Hindsight => r.iter().map(|r| 1.0 - r).collect(),
+            IqlGoals::Task { .. } => vec![1.0; b],
+        };
         Batch {
             x: with_goal(&o),
             x_next: with_goal(&o2),
             actions: Tensor::from_data(TensorData::new(a, [b, act]), device),
             rewards: Tensor::from_data(TensorData::new(r, [b, 1]), device),
+            not_done: Tensor::from_data(TensorData::new(not_done, [b, 1]), device),
         }
     }
 }
@@ -203,7 +251,7 @@ pub fn train_iql(
     device: &Device,
     mut on_update: impl FnMut(usize, f32),
 ) -> Result<GoalPolicy, BaselineError> {
-    config.check()?;
+    config.check(store.goal_map().goal_dim())?;
     let sampler = Sampler::new(store)?;
     let (od, gd, ad) = (store.obs_dim(), store.goal_map().goal_dim(), store.act_dim());
     let widths = |d_in: usize, d_out: usize| -> Vec<usize> {
@@ -231,7 +279,11 @@ pub fn train_iql(
         on_update(u, loss);
     }
     let actor = nets.policy.actor.valid();
-    Ok(GoalPolicy { actor, obs: sampler.obs, goal: sampler.goal, obs_dim: od })
+    let fixed_goal = match &config.goals {
+        IqlGoals::Hindsight => None,
+        IqlGoals::Task { goal } => Some(goal.clone()),
+    };
+    Ok(GoalPolicy { actor, obs: sampler.obs, goal: sampler.goal, obs_dim: od, fixed_goal })
 }
 
 /// One IQL update: the value's expectile step, the critics' TD step, the policy's weighted
@@ -259,10 +311,9 @@ fn update(nets: &mut Nets, batch: &Batch, c: &IqlConfig) -> Result<f32, Baseline
     let grads = GradientsParams::from_grads(value_loss.backward(), &nets.value);
     nets.value = nets.optims[0].step(lr, nets.value.clone(), grads);
 
-    // Critics: r + gamma (1 - r) V(s', g), the episode ending at the goal.
+    // Critics: r + gamma (1 - done) V(s', g); hindsight goals end the episode at the goal.
     let v_next = plain(nets.value.forward_input(batch.x_next.clone()));
-    let not_done = batch.rewards.clone().neg().add_scalar(1.0);
-    let y = batch.rewards.clone() + v_next * not_done.mul_scalar(c.gamma);
+    let y = batch.rewards.clone() + v_next * batch.not_done.clone().mul_scalar(c.gamma);
     let mut q_loss = 0.0;
     for h in 0..2 {
         let q = nets.q[h].forward(batch.x.clone(), batch.actions.clone());

@@ -3,6 +3,8 @@
 //! it was trained with. As a [`PlanSource`] its plans are one action, so it runs in SSD's one
 //! evaluation loop.
 
+use std::borrow::Cow;
+
 use burn::module::{Module, Param};
 use burn::nn::Linear;
 use burn::tensor::activation::relu;
@@ -83,6 +85,9 @@ pub struct GoalPolicy {
     pub goal: RunningNormalizer,
     /// Observation size.
     pub obs_dim: usize,
+    /// A goal that replaces every goal it is given, for a policy trained toward one goal only
+    /// (IQL on D4RL's task): the policy then does not see the episode's goal.
+    pub fixed_goal: Option<Vec<f32>>,
 }
 
 impl GoalPolicy {
@@ -90,6 +95,10 @@ impl GoalPolicy {
     pub fn act(&self, obs: &[f32], goals: &[f32]) -> Vec<f32> {
         let n = obs.len() / self.obs_dim.max(1);
         let clip = |x: &f32| x.clamp(-CLIP_OBS, CLIP_OBS);
+        let goals: Cow<[f32]> = match &self.fixed_goal {
+            Some(goal) => Cow::Owned(goal.repeat(n)),
+            None => Cow::Borrowed(goals),
+        };
         let (mut o, mut g): (Vec<f32>, Vec<f32>) =
             (obs.iter().map(clip).collect(), goals.iter().map(clip).collect());
         self.obs.normalize(&mut o);

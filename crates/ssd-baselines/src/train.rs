@@ -112,8 +112,13 @@ pub fn train_fetch_with(
             c.write(&state, |dir| learner.save(dir))?;
         }
     }
-    let policy =
-        GoalPolicy { actor: learner.actor.valid(), obs: obs_norm, goal: goal_norm, obs_dim: od };
+    let policy = GoalPolicy {
+        actor: learner.actor.valid(),
+        obs: obs_norm,
+        goal: goal_norm,
+        obs_dim: od,
+        fixed_goal: None,
+    };
     let train_seconds = seconds_before + started.elapsed().as_secs_f64();
     Ok(FetchTraining { policy, train_seconds, resumed_from: start, final_loss })
 }

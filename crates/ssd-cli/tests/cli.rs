@@ -745,7 +745,15 @@ fn the_maze_baselines_train_and_evaluate_diffuser_and_dd_planning_once_iql_actin
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("iql.json")).unwrap())
             .unwrap();
     assert_eq!(run["config"]["updates"], 30);
+    assert_eq!(run["config"]["goals"], "hindsight");
     assert_eq!(run["reports"].as_array().unwrap().len(), 2, "both protocols");
+    // IQL on D4RL's task: the single-task target, umaze's G cell, in the record.
+    let out = ssd(dir.path(), &[&iql[..], &["--goals", "task", "--out", "task.json"]].concat());
+    assert!(out.status.success(), "{}", text(&out));
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("task.json")).unwrap())
+            .unwrap();
+    assert_eq!(run["config"]["goals"]["task"]["goal"], serde_json::json!([1.0, 1.0]));
     // Fetch is not Diffuser's.
     let push = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/fetch-push.toml");
     let push = push.to_str().unwrap();

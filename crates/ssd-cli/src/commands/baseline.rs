@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use ssd_baselines::checkpoint::FetchCheckpoints;
 use ssd_baselines::diffuser::{self, GuideCritic, guided_overrides as guided};
-use ssd_baselines::iql::{IqlConfig, run_maze_iql};
+use ssd_baselines::iql::{IqlConfig, IqlGoals, run_maze_iql};
 use ssd_baselines::train::run_fetch;
 use ssd_baselines::{AmChaining, DiscriminatorInit, FetchConfig, FetchMethod, WgcslAdvantage};
 use ssd_env::{FetchTask, MazeLayout};
@@ -61,9 +61,23 @@ pub struct IqlArgs {
     /// Evaluation episodes per protocol [default: the config's `eval.episodes`].
     #[arg(long)]
     pub episodes: Option<usize>,
+    /// Which goals IQL learns toward: `hindsight` (ours: goal-conditioned, hindsight goals) or
+    /// `task` (D4RL's task as the Diffuser paper ran IQL: the sparse reward toward the
+    /// single-task target, no goal input, so that Multi2D's goal is not seen).
+    #[arg(long, value_enum, default_value_t = IqlGoalsArg::Hindsight)]
+    pub goals: IqlGoalsArg,
     /// Where to write the run's settings and evaluation as JSON.
     #[arg(long)]
     pub out: Option<PathBuf>,
+}
+
+/// `--goals` of IQL.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum IqlGoalsArg {
+    /// Goal-conditioned, hindsight goals (ours).
+    Hindsight,
+    /// D4RL's single-task reward, no goal input (the Diffuser paper's IQL).
+    Task,
 }
 
 /// Flags of a Maze2D baseline: those of `ssd train`, its overrides applied after the profile
@@ -214,6 +228,13 @@ fn run_iql(args: IqlArgs) -> anyhow::Result<ExitCode> {
     let settings = IqlConfig {
         updates: args.updates.unwrap_or(defaults.updates),
         seed: args.seed,
+        goals: match args.goals {
+            IqlGoalsArg::Hindsight => IqlGoals::Hindsight,
+            IqlGoalsArg::Task => {
+                let (i, j) = layout.grid().goal_cell().expect("built-in layouts have a goal cell");
+                IqlGoals::Task { goal: vec![i as f32, j as f32] }
+            }
+        },
         ..defaults
     };
     let prepared = ssd_train::experiment::prepare_dataset(&config, &path, &super::Bars::default())?;
