@@ -202,6 +202,12 @@ pub struct EvalSection {
     /// `critic.normalize_inputs` it was fitted with). Unset: the run's own.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub critic_heads: Option<std::path::PathBuf>,
+    /// The sampler's noise scales in every evaluation, the initial `x_N`'s and each reverse
+    /// step's alike, in place of `diffusion.init_noise_scale` and `step_noise_scale` (ours; a
+    /// setting of the plans, not of the weights, so that a grid's runs are evaluated again
+    /// with it rather than trained again). Unset: the diffusion section's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise_scale: Option<f32>,
 }
 
 /// How a plan's waypoints become actions.
@@ -249,6 +255,7 @@ impl Default for EvalSection {
             data_parallel: 1,
             plan_once: false,
             critic_heads: None,
+            noise_scale: None,
         }
     }
 }
@@ -650,6 +657,11 @@ impl ExperimentConfig {
         }
         if let Err(message) = config.train.check_rates() {
             return bad(message);
+        }
+        if let Some(scale) = config.eval.noise_scale
+            && !(scale.is_finite() && scale >= 0.0)
+        {
+            return bad(format!("eval.noise_scale must be a finite number >= 0, got {scale}"));
         }
         if config.train.data_parallel == 0 || config.eval.data_parallel == 0 {
             return bad(
@@ -1110,6 +1122,17 @@ follower = "plan-actions"
     fn negative_noise_is_rejected() {
         let bad = GOOD.replace("0.5", "-1.0");
         assert!(ExperimentConfig::parse(&bad, Path::new("x.toml")).is_err());
+        let c = ExperimentConfig::parse(GOOD, Path::new("x.toml")).unwrap();
+        for scale in ["-0.1", "nan"] {
+            let sets = [format!("eval.noise_scale={scale}")];
+            let err = c.resolve(None, &sets, Path::new("x.toml")).unwrap_err().to_string();
+            assert!(err.contains("eval.noise_scale must be"), "{scale}: {err}");
+        }
+        let sets = ["eval.noise_scale=0.2".to_string()];
+        assert_eq!(
+            c.resolve(None, &sets, Path::new("x.toml")).unwrap().eval.noise_scale,
+            Some(0.2)
+        );
     }
 
     #[test]

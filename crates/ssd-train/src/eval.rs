@@ -204,7 +204,15 @@ pub fn load_planner(
     let normalizers = CheckpointState::read(checkpoint)?.into_normalizers();
     let device = config.train.backend.device()?;
     let (model, _) = ConditionPromptedUnet::load(&checkpoint.join("ema.safetensors"), &device)?;
-    let diffusion = Diffusion::new(config.diffusion.clone(), model.shape())?;
+    let sampling = match config.eval.noise_scale {
+        Some(scale) => ssd_model::DiffusionConfig {
+            init_noise_scale: scale,
+            step_noise_scale: scale,
+            ..config.diffusion.clone()
+        },
+        None => config.diffusion.clone(),
+    };
+    let diffusion = Diffusion::new(sampling, model.shape())?;
     Ok((model, diffusion, normalizers, device))
 }
 

@@ -9,7 +9,7 @@ use ssd_env::{Maze2dCollectConfig, MazeLayout, MazeTask, collect_maze2d};
 use ssd_train::TrainError;
 use ssd_train::config::ExperimentConfig;
 use ssd_train::datasets::{PreparedData, maze2d_dataset, prepare_data};
-use ssd_train::eval::{MazePlanner, evaluate_checkpoint};
+use ssd_train::eval::{MazePlanner, evaluate_checkpoint, load_planner};
 use ssd_train::experiment;
 use ssd_train::progress::Progress;
 use ssd_train::run::{CheckpointState, RunDir, load_critic};
@@ -133,6 +133,15 @@ fn a_trained_checkpoint_plans_and_its_evaluation_repeats() {
     for (a, b) in reports.iter().zip(&again) {
         assert_eq!((&a.scores, a.plans, a.first_step), (&b.scores, b.plans, b.first_step));
     }
+    // eval.noise_scale replaces the sampler's two noise scales: other plans, the same weights.
+    let mut quiet = config.clone();
+    quiet.eval.noise_scale = Some(0.0);
+    let (_, diffusion, _, _) = load_planner(&checkpoint, &quiet).unwrap();
+    let scales = (diffusion.config().init_noise_scale, diffusion.config().step_noise_scale);
+    assert_eq!(scales, (0.0, 0.0));
+    assert!(config.training_differences(&quiet).is_empty(), "an evaluation setting");
+    let still = evaluate_checkpoint(&checkpoint, &quiet, &tasks, 2, None, None, 0).unwrap();
+    assert_ne!(still[0].first_step, reports[0].first_step, "the plans change with the noise");
 }
 
 #[test]
