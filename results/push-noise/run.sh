@@ -1,4 +1,4 @@
-# Run on 2026-12-25: stopped after "extras push seed 1 done" by run-k8-selection.sh (the Pick data and push_seed 2 never ran); to continue the grid, run push_seed 2, 3, 4.
+# Run on 2026-12-25 (morning): stopped after "extras push seed 1 done" by run-k8-selection.sh (the Pick data and push_seed 2 never ran here); seeds 2-4 ran in the afternoon, run-seeds-2-4.sh.
 echo 19 > /proc/self/autogroup
 source /tmp/jobs/env.sh
 cd /work/main
